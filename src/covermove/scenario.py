@@ -1,0 +1,423 @@
+"""Scenarios (SPEC §2–§4): immutable typed objects, TOML load and save, presets and overrides."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from covermove.errors import ScenarioError
+
+PRESETS = ("M1", "M2", "M3")
+
+
+@dataclass(frozen=True)
+class RiskProfile:
+    """An adversary's risk profile relative to its position ``z`` (SPEC §2).
+
+    ``kind == "triangle"``: ``peak·(1 − |s − z|/half)^power`` with ``half = left`` or ``right`` by side.
+    ``kind == "table"``: piecewise-linear through ``points`` (offsets from ``z``, increasing).
+    """
+
+    kind: str = "triangle"
+    left: float = 0.0
+    right: float = 0.0
+    peak: float = 0.0
+    power: float = 1.0
+    points: tuple[tuple[float, float], ...] = ()
+
+    @property
+    def zone_offsets(self) -> tuple[float, float]:
+        """The closed zone ``[z + lo, z + hi]`` as the offsets ``(lo, hi)``."""
+        if self.kind == "table":
+            return self.points[0][0], self.points[-1][0]
+        return -self.left, self.right
+
+    def __call__(self, offset: np.ndarray) -> np.ndarray:
+        """Profile value ``f`` at ``offset = s − z`` (any shape); 0 outside the zone."""
+        offset = np.asarray(offset, dtype=np.float64)
+        lo, hi = self.zone_offsets
+        inside = (offset >= lo) & (offset <= hi)
+        if self.kind == "table":
+            xs = np.array([p[0] for p in self.points])
+            ys = np.array([p[1] for p in self.points])
+            return np.where(inside, np.interp(offset, xs, ys), 0.0)
+        half = np.where(offset < 0, self.left, self.right)
+        shape = np.clip(1.0 - np.abs(offset) / half, 0.0, 1.0)
+        if self.power != 1.0:
+            shape = shape**self.power
+        return np.where(inside, self.peak * shape, 0.0)
+
+    def max_value(self) -> float:
+        """The largest value of the profile."""
+        if self.kind == "table":
+            return max(p[1] for p in self.points)
+        return self.peak
+
+
+@dataclass(frozen=True)
+class Adversary:
+    """One adversary: its candidate positions ``D_j``, reference position and risk profile."""
+
+    name: str
+    positions: tuple[float, ...]
+    reference: float
+    profile: RiskProfile
+
+    def zone(self, z: float) -> tuple[float, float]:
+        """The closed impact zone ``M_j`` when the adversary stands at ``z``."""
+        lo, hi = self.profile.zone_offsets
+        return z + lo, z + hi
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A route, a team of homogeneous robots and heterogeneous adversaries (SPEC §1, §4)."""
+
+    name: str
+    route_length: float
+    n_robots: int
+    max_speed: float
+    time_penalty: float
+    guard_strength: float
+    adversaries: tuple[Adversary, ...]
+    dt: float = 1.0
+    risk_scale: float = 1.0
+    max_steps: int = 100
+    allow_reverse: bool = False
+    start: tuple[float, ...] = field(default=())
+
+    @property
+    def n_adversaries(self) -> int:
+        return len(self.adversaries)
+
+    @property
+    def min_speed(self) -> float:
+        """Lowest admissible speed: ``−vmax`` when reversing is allowed, else 0."""
+        return -self.max_speed if self.allow_reverse else 0.0
+
+    @property
+    def reference_positions(self) -> tuple[float, ...]:
+        """The reference instance: every adversary at its reference position."""
+        return tuple(a.reference for a in self.adversaries)
+
+    @property
+    def start_positions(self) -> np.ndarray:
+        return np.array(self.start, dtype=np.float64)
+
+    def position_sets(self) -> list[tuple[float, ...]]:
+        """The sets ``D_j`` of candidate positions, one per adversary."""
+        return [a.positions for a in self.adversaries]
+
+    def check_positions(self, positions: Sequence[float], source: str = "positions") -> tuple[float, ...]:
+        """Validate one adversary placement (one position per adversary, zones inside the route)."""
+        try:
+            values = tuple(float(z) for z in positions)
+        except (TypeError, ValueError):
+            raise ScenarioError(source, "positions", "must be numbers") from None
+        if len(values) != self.n_adversaries:
+            raise ScenarioError(
+                source, "positions", f"expected {self.n_adversaries} value(s), one per adversary, got {len(values)}"
+            )
+        for adversary, z in zip(self.adversaries, values, strict=True):
+            _check_zone(source, f"positions ({adversary.name})", adversary, z, self.route_length)
+        return values
+
+    def with_overrides(self, **overrides: Any) -> Scenario:
+        """A copy with some fields replaced (``n_robots``, ``max_steps``, …) and re-validated.
+
+        ``positions=[z1, …]`` fixes every adversary at one position (it becomes its only candidate).
+        """
+        data = to_dict(self)
+        positions = overrides.pop("positions", None)
+        for key, value in overrides.items():
+            if key not in _TOP_KEYS or key == "adversaries":
+                raise ScenarioError(self.name, key, "unknown override")
+            data[key] = value
+        if "n_robots" in overrides and "start" not in overrides:
+            starts = set(self.start)
+            if len(starts) > 1:
+                raise ScenarioError(self.name, "n_robots", "cannot change the team size when start differs per robot")
+            data["start"] = [starts.pop() if starts else 0.0] * int(overrides["n_robots"])
+        if positions is not None:
+            values = self.check_positions(positions, source=self.name)
+            for adv, z in zip(data["adversaries"], values, strict=True):
+                adv.pop("positions", None)
+                adv.pop("reference", None)
+                adv["position"] = z
+        return from_dict(data, source=self.name)
+
+
+# --------------------------------------------------------------------------- loading
+
+_TOP_KEYS = {
+    "name": "str",
+    "route_length": "number",
+    "n_robots": "int",
+    "max_speed": "number",
+    "dt": "number",
+    "time_penalty": "number",
+    "guard_strength": "number",
+    "risk_scale": "number",
+    "max_steps": "int",
+    "allow_reverse": "bool",
+    "start": "list",
+    "adversaries": "list",
+}
+_REQUIRED = ("route_length", "n_robots", "max_speed", "time_penalty", "guard_strength", "adversaries")
+_ADV_KEYS = {"name", "position", "positions", "reference", "left", "right", "peak", "power", "profile"}
+
+
+def _number(source: str, key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ScenarioError(source, key, f"must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ScenarioError(source, key, f"must be finite, got {value!r}")
+    return float(value)
+
+
+def _integer(source: str, key: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not float(value).is_integer():
+        raise ScenarioError(source, key, f"must be an integer, got {value!r}")
+    return int(value)
+
+
+def _positive(source: str, key: str, value: float) -> float:
+    if value <= 0:
+        raise ScenarioError(source, key, f"must be positive, got {value!r}")
+    return value
+
+
+def _check_zone(source: str, key: str, adversary: Adversary, z: float, route_length: float) -> None:
+    lo, hi = adversary.zone(z)
+    if lo < 0 or hi > route_length:
+        raise ScenarioError(
+            source, key, f"zone [{lo:g}, {hi:g}] of adversary at {z:g} lies outside the route [0, {route_length:g}]"
+        )
+
+
+def _profile(source: str, key: str, raw: Mapping[str, Any]) -> RiskProfile:
+    has_table = "profile" in raw
+    has_triangle = any(k in raw for k in ("left", "right", "peak", "power"))
+    if has_table and has_triangle:
+        raise ScenarioError(source, key, "give either 'profile' or 'left'/'right'/'peak'/'power', not both")
+    if has_table:
+        points = raw["profile"]
+        if not isinstance(points, list) or len(points) < 2:
+            raise ScenarioError(source, f"{key}.profile", "must be a list of at least two [offset, value] pairs")
+        pairs = []
+        for i, point in enumerate(points):
+            if not isinstance(point, list) or len(point) != 2:
+                raise ScenarioError(source, f"{key}.profile[{i}]", "must be an [offset, value] pair")
+            offset = _number(source, f"{key}.profile[{i}]", point[0])
+            value = _number(source, f"{key}.profile[{i}]", point[1])
+            if value < 0:
+                raise ScenarioError(source, f"{key}.profile[{i}]", f"risk must be non-negative, got {value:g}")
+            pairs.append((offset, value))
+        if any(b[0] <= a[0] for a, b in zip(pairs, pairs[1:], strict=False)):
+            raise ScenarioError(source, f"{key}.profile", "offsets must be strictly increasing")
+        return RiskProfile(kind="table", points=tuple(pairs))
+    for k in ("left", "right", "peak"):
+        if k not in raw:
+            raise ScenarioError(source, f"{key}.{k}", "missing (or give 'profile')")
+    left = _positive(source, f"{key}.left", _number(source, f"{key}.left", raw["left"]))
+    right = _positive(source, f"{key}.right", _number(source, f"{key}.right", raw["right"]))
+    peak = _number(source, f"{key}.peak", raw["peak"])
+    if peak < 0:
+        raise ScenarioError(source, f"{key}.peak", f"must be non-negative, got {peak:g}")
+    power = _positive(source, f"{key}.power", _number(source, f"{key}.power", raw.get("power", 1.0)))
+    return RiskProfile(kind="triangle", left=left, right=right, peak=peak, power=power)
+
+
+def _adversary(source: str, index: int, raw: Any, route_length: float) -> Adversary:
+    key = f"adversaries[{index}]"
+    if not isinstance(raw, Mapping):
+        raise ScenarioError(source, key, "must be a table ([[adversaries]])")
+    unknown = sorted(set(raw) - _ADV_KEYS)
+    if unknown:
+        raise ScenarioError(source, f"{key}.{unknown[0]}", "unknown key")
+    name = raw.get("name", f"a{index}")
+    if not isinstance(name, str) or not name:
+        raise ScenarioError(source, f"{key}.name", "must be a non-empty string")
+    if ("position" in raw) == ("positions" in raw):
+        raise ScenarioError(source, key, "give exactly one of 'position' and 'positions'")
+    if "position" in raw:
+        positions: tuple[float, ...] = (_number(source, f"{key}.position", raw["position"]),)
+    else:
+        values = raw["positions"]
+        if not isinstance(values, list):
+            raise ScenarioError(source, f"{key}.positions", "must be a list of numbers")
+        if not values:
+            raise ScenarioError(source, f"{key}.positions", "the position set is empty")
+        positions = tuple(_number(source, f"{key}.positions", v) for v in values)
+        if len(set(positions)) != len(positions):
+            raise ScenarioError(source, f"{key}.positions", "positions must be distinct")
+    if "reference" in raw:
+        reference = _number(source, f"{key}.reference", raw["reference"])
+        if reference not in positions:
+            raise ScenarioError(source, f"{key}.reference", f"{reference:g} is not one of the positions")
+    else:
+        reference = positions[len(positions) // 2]
+    adversary = Adversary(name=name, positions=positions, reference=reference, profile=_profile(source, key, raw))
+    for z in positions:
+        _check_zone(source, f"{key}.positions", adversary, z, route_length)
+    return adversary
+
+
+def from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
+    """Build and validate a scenario from the TOML table structure of SPEC §4."""
+    if not isinstance(data, Mapping):
+        raise ScenarioError(source, "<top>", "must be a table")
+    unknown = sorted(set(data) - set(_TOP_KEYS))
+    if unknown:
+        raise ScenarioError(source, unknown[0], "unknown key")
+    for key in _REQUIRED:
+        if key not in data:
+            raise ScenarioError(source, key, "missing required key")
+    name = data.get("name", Path(source).stem if source.endswith(".toml") else source)
+    if not isinstance(name, str) or not name:
+        raise ScenarioError(source, "name", "must be a non-empty string")
+    route_length = _positive(source, "route_length", _number(source, "route_length", data["route_length"]))
+    n_robots = _integer(source, "n_robots", data["n_robots"])
+    if n_robots < 1:
+        raise ScenarioError(source, "n_robots", f"must be at least 1, got {n_robots}")
+    max_speed = _positive(source, "max_speed", _number(source, "max_speed", data["max_speed"]))
+    dt = _positive(source, "dt", _number(source, "dt", data.get("dt", 1.0)))
+    time_penalty = _number(source, "time_penalty", data["time_penalty"])
+    if time_penalty < 0:
+        raise ScenarioError(source, "time_penalty", f"must be non-negative, got {time_penalty:g}")
+    beta = _number(source, "guard_strength", data["guard_strength"])
+    if not 0 < beta < 1:
+        raise ScenarioError(source, "guard_strength", f"must lie in (0, 1), got {beta:g}")
+    risk_scale = _number(source, "risk_scale", data.get("risk_scale", 1.0))
+    if risk_scale < 0:
+        raise ScenarioError(source, "risk_scale", f"must be non-negative, got {risk_scale:g}")
+    max_steps = _integer(source, "max_steps", data.get("max_steps", 100))
+    if max_steps < 1:
+        raise ScenarioError(source, "max_steps", f"must be at least 1, got {max_steps}")
+    allow_reverse = data.get("allow_reverse", False)
+    if not isinstance(allow_reverse, bool):
+        raise ScenarioError(source, "allow_reverse", f"must be true or false, got {allow_reverse!r}")
+    raw_start = data.get("start", [0.0] * n_robots)
+    if not isinstance(raw_start, list) or len(raw_start) != n_robots:
+        raise ScenarioError(source, "start", f"must be a list of {n_robots} positions (one per robot)")
+    start = tuple(_number(source, "start", s) for s in raw_start)
+    if any(not 0 <= s <= route_length for s in start):
+        raise ScenarioError(source, "start", f"positions must lie in [0, {route_length:g}]")
+    raw_adversaries = data["adversaries"]
+    if not isinstance(raw_adversaries, list) or not raw_adversaries:
+        raise ScenarioError(source, "adversaries", "at least one [[adversaries]] table is required")
+    adversaries = tuple(_adversary(source, i, raw, route_length) for i, raw in enumerate(raw_adversaries))
+    names = [a.name for a in adversaries]
+    if len(set(names)) != len(names):
+        raise ScenarioError(source, "adversaries.name", "adversary names must be distinct")
+    return Scenario(
+        name=name,
+        route_length=route_length,
+        n_robots=n_robots,
+        max_speed=max_speed,
+        time_penalty=time_penalty,
+        guard_strength=beta,
+        adversaries=adversaries,
+        dt=dt,
+        risk_scale=risk_scale,
+        max_steps=max_steps,
+        allow_reverse=allow_reverse,
+        start=start,
+    )
+
+
+def to_dict(scenario: Scenario) -> dict[str, Any]:
+    """The TOML table structure of a scenario (inverse of :func:`from_dict`)."""
+    data: dict[str, Any] = {
+        f.name: getattr(scenario, f.name) for f in dataclasses.fields(scenario) if f.name != "adversaries"
+    }
+    data["start"] = list(scenario.start)
+    data["adversaries"] = []
+    for adv in scenario.adversaries:
+        raw: dict[str, Any] = {"name": adv.name}
+        if len(adv.positions) == 1:
+            raw["position"] = adv.positions[0]
+        else:
+            raw["positions"] = list(adv.positions)
+            raw["reference"] = adv.reference
+        prof = adv.profile
+        if prof.kind == "table":
+            raw["profile"] = [list(p) for p in prof.points]
+        else:
+            raw.update(left=prof.left, right=prof.right, peak=prof.peak)
+            if prof.power != 1.0:
+                raw["power"] = prof.power
+        data["adversaries"].append(raw)
+    return data
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} to TOML")
+
+
+def dumps(scenario: Scenario) -> str:
+    """The scenario as TOML text in the format of SPEC §4."""
+    data = to_dict(scenario)
+    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if k != "adversaries"]
+    for adv in data["adversaries"]:
+        lines += ["", "[[adversaries]]"] + [f"{k} = {_toml_value(v)}" for k, v in adv.items()]
+    return "\n".join(lines) + "\n"
+
+
+def save_scenario(scenario: Scenario, path: str | Path) -> None:
+    """Write the scenario to a TOML file (atomically)."""
+    from covermove.io import write_text_atomic
+
+    write_text_atomic(path, dumps(scenario))
+
+
+def loads(text: str, source: str = "<string>") -> Scenario:
+    """Parse TOML text into a validated scenario."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(source, "<toml>", f"malformed TOML: {exc}") from None
+    return from_dict(data, source=source)
+
+
+def load_scenario(name_or_path: str | Path | Scenario, **overrides: Any) -> Scenario:
+    """Load a preset (``"M1"``, ``"M2"``, ``"M3"``) or a TOML file, then apply overrides.
+
+    Overrides are scenario fields (``n_robots=4``, ``max_steps=60``, …) and ``positions=[z1, …]`` to fix the
+    adversaries; ``None`` values are ignored.
+    """
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    if isinstance(name_or_path, Scenario):
+        scenario = name_or_path
+    elif str(name_or_path) in PRESETS:
+        text = resources.files("covermove.presets").joinpath(f"{name_or_path}.toml").read_text()
+        scenario = loads(text, source=str(name_or_path))
+    else:
+        path = Path(name_or_path)
+        if not path.is_file():
+            known = ", ".join(PRESETS)
+            raise ScenarioError(str(name_or_path), "<scenario>", f"no such preset or file (presets: {known})")
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ScenarioError(str(path), "<file>", f"cannot read: {exc}") from None
+        scenario = loads(text, source=str(path))
+    return scenario.with_overrides(**overrides) if overrides else scenario
