@@ -5,7 +5,7 @@ The top level is light; solvers, environments and plots are imported on first us
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 __version__ = "0.1.0"
 
@@ -27,13 +27,6 @@ _LAZY = {
 
 __all__ = sorted(_LAZY)
 
-if TYPE_CHECKING:
-    from covermove.envs.parallel import parallel_env
-    from covermove.errors import CovermoveError, ScenarioError
-    from covermove.scenario import Adversary, RiskProfile, Scenario, load_scenario, save_scenario
-    from covermove.solvers import SolveResult, solve
-    from covermove.trajectory import Trajectory, replay, simulate
-
 
 def __getattr__(name: str) -> Any:
     if name in _LAZY:
@@ -43,8 +36,7 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module 'covermove' has no attribute {name!r}")
 
 
-def _register_envs() -> None:
-    """Gymnasium entry point (``gymnasium.envs`` plugin): registers ``covermove/Route-v0``."""
-    from covermove.envs import register
+# ``import covermove`` registers ``covermove/Route-v0`` with Gymnasium, as ``import ale_py`` does for Atari.
+from covermove.envs.registration import register as _register  # noqa: E402
 
-    register()
+_register()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -221,7 +222,7 @@ def _profile(source: str, key: str, raw: Mapping[str, Any]) -> RiskProfile:
             if value < 0:
                 raise ScenarioError(source, f"{key}.profile[{i}]", f"risk must be non-negative, got {value:g}")
             pairs.append((offset, value))
-        if any(b[0] <= a[0] for a, b in zip(pairs, pairs[1:], strict=False)):
+        if any(b[0] <= a[0] for a, b in itertools.pairwise(pairs)):
             raise ScenarioError(source, f"{key}.profile", "offsets must be strictly increasing")
         return RiskProfile(kind="table", points=tuple(pairs))
     for k in ("left", "right", "peak"):

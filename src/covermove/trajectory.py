@@ -76,8 +76,10 @@ def _placements(scenario: Scenario, positions: Sequence[float] | np.ndarray | No
     if z.ndim == 1:
         z = np.broadcast_to(scenario.check_positions(z), (steps, scenario.n_adversaries))
     elif z.shape != (steps, scenario.n_adversaries):
-        raise PlanError(f"adversary positions must have shape ({scenario.n_adversaries},) or ({steps}, "
-                        f"{scenario.n_adversaries}), got {z.shape}")
+        raise PlanError(
+            f"adversary positions must have shape ({scenario.n_adversaries},) or ({steps}, "
+            f"{scenario.n_adversaries}), got {z.shape}"
+        )
     return np.array(z)
 
 

@@ -1,0 +1,1 @@
+"""Environments: Gymnasium (single and native vector) and PettingZoo (parallel)."""
