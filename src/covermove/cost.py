@@ -78,16 +78,33 @@ def guard_alpha(scenario: Scenario, speeds: np.ndarray) -> np.ndarray:
     return 1.0 - scenario.guard_strength * (vmax - np.abs(speeds)) / vmax
 
 
-def guard_products(in_zone: np.ndarray, alpha: np.ndarray, guards: np.ndarray) -> np.ndarray:
-    """``G_j = Π_k α_kj`` for every adversary, ``(B, m)``; a guard counts only inside its zone."""
-    m = in_zone.shape[-1]
-    active = (guards[..., None] == np.arange(m)) & in_zone  # (B, n, m)
-    return np.where(active, alpha[..., None], 1.0).prod(axis=-2)
+def guard_factors(in_zone: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """``w_kj``: the factor robot ``k`` applies to ``G_j`` if it guards ``j`` — ``α_k`` inside ``M_j``, else 1."""
+    return np.where(in_zone, alpha[..., None], 1.0)
 
 
-def robot_risk(raw: np.ndarray, in_zone: np.ndarray, alpha: np.ndarray, guards: np.ndarray) -> np.ndarray:
-    """Each robot's guarded risk ``Σ_j G_j·η·f_j(s'_i)`` (not yet scaled by dt), ``(B, n)``."""
-    return (raw * guard_products(in_zone, alpha, guards)[..., None, :]).sum(axis=-1)
+# The guard and risk algebra works in robot-major layout — ``raw[k, j]`` and ``factor[k, j]`` are batch vectors
+# of shape (B,), ``guards[k]`` too — so that every operation spans the whole batch and the loops run only over
+# the few robots and adversaries. The (B, n, m) functions further down are thin views onto it.
+
+
+def guard_products_rm(factor: np.ndarray, guards: np.ndarray) -> np.ndarray:
+    """``G_j = Π_k α_kj``, ``(m, B)``, from robot-major ``factor (n, m, B)`` and ``guards (n, B)``."""
+    n, m = factor.shape[:2]
+    products = np.ones((m,) + factor.shape[2:])
+    for j in range(m):
+        for k in range(n):
+            products[j] *= np.where(guards[k] == j, factor[k, j], 1.0)
+    return products
+
+
+def robot_risk_rm(raw: np.ndarray, factor: np.ndarray, guards: np.ndarray) -> np.ndarray:
+    """Each robot's guarded risk ``Σ_j G_j·η·f_j(s'_i)`` (not scaled by dt), ``(n, B)``, robot-major."""
+    products = guard_products_rm(factor, guards)
+    risk = raw[:, 0] * products[0]
+    for j in range(1, raw.shape[1]):
+        risk += raw[:, j] * products[j]
+    return risk
 
 
 @lru_cache(maxsize=32)
@@ -99,43 +116,115 @@ def _assignments(n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
     return table, masks
 
 
-def _enumerate_best(total: np.ndarray, factor: np.ndarray) -> np.ndarray:
-    """Exact minimiser of ``Σ_j total_j·Π_{k: g_k=j} factor_kj`` by enumeration (lowest lexicographic tie)."""
-    rows, n, m = factor.shape
+def _enumerate(total: np.ndarray, factor: np.ndarray, want_argmin: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """Exact ``min_g Σ_j total_j·Π_{k: g_k=j} factor_kj`` over all m^n assignments (lowest lexicographic tie).
+
+    ``total`` is ``(m, R)``, ``factor`` ``(n, m, R)``; returns the minimum ``(R,)`` and, if asked, the minimiser
+    ``(n, R)``. Products over robot subsets are built once per adversary and shared by all assignments.
+    """
+    n, m, rows = factor.shape
     table, masks = _assignments(n, m)
-    best = np.empty((rows, n), dtype=np.int64)
+    best_value = np.empty(rows)
+    best = np.empty((n, rows), dtype=np.int64) if want_argmin else None
     chunk = max(1, 4_000_000 // (len(table) + (1 << n)))
+    subset = np.empty((m, 1 << n, min(chunk, rows)))
     for lo in range(0, rows, chunk):
-        f = factor[lo : lo + chunk]
-        value = np.zeros((len(f), len(table)))
+        hi = min(rows, lo + chunk)
+        width = hi - lo
         for j in range(m):
-            subset = np.ones((len(f), 1 << n))  # products of factor[:, k, j] over robot subsets
+            subset[j, 0, :width] = total[j, lo:hi]  # total_j × Π of factor[k, j] over the subset's robots
             for mask in range(1, 1 << n):
                 low = (mask & -mask).bit_length() - 1
-                subset[:, mask] = subset[:, mask & (mask - 1)] * f[:, low, j]
-            value += total[lo : lo + chunk, j, None] * subset[:, masks[j]]
-        best[lo : lo + chunk] = table[value.argmin(axis=1)]
-    return best
+                np.multiply(subset[j, mask & (mask - 1), :width], factor[low, j, lo:hi], out=subset[j, mask, :width])
+        value = subset[0, masks[0], :width]
+        for j in range(1, m):
+            value += subset[j, masks[j], :width]
+        if want_argmin:
+            choice = value.argmin(axis=0)
+            best_value[lo:hi] = value[choice, np.arange(width)]
+            best[:, lo:hi] = table[choice].T
+        else:
+            best_value[lo:hi] = value.min(axis=0)
+    return best_value, best
+
+
+def best_guard_risk_rm(
+    raw: np.ndarray, factor: np.ndarray, want_guards: bool = True
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Least team risk ``Σ_i Σ_j G_j·η·f_j(s'_i)`` over guard assignments, ``(B,)``, and its guards ``(n, B)``.
+
+    A guard on ``j`` helps only where ``factor_kj < 1`` and adversary ``j`` puts risk on the team. A robot with
+    one such target takes it; rows where some robot has several ("contested") are solved by enumeration. Robots
+    with no useful target get ``-1`` here (the labelled version is :func:`best_guards`).
+    """
+    n, m = raw.shape[:2]
+    total = raw[0].copy()  # (m, B): unguarded risk of each adversary over the team
+    for i in range(1, n):
+        total += raw[i]
+    useful = (factor < 1.0) & (total > 0)  # (n, m, B)
+    risk = np.zeros(raw.shape[2:])
+    for j in range(m):  # every robot guards its (at most one) useful target: G_j = Π_k factor_kj
+        product = factor[0, j].copy()
+        for k in range(1, n):
+            product *= factor[k, j]
+        risk += total[j] * product
+    guards = None
+    if want_guards:
+        guards = np.full((n,) + raw.shape[2:], NO_GUARD, dtype=np.int64)
+        for j in reversed(range(m)):
+            guards[useful[:, j]] = j
+    if m > 1:
+        options = useful[:, 0].astype(np.int8)
+        for j in range(1, m):
+            options += useful[:, j]
+        contested = options[0] >= 2
+        for k in range(1, n):
+            contested |= options[k] >= 2
+        rows = np.flatnonzero(contested)
+        if rows.size:
+            value, chosen = _enumerate(total[:, rows], factor[:, :, rows], want_guards)
+            risk[rows] = value
+            if want_guards:
+                guards[:, rows] = np.where(options[:, rows] > 0, chosen, NO_GUARD)
+    return risk, guards
+
+
+def _robot_major(a: np.ndarray, trailing: int) -> np.ndarray:
+    """``(..., n[, m])`` → ``(n[, m], B)`` with the batch flattened last."""
+    return np.moveaxis(a.reshape(-1, *a.shape[a.ndim - trailing :]), 0, -1)
+
+
+def _batch_major(a: np.ndarray, batch: tuple[int, ...]) -> np.ndarray:
+    return np.moveaxis(a, -1, 0).reshape(batch + a.shape[:-1])
+
+
+def guard_products(in_zone: np.ndarray, alpha: np.ndarray, guards: np.ndarray) -> np.ndarray:
+    """``G_j = Π_k α_kj`` for every adversary, ``(B, m)``; a guard counts only inside its zone."""
+    factor = _robot_major(guard_factors(in_zone, alpha), 2)
+    guards = _robot_major(np.broadcast_to(guards, in_zone.shape[:-1]), 1)
+    return _batch_major(guard_products_rm(factor, guards), in_zone.shape[:-2])
+
+
+def robot_risk(raw: np.ndarray, in_zone: np.ndarray, alpha: np.ndarray, guards: np.ndarray) -> np.ndarray:
+    """Each robot's guarded risk ``Σ_j G_j·η·f_j(s'_i)`` (not yet scaled by dt), ``(B, n)``."""
+    factor = _robot_major(guard_factors(in_zone, alpha), 2)
+    guards = _robot_major(np.broadcast_to(guards, raw.shape[:-1]), 1)
+    return _batch_major(robot_risk_rm(_robot_major(raw, 2), factor, guards), raw.shape[:-2])
 
 
 def best_guards(raw: np.ndarray, in_zone: np.ndarray, alpha: np.ndarray) -> np.ndarray:
     """The guard assignment that minimises the team risk for given next positions and speeds, ``(B, n)``.
 
-    A robot guards an adversary whose zone it is in; where the choice matters it is found exactly (a robot with
-    one useful target takes it; the rest is enumerated). Robots outside every zone get ``-1``.
+    Where a robot's guard matters it is chosen exactly (:func:`best_guard_risk_rm`); where it does not, the robot
+    is labelled with the first adversary whose zone it is in, and ``-1`` outside every zone.
     """
-    total = raw.sum(axis=-2)  # (B, m) unguarded risk of each adversary over the team
-    useful = in_zone & (total[..., None, :] > 0) & (alpha[..., None] < 1)
-    first_useful = np.where(useful.any(-1), useful.argmax(-1), NO_GUARD)
-    first_in_zone = np.where(in_zone.any(-1), in_zone.argmax(-1), NO_GUARD)
-    guards = np.where(first_useful >= 0, first_useful, first_in_zone)
-    ambiguous = np.flatnonzero((useful.sum(-1) >= 2).any(-1))
-    if ambiguous.size:
-        factor = np.where(useful[ambiguous], alpha[ambiguous, :, None], 1.0)
-        chosen = _enumerate_best(total[ambiguous], factor)
-        has_useful = useful[ambiguous].any(-1)
-        guards[ambiguous] = np.where(has_useful, chosen, first_in_zone[ambiguous])
-    return guards
+    factor = guard_factors(in_zone, np.broadcast_to(alpha, raw.shape[:-1]))
+    _, guards = best_guard_risk_rm(_robot_major(raw, 2), _robot_major(factor, 2))
+    guards = _batch_major(guards, raw.shape[:-2])
+    first_in_zone = np.full(guards.shape, NO_GUARD, dtype=np.int64)
+    for j in reversed(range(raw.shape[-1])):
+        first_in_zone[in_zone[..., j]] = j
+    return np.where(guards >= 0, guards, first_in_zone)
 
 
 def check_guards(scenario: Scenario, guards: np.ndarray) -> np.ndarray:

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
 import math
+import numbers
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -177,7 +179,7 @@ _ADV_KEYS = {"name", "position", "positions", "reference", "left", "right", "pea
 
 
 def _number(source: str, key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ScenarioError(source, key, f"must be a number, got {value!r}")
     if not math.isfinite(value):
         raise ScenarioError(source, key, f"must be finite, got {value!r}")
@@ -185,7 +187,7 @@ def _number(source: str, key: str, value: Any) -> float:
 
 
 def _integer(source: str, key: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not float(value).is_integer():
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not float(value).is_integer():
         raise ScenarioError(source, key, f"must be an integer, got {value!r}")
     return int(value)
 
@@ -368,7 +370,7 @@ def _toml_value(value: Any) -> str:
     if isinstance(value, float):
         return repr(value)
     if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return json.dumps(value)  # JSON string escapes are valid TOML basic-string escapes
     if isinstance(value, list | tuple):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     raise TypeError(f"cannot write {value!r} to TOML")

@@ -83,6 +83,19 @@ def _placements(scenario: Scenario, positions: Sequence[float] | np.ndarray | No
     return np.array(z)
 
 
+def _rows(values: Sequence[Sequence[float]] | np.ndarray, n: int, what: str, dtype: type | None) -> np.ndarray:
+    """A plan's rows as a ``(T, n)`` array, one value per robot in every row."""
+    try:
+        array = np.asarray(values, dtype=dtype)
+    except (TypeError, ValueError):
+        raise PlanError(f"{what}: expected one row of {n} numbers per step") from None
+    if array.size == 0:
+        return np.zeros((0, n), dtype=array.dtype)
+    if array.ndim != 2 or array.shape[1] != n:
+        raise PlanError(f"{what}: expected rows of {n} values (one per robot), got shape {array.shape}")
+    return array
+
+
 def replay(
     scenario: Scenario,
     positions: Sequence[float] | np.ndarray | None,
@@ -96,14 +109,14 @@ def replay(
     The plan may stop before the robots finish, but not go on after they all have, nor past ``max_steps``.
     """
     n = scenario.n_robots
-    speeds = np.asarray(speeds, dtype=np.float64).reshape(-1, n) if np.size(speeds) else np.zeros((0, n))
+    speeds = _rows(speeds, n, "speeds", np.float64)
     steps = len(speeds)
     if steps > scenario.max_steps:
         raise PlanError(f"the plan has {steps} steps, more than max_steps = {scenario.max_steps}")
     if guards is not None:
-        guards = np.asarray(guards).reshape(-1, n) if np.size(guards) else np.zeros((0, n), dtype=np.int64)
-        if guards.shape != speeds.shape:
-            raise PlanError(f"guards have shape {guards.shape}, speeds {speeds.shape}: one row per step each")
+        guards = _rows(guards, n, "guards", None)
+        if len(guards) != steps:
+            raise PlanError(f"the plan has {steps} rows of speeds but {len(guards)} rows of guards")
     z = _placements(scenario, positions, steps)
     path = np.empty((steps + 1, n))
     path[0] = scenario.start_positions

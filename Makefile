@@ -1,0 +1,29 @@
+# One command sets everything up and runs the main job; one sets everything up and runs the tests.
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+
+.PHONY: setup demo test bench lint clean
+
+$(BIN)/covermove: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet torch==2.13.0
+	$(BIN)/python -m pip install --quiet -e ".[test]"
+	touch $@
+
+setup: $(BIN)/covermove
+
+demo: setup
+	$(BIN)/covermove compare M1 M2 M3 --methods exact,baseline,full-speed --out results
+
+test: setup
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/python -m pytest
+
+bench: setup
+	$(BIN)/python benchmarks/vector_env.py
+	$(BIN)/python benchmarks/exact_solver.py
+
+clean:
+	rm -rf $(VENV) results

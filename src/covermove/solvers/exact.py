@@ -1,0 +1,302 @@
+"""The certified optimum over a speed lattice, by dynamic programming over joint positions.
+
+Once speeds lie on the lattice ``{0, vmax/K, …, vmax}`` the robots' positions live on a finite grid; guards never
+change the next state (they are optimised per step by the cost model); every move only advances robots. The joint
+state is a multiset of grid positions (robots are homogeneous), and the sum of grid indices grows with every step
+that moves a robot. So the best plan is a shortest path in a DAG, solved exactly by one backward sweep over
+states grouped by that sum — vectorised over all states and joint speeds of a group, no Python loop per state.
+
+The value function ``V`` (optimal cost-to-go from every joint state) and the optimal joint speed per state are
+kept, so the solution is also a closed-loop feedback policy (:class:`ExactPolicy`).
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from math import comb
+
+import numpy as np
+
+from covermove import cost
+from covermove.errors import CovermoveError, ProblemTooLarge
+from covermove.scenario import Scenario
+from covermove.solvers import Plan
+from covermove.solvers.lattice import PositionGrid, check_levels
+
+MAX_TRANSITIONS = 2_000_000_000
+"""Default refusal threshold: joint states × joint speeds evaluated by one sweep."""
+MEMORY_LIMIT_BYTES = 8 * 2**30
+"""Default refusal threshold for the estimated peak memory."""
+_CHUNK_ROWS = 1 << 18
+"""Transitions evaluated per vectorised batch (bounds the working memory)."""
+
+
+@dataclass(frozen=True)
+class ProblemSize:
+    """How big the dynamic programme is, known before any work is done."""
+
+    grid_points: int
+    states: int
+    joint_speeds: int
+    transitions: int
+    memory_bytes: int
+
+    def describe(self) -> str:
+        return (
+            f"{self.states:,} joint states × {self.joint_speeds:,} joint speeds = {self.transitions:.3g} transitions, "
+            f"about {self.memory_bytes / 2**30:.2f} GiB"
+        )
+
+
+def problem_size(scenario: Scenario, levels: int) -> ProblemSize:
+    """Estimate states, transitions and peak memory of the exact solver (cheap: no grid search)."""
+    n = scenario.n_robots
+    step = scenario.max_speed * scenario.dt / levels
+    points = sum(int(np.ceil((scenario.route_length - s0) / step - 1e-9)) for s0 in set(scenario.start)) + 1
+    states = comb(points + n - 1, n)
+    joint = (levels + 1) ** n
+    m = scenario.n_adversaries
+    per_state = 8 + 8 + 2 * n + 8  # value, policy, grid indices, sweep order
+    per_row = n * (8 * 5 + 2 * m * 9) + 8 * 8  # one transition's working arrays
+    memory = states * per_state + _CHUNK_ROWS * per_row + (m**n) * 8 * 4096
+    return ProblemSize(points, states, joint, states * joint, memory)
+
+
+def _multisets(points: int, n: int) -> np.ndarray:
+    """All sorted n-tuples from ``range(points)`` in colex rank order (row r has rank r), ``(C(points+n−1, n), n)``."""
+    top = points + n - 1  # strictly increasing c_i = b_i + i live in range(top)
+    combos = np.arange(top, dtype=np.int32)[:, None]
+    for r in range(2, n + 1):
+        blocks = [
+            np.hstack([combos[: comb(t, r - 1)], np.full((comb(t, r - 1), 1), t, dtype=np.int32)])
+            for t in range(r - 1, top)
+        ]
+        combos = np.vstack(blocks)
+    return (combos - np.arange(n, dtype=np.int32)).astype(np.int16 if points < 2**15 else np.int32)
+
+
+class _Ranker:
+    """Colex rank of sorted n-tuples of grid indices (the combinatorial number system)."""
+
+    def __init__(self, points: int, n: int) -> None:
+        top = points + n
+        self.table = np.array([[comb(x, i + 1) for i in range(n)] for x in range(top)], dtype=np.int64)
+        self.shift = np.arange(n)
+        self.column = np.arange(n)
+
+    def __call__(self, sorted_indices: np.ndarray) -> np.ndarray:
+        return self.table[sorted_indices + self.shift, self.column].sum(axis=-1)
+
+
+@dataclass
+class ExactSolution:
+    """Value function and optimal joint speeds over every joint state, for one adversary placement."""
+
+    scenario: Scenario
+    positions: tuple[float, ...]
+    grid: PositionGrid
+    value: np.ndarray  # (S,) optimal cost-to-go by state rank
+    best_joint: np.ndarray  # (S,) index into joint_speeds of the optimal move, -1 at the goal
+    joint_speeds: np.ndarray  # (J, n) speed levels, one per sorted robot slot
+    size: ProblemSize
+    seconds: float
+
+    def __post_init__(self) -> None:
+        self._rank = _Ranker(self.grid.size, self.scenario.n_robots)
+
+    def state_index(self, robot_positions: np.ndarray) -> tuple[int, np.ndarray]:
+        """Rank of the joint state holding the robots, and the robots' order by position."""
+        positions = np.asarray(robot_positions, dtype=np.float64)
+        idx = np.searchsorted(self.grid.values, positions - 1e-9)
+        idx = np.minimum(idx, self.grid.size - 1)
+        if not np.allclose(self.grid.values[idx], positions, atol=1e-7):
+            raise CovermoveError(f"robot positions {positions.tolist()} are not on the solver's speed lattice")
+        order = np.argsort(idx, kind="stable")
+        return int(self._rank(idx[order])), order
+
+    def action(self, robot_positions: np.ndarray) -> np.ndarray:
+        """Optimal speeds of the robots (in their own order) from the given positions."""
+        rank, order = self.state_index(robot_positions)
+        joint = self.best_joint[rank]
+        speeds = np.zeros(self.scenario.n_robots)
+        if joint >= 0:
+            speeds[order] = self.grid.speeds[self.joint_speeds[joint]]
+        return speeds
+
+    def cost_to_go(self, robot_positions: np.ndarray) -> float:
+        return float(self.value[self.state_index(robot_positions)[0]])
+
+    def rollout(self) -> np.ndarray:
+        """Optimal speeds ``(T, n)`` from the start until every robot is at ``L``."""
+        s = self.scenario
+        positions = self.grid.values[self.grid.start_index].copy()
+        speeds = []
+        while not np.all(positions >= s.route_length):
+            v = self.action(positions)
+            speeds.append(v)
+            positions = cost.move(s, positions, v)
+        return np.array(speeds).reshape(-1, s.n_robots)
+
+
+def _sort_rows(rows: np.ndarray) -> np.ndarray:
+    """Sort the few rows of ``rows (n, B)`` elementwise across rows (an odd–even transposition network)."""
+    rows = rows.copy()
+    n = len(rows)
+    for phase in range(n):
+        for k in range(phase % 2, n - 1, 2):
+            low = np.minimum(rows[k], rows[k + 1])
+            np.maximum(rows[k], rows[k + 1], out=rows[k + 1])
+            rows[k] = low
+    return rows
+
+
+def _step_costs(
+    scenario: Scenario, nxt: np.ndarray, kind: np.ndarray, raw_t: np.ndarray, factor_t: np.ndarray, finish: int
+) -> np.ndarray:
+    """Step cost with the best guards, through the cost model, for robot-major next grid indices ``nxt (n, B)``.
+
+    ``kind = nxt·(K+1) + speed level`` indexes ``factor_t (m, G·(K+1))``, the guard factors per grid point and
+    speed; ``raw_t (m, G)`` holds the unguarded risk per grid point.
+    """
+    n, m = nxt.shape[0], raw_t.shape[0]
+    raw = np.empty((n, m, nxt.shape[1]))
+    factor = np.empty((n, m, nxt.shape[1]))
+    for k in range(n):
+        for j in range(m):
+            np.take(raw_t[j], nxt[k], out=raw[k, j])
+            np.take(factor_t[j], kind[k], out=factor[k, j])
+    risk, _ = cost.best_guard_risk_rm(raw, factor, want_guards=False)
+    unfinished = (nxt[0] < finish).astype(np.float64)
+    for k in range(1, n):
+        unfinished += nxt[k] < finish
+    return scenario.dt * (risk + scenario.time_penalty * unfinished)
+
+
+def solve_lattice(
+    scenario: Scenario,
+    positions: Sequence[float],
+    levels: int | None = None,
+    max_transitions: int = MAX_TRANSITIONS,
+    memory_limit: int = MEMORY_LIMIT_BYTES,
+) -> ExactSolution:
+    """Optimal cost-to-go over all joint states for one adversary placement (ignores ``max_steps``)."""
+    t0 = time.perf_counter()
+    levels = check_levels(scenario, levels)
+    z = scenario.check_positions(positions)
+    size = problem_size(scenario, levels)
+    if size.transitions > max_transitions or size.memory_bytes > memory_limit:
+        raise ProblemTooLarge(
+            f"exact solver refused {scenario.name} with {scenario.n_robots} robots and {levels + 1} speed levels: "
+            f"{size.describe()} (limits {max_transitions:.3g} transitions, {memory_limit / 2**30:.1f} GiB); "
+            "use fewer robots or speed levels"
+        )
+    grid = PositionGrid.build(scenario, levels)
+    n, finish = scenario.n_robots, grid.finish_index
+    states = _multisets(grid.size, n)
+    rank = _Ranker(grid.size, n)
+    joint = np.array(list(itertools.product(range(levels + 1), repeat=n)), dtype=np.int64)
+
+    # Per grid point and per speed level, the cost model's ingredients (never a second formula).
+    raw_table, zone_table = cost.risk_and_zones(scenario, grid.values[None, :], np.array(z)[None, :])
+    raw_t = np.ascontiguousarray(raw_table[0].T)  # (m, G)
+    alpha_levels = cost.guard_alpha(scenario, grid.speeds)
+    factor = cost.guard_factors(zone_table[0][:, None, :], np.broadcast_to(alpha_levels, (grid.size, levels + 1)))
+    factor_t = np.ascontiguousarray(factor.reshape(-1, scenario.n_adversaries).T)  # (m, G·(K+1))
+
+    value = np.full(len(states), np.inf)
+    best = np.full(len(states), -1, dtype=np.int32)
+    level_of = states.sum(axis=1, dtype=np.int64)
+    order = np.argsort(-level_of, kind="stable")
+    bounds = np.flatnonzero(np.diff(level_of[order])) + 1
+    goal = int(rank(np.full((1, n), finish))[0])
+    value[goal] = 0.0
+    n_joint = len(joint)
+    per_chunk = max(1, _CHUNK_ROWS // n_joint)
+    for group in np.split(order, bounds):
+        if level_of[group[0]] == n * finish:
+            continue  # the goal
+        for lo in range(0, len(group), per_chunk):
+            ranks = group[lo : lo + per_chunk]
+            here = states[ranks].astype(np.int64)  # (N, n)
+            nxt = np.stack(
+                [grid.next_index[here[:, k, None], joint[None, :, k]].reshape(-1) for k in range(n)]
+            )  # (n, N·J) robot-major
+            stay = np.ones(nxt.shape[1], dtype=bool)
+            for k in range(n):
+                stay &= nxt[k] == np.repeat(here[:, k], n_joint)
+            kind = nxt * (levels + 1) + np.tile(joint.T, (1, len(ranks)))
+            total = _step_costs(scenario, nxt, kind, raw_t, factor_t, finish)
+            sorted_nxt = _sort_rows(nxt)
+            next_rank = rank.table[sorted_nxt[0], 0]
+            for k in range(1, n):
+                next_rank = next_rank + rank.table[sorted_nxt[k] + k, k]
+            total += value[next_rank]
+            total[stay] = np.inf
+            total = total.reshape(len(ranks), n_joint)
+            choice = total.argmin(axis=1)
+            value[ranks] = total[np.arange(len(ranks)), choice]
+            best[ranks] = choice
+    return ExactSolution(scenario, z, grid, value, best, joint, size, time.perf_counter() - t0)
+
+
+def truncation_bound(scenario: Scenario) -> float:
+    """A lower bound on the cost of any episode that ends by truncation (some robot never reaches ``L``).
+
+    The unfinished robot pays ``p·dt`` in each of the ``max_steps`` steps; every other robot pays at least
+    ``p·dt`` for each step before its earliest possible arrival.
+    """
+    reach = scenario.max_speed * scenario.dt
+    earliest = sorted(max(0, int(np.ceil((scenario.route_length - s0) / reach - 1e-9)) - 1) for s0 in scenario.start)
+    return scenario.dt * scenario.time_penalty * (scenario.max_steps + sum(earliest[:-1]))
+
+
+def plan(
+    scenario: Scenario,
+    positions: Sequence[float],
+    speed_levels: int | None = None,
+    max_transitions: int = MAX_TRANSITIONS,
+    memory_limit: int = MEMORY_LIMIT_BYTES,
+) -> Plan:
+    """The optimal plan over the speed lattice; the replayed cost must equal the value function at the start."""
+    solution = solve_lattice(scenario, positions, speed_levels, max_transitions, memory_limit)
+    speeds = solution.rollout()
+    optimum = solution.cost_to_go(solution.grid.values[solution.grid.start_index])
+    if len(speeds) > scenario.max_steps:
+        raise CovermoveError(
+            f"the optimal crossing takes {len(speeds)} steps, more than max_steps = {scenario.max_steps}"
+        )
+    bound = truncation_bound(scenario)
+    details = {
+        "speed_levels": int(check_levels(scenario, speed_levels)) + 1,
+        "speeds": [float(v) for v in solution.grid.speeds],
+        "grid_points": solution.size.grid_points,
+        "joint_states": solution.size.states,
+        "transitions": solution.size.transitions,
+        "truncation_bound": bound,
+        "optimal_over_truncated_episodes": bool(optimum <= bound),
+    }
+    return Plan(speeds=speeds, guards=None, lower_bound=optimum, objective=optimum, details=details)
+
+
+class ExactPolicy:
+    """Closed-loop optimal policy: looks up the value function; re-plans when an adversary moves.
+
+    Call it as a :data:`covermove.trajectory.Policy`: ``policy(robot_positions, adversary_positions, t)``.
+    """
+
+    def __init__(self, scenario: Scenario, speed_levels: int | None = None) -> None:
+        self.scenario = scenario
+        self.speed_levels = speed_levels
+        self._solutions: dict[tuple[float, ...], ExactSolution] = {}
+
+    def solution(self, positions: Sequence[float]) -> ExactSolution:
+        key = tuple(float(z) for z in positions)
+        if key not in self._solutions:
+            self._solutions[key] = solve_lattice(self.scenario, key, self.speed_levels)
+        return self._solutions[key]
+
+    def __call__(self, robot_positions: np.ndarray, adversary_positions: np.ndarray, t: int) -> tuple[np.ndarray, None]:
+        return self.solution(adversary_positions).action(robot_positions), None
