@@ -175,6 +175,67 @@ def _step_costs(
     return scenario.dt * (risk + scenario.time_penalty * unfinished)
 
 
+class _JointModel:
+    """The joint-state graph of one placement: states, their ranks, and batched transition costs."""
+
+    def __init__(self, scenario: Scenario, z: tuple[float, ...], levels: int) -> None:
+        self.scenario, self.levels = scenario, levels
+        self.grid = grid = PositionGrid.build(scenario, levels)
+        self.n, self.finish = scenario.n_robots, grid.finish_index
+        self.states = _multisets(grid.size, self.n)
+        self.rank = _Ranker(grid.size, self.n)
+        self.joint = np.array(list(itertools.product(range(levels + 1), repeat=self.n)), dtype=np.int64)
+        self.goal = int(self.rank(np.full((1, self.n), self.finish))[0])
+        self.start = int(self.rank(np.sort(grid.start_index)[None, :])[0])
+        # Per grid point and per speed level, the cost model's ingredients (never a second formula).
+        raw_table, zone_table = cost.risk_and_zones(scenario, grid.values[None, :], np.array(z)[None, :])
+        self.raw_t = np.ascontiguousarray(raw_table[0].T)  # (m, G)
+        alpha = np.broadcast_to(cost.guard_alpha(scenario, grid.speeds), (grid.size, levels + 1))
+        factor = cost.guard_factors(zone_table[0][:, None, :], alpha)  # (G, K+1, m)
+        self.factor_t = np.ascontiguousarray(factor.reshape(-1, scenario.n_adversaries).T)  # (m, G·(K+1))
+
+    def transitions(self):
+        """Yield ``(ranks (N,), next_rank (N·J,), step_cost (N·J,))`` for all states but the goal, in decreasing
+        order of their grid-index sum, so every successor comes before its predecessors. Standing still (no robot
+        moves) costs ``inf``: it never helps."""
+        n, joint, grid = self.n, self.joint, self.grid
+        level_of = self.states.sum(axis=1, dtype=np.int64)
+        order = np.argsort(-level_of, kind="stable")
+        bounds = np.flatnonzero(np.diff(level_of[order])) + 1
+        per_chunk = max(1, _CHUNK_ROWS // len(joint))
+        for group in np.split(order, bounds):
+            if level_of[group[0]] == n * self.finish:
+                continue  # the goal
+            for lo in range(0, len(group), per_chunk):
+                ranks = group[lo : lo + per_chunk]
+                here = self.states[ranks].astype(np.int64)  # (N, n)
+                nxt = np.stack(
+                    [grid.next_index[here[:, k, None], joint[None, :, k]].reshape(-1) for k in range(n)]
+                )  # (n, N·J) robot-major
+                stay = np.ones(nxt.shape[1], dtype=bool)
+                for k in range(n):
+                    stay &= nxt[k] == np.repeat(here[:, k], len(joint))
+                kind = nxt * (self.levels + 1) + np.tile(joint.T, (1, len(ranks)))
+                step_cost = _step_costs(self.scenario, nxt, kind, self.raw_t, self.factor_t, self.finish)
+                step_cost[stay] = np.inf
+                sorted_nxt = _sort_rows(nxt)
+                next_rank = self.rank.table[sorted_nxt[0], 0]
+                for k in range(1, n):
+                    next_rank = next_rank + self.rank.table[sorted_nxt[k] + k, k]
+                yield ranks, next_rank, step_cost
+
+
+def _checked_size(scenario: Scenario, levels: int, max_transitions: int, memory_limit: int) -> ProblemSize:
+    size = problem_size(scenario, levels)
+    if size.transitions > max_transitions or size.memory_bytes > memory_limit:
+        raise ProblemTooLarge(
+            f"exact solver refused {scenario.name} with {scenario.n_robots} robots and {levels + 1} speed levels: "
+            f"{size.describe()} (limits {max_transitions:.3g} transitions, {memory_limit / 2**30:.1f} GiB); "
+            "use fewer robots or speed levels"
+        )
+    return size
+
+
 def solve_lattice(
     scenario: Scenario,
     positions: Sequence[float],
@@ -186,60 +247,73 @@ def solve_lattice(
     t0 = time.perf_counter()
     levels = check_levels(scenario, levels)
     z = scenario.check_positions(positions)
-    size = problem_size(scenario, levels)
-    if size.transitions > max_transitions or size.memory_bytes > memory_limit:
+    size = _checked_size(scenario, levels, max_transitions, memory_limit)
+    model = _JointModel(scenario, z, levels)
+    value = np.full(len(model.states), np.inf)
+    best = np.full(len(model.states), -1, dtype=np.int32)
+    value[model.goal] = 0.0
+    n_joint = len(model.joint)
+    for ranks, next_rank, step_cost in model.transitions():
+        total = (step_cost + value[next_rank]).reshape(len(ranks), n_joint)
+        choice = total.argmin(axis=1)
+        value[ranks] = total[np.arange(len(ranks)), choice]
+        best[ranks] = choice
+    return ExactSolution(scenario, z, model.grid, value, best, model.joint, size, time.perf_counter() - t0)
+
+
+def solve_horizon(
+    scenario: Scenario,
+    positions: Sequence[float],
+    levels: int | None = None,
+    max_transitions: int = MAX_TRANSITIONS,
+    memory_limit: int = MEMORY_LIMIT_BYTES,
+) -> tuple[np.ndarray, float]:
+    """The optimal plan that brings every robot to ``L`` within ``max_steps`` steps, and its cost.
+
+    Backward induction over time layers on stored transitions: ``V_t(s)`` is the least cost to finish from ``s``
+    within ``t`` steps. Used when the unconstrained optimum needs more than ``max_steps`` steps.
+    """
+    levels = check_levels(scenario, levels)
+    z = scenario.check_positions(positions)
+    size = _checked_size(scenario, levels, max_transitions, memory_limit)
+    stored = size.transitions * 16 + size.states * scenario.max_steps * 12
+    if stored + size.memory_bytes > memory_limit:
         raise ProblemTooLarge(
-            f"exact solver refused {scenario.name} with {scenario.n_robots} robots and {levels + 1} speed levels: "
-            f"{size.describe()} (limits {max_transitions:.3g} transitions, {memory_limit / 2**30:.1f} GiB); "
-            "use fewer robots or speed levels"
+            f"the optimum within max_steps = {scenario.max_steps} needs the transitions stored: about "
+            f"{(stored + size.memory_bytes) / 2**30:.1f} GiB (limit {memory_limit / 2**30:.1f} GiB)"
         )
-    grid = PositionGrid.build(scenario, levels)
-    n, finish = scenario.n_robots, grid.finish_index
-    states = _multisets(grid.size, n)
-    rank = _Ranker(grid.size, n)
-    joint = np.array(list(itertools.product(range(levels + 1), repeat=n)), dtype=np.int64)
-
-    # Per grid point and per speed level, the cost model's ingredients (never a second formula).
-    raw_table, zone_table = cost.risk_and_zones(scenario, grid.values[None, :], np.array(z)[None, :])
-    raw_t = np.ascontiguousarray(raw_table[0].T)  # (m, G)
-    alpha_levels = cost.guard_alpha(scenario, grid.speeds)
-    factor = cost.guard_factors(zone_table[0][:, None, :], np.broadcast_to(alpha_levels, (grid.size, levels + 1)))
-    factor_t = np.ascontiguousarray(factor.reshape(-1, scenario.n_adversaries).T)  # (m, G·(K+1))
-
-    value = np.full(len(states), np.inf)
-    best = np.full(len(states), -1, dtype=np.int32)
-    level_of = states.sum(axis=1, dtype=np.int64)
-    order = np.argsort(-level_of, kind="stable")
-    bounds = np.flatnonzero(np.diff(level_of[order])) + 1
-    goal = int(rank(np.full((1, n), finish))[0])
-    value[goal] = 0.0
-    n_joint = len(joint)
-    per_chunk = max(1, _CHUNK_ROWS // n_joint)
-    for group in np.split(order, bounds):
-        if level_of[group[0]] == n * finish:
-            continue  # the goal
-        for lo in range(0, len(group), per_chunk):
-            ranks = group[lo : lo + per_chunk]
-            here = states[ranks].astype(np.int64)  # (N, n)
-            nxt = np.stack(
-                [grid.next_index[here[:, k, None], joint[None, :, k]].reshape(-1) for k in range(n)]
-            )  # (n, N·J) robot-major
-            stay = np.ones(nxt.shape[1], dtype=bool)
-            for k in range(n):
-                stay &= nxt[k] == np.repeat(here[:, k], n_joint)
-            kind = nxt * (levels + 1) + np.tile(joint.T, (1, len(ranks)))
-            total = _step_costs(scenario, nxt, kind, raw_t, factor_t, finish)
-            sorted_nxt = _sort_rows(nxt)
-            next_rank = rank.table[sorted_nxt[0], 0]
-            for k in range(1, n):
-                next_rank = next_rank + rank.table[sorted_nxt[k] + k, k]
-            total += value[next_rank]
-            total[stay] = np.inf
-            total = total.reshape(len(ranks), n_joint)
+    model = _JointModel(scenario, z, levels)
+    chunks = list(model.transitions())
+    n_joint = len(model.joint)
+    value = np.full(len(model.states), np.inf)
+    value[model.goal] = 0.0
+    layers = []  # layers[t-1][s]: the optimal joint speed from s with t steps left
+    for _ in range(scenario.max_steps):
+        new_value = value.copy()
+        best = np.full(len(model.states), -1, dtype=np.int32)
+        for ranks, next_rank, step_cost in chunks:
+            total = (step_cost + value[next_rank]).reshape(len(ranks), n_joint)
             choice = total.argmin(axis=1)
-            value[ranks] = total[np.arange(len(ranks)), choice]
+            new_value[ranks] = total[np.arange(len(ranks)), choice]
             best[ranks] = choice
-    return ExactSolution(scenario, z, grid, value, best, joint, size, time.perf_counter() - t0)
+        layers.append(best)
+        value = new_value
+    optimum = float(value[model.start])
+    if not np.isfinite(optimum):
+        raise CovermoveError(f"no plan on this speed lattice brings every robot to L within {scenario.max_steps} steps")
+    # Forward: from the start, with the fewest steps that still reach the optimum ... (values are monotone).
+    solution = ExactSolution(scenario, z, model.grid, value, layers[-1], model.joint, size, 0.0)
+    positions_now = model.grid.values[model.grid.start_index].copy()
+    speeds = []
+    for left in range(scenario.max_steps, 0, -1):
+        if np.all(positions_now >= scenario.route_length):
+            break
+        rank, order = solution.state_index(positions_now)
+        v = np.zeros(scenario.n_robots)
+        v[order] = model.grid.speeds[model.joint[layers[left - 1][rank]]]
+        speeds.append(v)
+        positions_now = cost.move(scenario, positions_now, v)
+    return np.array(speeds).reshape(-1, scenario.n_robots), optimum
 
 
 def truncation_bound(scenario: Scenario) -> float:
@@ -264,10 +338,9 @@ def plan(
     solution = solve_lattice(scenario, positions, speed_levels, max_transitions, memory_limit)
     speeds = solution.rollout()
     optimum = solution.cost_to_go(solution.grid.values[solution.grid.start_index])
-    if len(speeds) > scenario.max_steps:
-        raise CovermoveError(
-            f"the optimal crossing takes {len(speeds)} steps, more than max_steps = {scenario.max_steps}"
-        )
+    horizon_bound = len(speeds) > scenario.max_steps
+    if horizon_bound:  # the unconstrained optimum is too slow: solve over time layers
+        speeds, optimum = solve_horizon(scenario, positions, speed_levels, max_transitions, memory_limit)
     bound = truncation_bound(scenario)
     details = {
         "speed_levels": int(check_levels(scenario, speed_levels)) + 1,
@@ -275,6 +348,7 @@ def plan(
         "grid_points": solution.size.grid_points,
         "joint_states": solution.size.states,
         "transitions": solution.size.transitions,
+        "horizon_binding": horizon_bound,
         "truncation_bound": bound,
         "optimal_over_truncated_episodes": bool(optimum <= bound),
     }
