@@ -72,7 +72,8 @@ def main() -> None:
     lines = [
         "## Exact solver: time and peak memory",
         "",
-        f"Measured {time.strftime('%Y-%m-%d')} on {os.cpu_count()} cores ({platform.processor() or platform.machine()}), "
+        f"Measured {time.strftime('%Y-%m-%d')} on {os.cpu_count()} cores "
+        f"({platform.processor() or platform.machine()}), "
         f"Python {platform.python_version()}, numpy {np.__version__}; `python benchmarks/exact_solver.py`. "
         "Each case runs in its own process; *peak memory* is that process's maximum resident set (Python and "
         "numpy included). K = speed intervals: speeds {0, vmax/K, …, vmax}; K = 3 is integer speeds, K = 6 "
@@ -91,7 +92,12 @@ def main() -> None:
         elif "timeout" in row or "error" in row:
             cells = [f"timeout {row['timeout']:.0f} s" if "timeout" in row else row["error"], "", "", ""]
         else:
-            cells = [f"{row['solve_seconds']:.2f}", f"{row['peak_rss_mib']:.0f}", f"{row['cost']:.2f}", str(row["steps"])]
+            cells = [
+                f"{row['solve_seconds']:.2f}",
+                f"{row['peak_rss_mib']:.0f}",
+                f"{row['cost']:.2f}",
+                str(row["steps"]),
+            ]
         lines.append(f"| {name} | {n} | {k} | {states} | {transitions} | " + " | ".join(cells) + " |")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     tmp = RESULTS.with_suffix(".tmp")

@@ -124,6 +124,7 @@ def spec():
         step = staticmethod(spec_step)
         best_risk = staticmethod(spec_best_risk)
         profile = staticmethod(spec_profile)
+        zone = staticmethod(spec_zone)
 
     return Spec
 

@@ -333,7 +333,11 @@ def test_step_matches_spec_oracle_for_given_guards(instances, spec, data):
         assert out.next_positions[b].tolist() == nxt
         assert out.risk[b] == pytest.approx(risk, abs=1e-12)
         assert out.time_penalty[b] == pytest.approx(time_penalty, abs=1e-12)
-    assert out.guards.tolist() == inst["guards"]
+        # Reported guards are the ones that count: the target's zone holds the robot after the move, else -1.
+        for k, g in enumerate(inst["guards"][b]):
+            inside = g >= 0 and spec.zone(params["adversaries"][g], inst["z"][b][g])[0] <= nxt[k]
+            inside = inside and nxt[k] <= spec.zone(params["adversaries"][g], inst["z"][b][g])[1]
+            assert out.guards[b][k] == (g if inside else -1)
 
 
 # --------------------------------------------------------------------------- properties

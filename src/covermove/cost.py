@@ -30,7 +30,7 @@ class StepResult:
     """The outcome of one batched step: next positions, the guards used and the step cost split in two."""
 
     next_positions: np.ndarray  # (B, n)
-    guards: np.ndarray  # (B, n) int, -1 where a robot guards nothing
+    guards: np.ndarray  # (B, n) int: the guards that count (robot inside its target's zone), else -1
     risk: np.ndarray  # (B,)  dt·Σ_i Σ_j G_j·η·f_j(s'_i)
     time_penalty: np.ndarray  # (B,)  dt·p·#{i: s'_i < L}
     robot_risk: np.ndarray  # (B, n) each robot's guarded risk, dt-scaled
@@ -256,6 +256,8 @@ def step(
     alpha = guard_alpha(scenario, speeds)
     guards = best_guards(raw, in_zone, alpha) if guards is None else check_guards(scenario, guards)
     per_robot = scenario.dt * robot_risk(raw, in_zone, alpha, guards)
+    counts = np.take_along_axis(in_zone, np.maximum(guards, 0)[..., None], axis=-1)[..., 0]
+    guards = np.where(counts & (guards >= 0), guards, NO_GUARD)  # report only guards that count
     unfinished = next_positions < scenario.route_length
     return StepResult(
         next_positions=next_positions,

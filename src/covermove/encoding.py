@@ -14,13 +14,14 @@ def weighted_hot(x: np.ndarray, route_length: float) -> np.ndarray:
     x = np.asarray(x, dtype=np.float64)
     size = int(np.ceil(route_length)) + 1
     x = np.clip(x, 0.0, size - 1)
-    low = np.minimum(np.floor(x).astype(np.int64), size - 1)
-    frac = x - low
-    out = np.zeros(x.shape + (size,), dtype=np.float32)
-    high = np.minimum(low + 1, size - 1)
-    np.put_along_axis(out, high[..., None], frac[..., None].astype(np.float32), axis=-1)
-    np.put_along_axis(out, low[..., None], (1.0 - frac)[..., None].astype(np.float32), axis=-1)
-    return out
+    low = np.minimum(np.floor(x).astype(np.int64), size - 2) if size > 1 else np.zeros(x.shape, np.int64)
+    frac = (x - low).astype(np.float32)
+    out = np.zeros(x.size * size, dtype=np.float32)
+    flat = np.arange(x.size) * size + low.reshape(-1)  # cell ⌊x⌋ of each value in the flattened output
+    out[flat] = 1.0 - frac.reshape(-1)
+    if size > 1:
+        out[flat + 1] = frac.reshape(-1)
+    return out.reshape(x.shape + (size,))
 
 
 def multi_weighted_hot(robots: np.ndarray, adversaries: np.ndarray, route_length: float) -> np.ndarray:

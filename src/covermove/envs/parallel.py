@@ -1,0 +1,228 @@
+"""PettingZoo parallel environment of the route: one agent per robot, a shared team reward."""
+
+from __future__ import annotations
+
+import copy
+import itertools
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+
+from covermove import cost
+from covermove.envs.route import RENDER_FPS, RENDER_MODES, RouteCore, ScenarioLike
+
+
+class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
+    """The route of :class:`covermove.envs.route.RouteEnv` with one PettingZoo agent per robot.
+
+    - Agents ``robot_0 … robot_{n-1}``. Action of one robot: ``action_mode="hybrid"``
+      ``Dict(speed=Box(0, vmax, (1,)), guard=Discrete(m))``; ``"discrete"`` ``MultiDiscrete([vmax+1, m])``.
+    - Every agent observes the full, centralised observation (``encoding`` as in ``RouteEnv``); ``state()``
+      returns it too.
+    - Team reward: every agent acting in a step gets ``−cost`` of the step (SPEC §1, no shaping).
+    - A robot that reaches ``L`` is terminated on that step and leaves ``agents`` afterwards. It still sits at ``L``
+      and, per SPEC, may still guard (if ``L`` lies in a zone): a finished robot is stepped at speed 0 (the strongest
+      guard) with the guard that minimises the step cost given the live robots' actions, found by evaluating every
+      candidate assignment in one batched :func:`covermove.cost.step` call.
+    - Every live agent is truncated when ``max_steps`` steps have been taken.
+    - Actions of agents that are no longer live are ignored; a live agent without an action is an error.
+
+    ``infos[agent]`` holds ``robot_positions``, ``adversary_positions`` and, after a step, ``risk``,
+    ``time_penalty`` and ``guards`` (-1 where no guard counted). ``reset(options={"positions": [...]})`` fixes the
+    adversaries for the episode; :meth:`move_adversaries` moves them mid-episode (effective from the next step).
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "name": "covermove_route_v0",
+        "render_modes": list(RENDER_MODES),
+        "render_fps": RENDER_FPS,
+        "is_parallelizable": True,
+    }
+
+    def __init__(
+        self,
+        scenario: ScenarioLike = "M2",
+        n_robots: int | None = None,
+        action_mode: str = "hybrid",
+        encoding: str = "weighted_hot",
+        positions: Sequence[float] | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        self.core = RouteCore(scenario, n_robots, action_mode, encoding, positions, render_mode)
+        self.scenario = self.core.scenario
+        self.render_mode = render_mode
+        self.possible_agents = [f"robot_{i}" for i in range(self.core.n)]
+        self.agents: list[str] = []
+        self._index = {agent: i for i, agent in enumerate(self.possible_agents)}
+        space = self.core.observation_space
+        self.observation_spaces = {agent: copy.deepcopy(space) for agent in self.possible_agents}
+        robot_space = self.core.robot_action_space()
+        self.action_spaces = {agent: copy.deepcopy(robot_space) for agent in self.possible_agents}
+        self.state_space = copy.deepcopy(space)
+        self._np_random: np.random.Generator | None = None
+        self._positions = self.core.start.copy()
+        self._adversaries = self.core.draw_positions(np.random.default_rng(0), 1)[0]
+        self._guards = np.full(self.core.n, cost.NO_GUARD, dtype=np.int64)
+        self._steps = 0
+        self._episode_cost = 0.0
+        self._renderer: Any = None
+
+    def observation_space(self, agent: str) -> spaces.Space:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Space:
+        return self.action_spaces[agent]
+
+    @property
+    def np_random(self) -> np.random.Generator:
+        if self._np_random is None:
+            self._np_random, _ = seeding.np_random()
+        return self._np_random
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
+        if seed is not None:
+            self._np_random, _ = seeding.np_random(seed)
+        options = options or {}
+        if options.get("positions") is not None:
+            self._adversaries = self.core.check_positions(options["positions"])
+        else:
+            self._adversaries = self.core.draw_positions(self.np_random, 1)[0]
+        self._positions = self.core.start.copy()
+        self._guards = np.full(self.core.n, cost.NO_GUARD, dtype=np.int64)
+        self._steps = 0
+        self._episode_cost = 0.0
+        self.agents = list(self.possible_agents)
+        observation = self.state()
+        return {a: observation.copy() for a in self.agents}, {a: self._info() for a in self.agents}
+
+    def step(
+        self, actions: dict[str, Any]
+    ) -> tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict]]:
+        if not self.agents:
+            return {}, {}, {}, {}, {}
+        n = self.core.n
+        speeds = np.zeros(n)
+        guards = np.full(n, cost.NO_GUARD, dtype=np.int64)
+        for agent in self.agents:
+            if agent not in actions:
+                raise ValueError(f"no action for live agent {agent!r}")
+            i = self._index[agent]
+            speed, guard = self._decode(actions[agent])
+            speeds[i], guards[i] = speed, guard
+        unknown = set(actions) - set(self._index)
+        if unknown:
+            raise ValueError(f"actions for unknown agent(s): {', '.join(sorted(unknown))}")
+
+        # Finished robots: speed 0 and every candidate guard assignment, evaluated in one batched cost-model call.
+        finished = [self._index[a] for a in self.possible_agents if a not in self.agents]
+        candidates = self._finished_guard_rows(guards, finished)
+        rows = len(candidates)
+        z = np.broadcast_to(self._adversaries, (rows, self.core.m))
+        out = cost.step(
+            self.scenario,
+            np.broadcast_to(self._positions, (rows, n)),
+            np.broadcast_to(speeds, (rows, n)),
+            z,
+            candidates,
+        )
+        best = int(np.argmin(out.risk))  # the time penalty is the same in every row
+        self._positions = out.next_positions[best].copy()
+        chosen = slice(best, best + 1)
+        self._guards = self.core.effective_guards(out.next_positions[chosen], z[chosen], out.guards[chosen])[0]
+        self._steps += 1
+        risk, time_penalty = float(out.risk[best]), float(out.time_penalty[best])
+        self._episode_cost += risk + time_penalty
+
+        observation = self.state()
+        acting = self.agents
+        done = self._positions >= self.core.length
+        truncate = self._steps >= self.scenario.max_steps
+        terminations = {a: bool(done[self._index[a]]) for a in acting}
+        truncations = {a: truncate and not terminations[a] for a in acting}
+        rewards = {a: -(risk + time_penalty) for a in acting}
+        infos = {a: self._info(risk=risk, time_penalty=time_penalty, guards=self._guards.copy()) for a in acting}
+        observations = {a: observation.copy() for a in acting}
+        self.agents = [a for a in acting if not (terminations[a] or truncations[a])]
+        return observations, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """The centralised observation (what every agent observes)."""
+        return self.core.encode(self._positions, self._adversaries)
+
+    def move_adversaries(self, positions: Sequence[float]) -> None:
+        """Move the adversaries to ``positions`` (validated); the next step's cost and observation use them."""
+        self._adversaries = self.core.check_positions(positions)
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            return None
+        if self._renderer is None:
+            self._renderer = self.core.make_renderer()
+        return self._renderer.draw(self._positions, self._adversaries, self._guards, self._steps, self._episode_cost)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------ helpers
+
+    def _decode(self, action: Any) -> tuple[float, int]:
+        if self.core.action_mode == "hybrid":
+            if not isinstance(action, dict) or "speed" not in action or "guard" not in action:
+                raise ValueError("a hybrid robot action is a dict with keys 'speed' and 'guard'")
+            speed = np.asarray(action["speed"], dtype=np.float64).reshape(-1)
+            guard = np.asarray(action["guard"]).reshape(-1)
+        else:
+            pair = np.asarray(action).reshape(-1)
+            if pair.size != 2:
+                raise ValueError("a discrete robot action is [speed index, guard]")
+            speed, guard = pair[:1].astype(np.float64) + self.core.speed_offset, pair[1:]
+        if speed.size != 1 or guard.size != 1:
+            raise ValueError("a robot action has one speed and one guard")
+        speed_value = float(speed[0])
+        if np.isnan(speed_value):
+            raise ValueError("speed is NaN")
+        guard_value = float(guard[0])
+        if not guard_value.is_integer():
+            raise ValueError(f"guard must be an integer, got {guard_value:g}")
+        return speed_value, int(guard_value)
+
+    def _finished_guard_rows(self, guards: np.ndarray, finished: list[int]) -> np.ndarray:
+        """Candidate guard rows ``(R, n)``: the live robots' guards, each multiset of end-zone targets for the
+        finished robots (they are interchangeable: same position L, same speed 0)."""
+        if not finished:
+            return guards[None]
+        # Adversaries whose zone contains L: the only guards a robot sitting at L can apply.
+        end = np.full((1, 1), self.core.length)
+        _, in_zone = cost.risk_and_zones(self.scenario, end, self._adversaries[None])
+        targets = [int(j) for j in np.flatnonzero(in_zone[0, 0])]
+        if not targets:
+            return guards[None]
+        combos = list(itertools.combinations_with_replacement(targets, len(finished)))
+        rows = np.repeat(guards[None], len(combos), axis=0)
+        rows[:, finished] = np.array(combos, dtype=np.int64)
+        return rows
+
+    def _info(self, **extra: Any) -> dict[str, Any]:
+        info = {"robot_positions": self._positions.copy(), "adversary_positions": self._adversaries.copy()}
+        info.update(extra)
+        return info
+
+
+def parallel_env(
+    scenario: ScenarioLike = "M2",
+    n_robots: int | None = None,
+    action_mode: str = "hybrid",
+    encoding: str = "weighted_hot",
+    positions: Sequence[float] | None = None,
+    render_mode: str | None = None,
+) -> RouteParallelEnv:
+    """The PettingZoo parallel environment ``covermove_route_v0`` (see :class:`RouteParallelEnv`)."""
+    return RouteParallelEnv(scenario, n_robots, action_mode, encoding, positions, render_mode)

@@ -1,0 +1,480 @@
+"""Gymnasium environments of the route: ``RouteEnv`` (one team) and ``RouteVectorEnv`` (many teams, batched).
+
+Both step through :func:`covermove.cost.step`, the one cost model of SPEC §1; the reward is ``−cost``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+from covermove import cost, encoding
+from covermove.scenario import Scenario, load_scenario
+
+ACTION_MODES = ("hybrid", "discrete")
+ENCODINGS = ("weighted_hot", "scalar")
+RENDER_MODES = ("rgb_array",)
+RENDER_FPS = 4
+
+ScenarioLike = str | Path | Scenario
+
+
+class RouteCore:
+    """What the single, vector and PettingZoo environments share: scenario, spaces, action decoding, encoding.
+
+    Not an environment itself; every method works on arrays with any number of leading batch axes.
+    """
+
+    def __init__(
+        self,
+        scenario: ScenarioLike,
+        n_robots: int | None,
+        action_mode: str,
+        encoding: str,
+        positions: Sequence[float] | None,
+        render_mode: str | None,
+    ) -> None:
+        if action_mode not in ACTION_MODES:
+            raise ValueError(f"unknown action_mode {action_mode!r}: expected one of {', '.join(ACTION_MODES)}")
+        if encoding not in ENCODINGS:
+            raise ValueError(f"unknown encoding {encoding!r}: expected one of {', '.join(ENCODINGS)}")
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"unknown render_mode {render_mode!r}: expected None or one of {', '.join(RENDER_MODES)}")
+        self.scenario = load_scenario(scenario, n_robots=n_robots)
+        sc = self.scenario
+        self.action_mode, self.encoding, self.render_mode = action_mode, encoding, render_mode
+        self.n, self.m, self.length = sc.n_robots, sc.n_adversaries, sc.route_length
+        vmax = sc.max_speed
+        if action_mode == "discrete" and not float(vmax).is_integer():
+            raise ValueError(f"action_mode='discrete' needs an integer max_speed, got {vmax:g}")
+        # Discrete speed index k means speed k + speed_offset (offset −vmax when reversing is allowed).
+        self.speed_offset = int(sc.min_speed) if action_mode == "discrete" else 0
+        self.start = sc.start_positions
+        # The sets D_j as one table padded on the right, so that one draw serves every adversary.
+        sets = sc.position_sets()
+        self._set_sizes = np.array([len(d) for d in sets])
+        self._set_table = np.array([list(d) + [d[-1]] * (max(self._set_sizes) - len(d)) for d in sets])
+        self._set_rows = np.arange(self.m)
+        self.fixed_positions = None if positions is None else self.check_positions(positions)
+
+        if encoding == "weighted_hot":
+            size = (self.n + self.m) * (int(np.ceil(self.length)) + 1)
+        else:
+            size = self.n + self.m
+        self.observation_space = spaces.Box(0.0, 1.0, (size,), dtype=np.float32)
+
+    # ------------------------------------------------------------------ spaces
+
+    def team_action_space(self) -> spaces.Space:
+        """The action space of the whole team (SPEC §1): a speed and a guard target per robot."""
+        n, m, sc = self.n, self.m, self.scenario
+        if self.action_mode == "hybrid":
+            speed = spaces.Box(sc.min_speed, sc.max_speed, (n,), dtype=np.float32)
+            return spaces.Dict({"speed": speed, "guard": spaces.MultiDiscrete([m] * n)})
+        levels = int(sc.max_speed) - self.speed_offset + 1
+        return spaces.MultiDiscrete([levels] * n + [m] * n)
+
+    def robot_action_space(self) -> spaces.Space:
+        """The action space of one robot (PettingZoo agent)."""
+        sc, m = self.scenario, self.m
+        if self.action_mode == "hybrid":
+            speed = spaces.Box(sc.min_speed, sc.max_speed, (1,), dtype=np.float32)
+            return spaces.Dict({"speed": speed, "guard": spaces.Discrete(m)})
+        return spaces.MultiDiscrete([int(sc.max_speed) - self.speed_offset + 1, m])
+
+    # ------------------------------------------------------------------ actions and observations
+
+    def decode(self, action: Any, batch: tuple[int, ...] = ()) -> tuple[np.ndarray, np.ndarray]:
+        """Team action(s) -> ``(speeds, guards)``, each of shape ``batch + (n,)``; speeds not yet clipped."""
+        n = self.n
+        shape = (*batch, n)
+        if self.action_mode == "hybrid":
+            if not isinstance(action, Mapping) or "speed" not in action or "guard" not in action:
+                raise ValueError("a hybrid action is a dict with keys 'speed' and 'guard'")
+            speeds = np.asarray(action["speed"], dtype=np.float64)
+            guards = np.asarray(action["guard"])
+            if speeds.size != np.prod(shape) or guards.size != np.prod(shape):
+                raise ValueError(f"action['speed'] and action['guard'] must each have shape {shape}")
+            return speeds.reshape(shape), guards.reshape(shape)
+        action = np.asarray(action)
+        if action.shape[-1:] != (2 * n,) or action.size != 2 * np.prod(shape):
+            raise ValueError(f"a discrete action has shape {(*batch, 2 * n)}: {n} speed indices, then {n} guards")
+        action = action.reshape((*batch, 2 * n))
+        speeds = action[..., :n]
+        if self.speed_offset:
+            speeds = speeds + self.speed_offset
+        return speeds, action[..., n:]
+
+    def encode(self, robots: np.ndarray, adversaries: np.ndarray) -> np.ndarray:
+        """The observation (float32) of robot and adversary positions, with any leading batch axes."""
+        if self.encoding == "weighted_hot":
+            return encoding.multi_weighted_hot(robots, adversaries, self.length)
+        return encoding.scalar(robots, adversaries, self.length)
+
+    # ------------------------------------------------------------------ adversaries
+
+    def check_positions(self, positions: Any) -> np.ndarray:
+        """One adversary placement ``(m,)`` validated by :meth:`Scenario.check_positions`."""
+        return np.array(self.scenario.check_positions(np.asarray(positions, dtype=np.float64).reshape(-1)))
+
+    def check_batch_positions(self, positions: Any, rows: int) -> np.ndarray:
+        """A placement ``(m,)`` for every row or one per row ``(rows, m)``, validated; returns ``(rows, m)``."""
+        z = np.asarray(positions, dtype=np.float64)
+        if z.ndim == 2:
+            if z.shape != (rows, self.m):
+                expected = f"({self.m},) or ({rows}, {self.m})"
+                raise ValueError(f"adversary positions must have shape {expected}, got {z.shape}")
+            for row in np.unique(z, axis=0):
+                self.check_positions(row)
+            return z.copy()
+        return np.broadcast_to(self.check_positions(z), (rows, self.m)).copy()
+
+    def draw_positions(self, rng: np.random.Generator, rows: int) -> np.ndarray:
+        """``(rows, m)`` adversary positions: the fixed ones, or each drawn uniformly from its set ``D_j``."""
+        if self.fixed_positions is not None:
+            return np.broadcast_to(self.fixed_positions, (rows, self.m)).copy()
+        return self._set_table[self._set_rows, rng.integers(0, self._set_sizes, size=(rows, self.m))]
+
+    def effective_guards(self, next_positions: np.ndarray, adversaries: np.ndarray, guards: np.ndarray) -> np.ndarray:
+        """The guards that counted: a robot's target, or -1 where the robot is outside that target's zone."""
+        _, in_zone = cost.risk_and_zones(self.scenario, next_positions, adversaries)
+        guards = np.asarray(guards, dtype=np.int64)
+        hit = np.take_along_axis(in_zone, np.clip(guards, 0, None)[..., None], axis=-1)[..., 0]
+        return np.where((guards >= 0) & hit, guards, cost.NO_GUARD)
+
+    def make_renderer(self) -> Any:
+        from covermove.envs.render import RouteRenderer
+
+        return RouteRenderer(self.scenario)
+
+
+class RouteEnv(gym.Env[np.ndarray, Any]):
+    """A team of robots crossing a route that adversaries make risky (SPEC §1: "cover and move").
+
+    ## Description
+
+    The route is ``[0, L]``. Every step each robot chooses a speed and an adversary to guard. Robots move to
+    ``clip(s + v·dt, 0, L)``; a robot inside an adversary's impact zone that guards it multiplies that
+    adversary's risk to every robot by ``α = 1 − β·(vmax − |v|)/vmax`` (guards stack multiplicatively). The team
+    pays a time penalty per unfinished robot and the guarded risk of every robot; the step cost is computed by
+    :func:`covermove.cost.step`, the project's one cost model, after the move.
+
+    ## Action Space
+
+    ``action_mode="hybrid"`` (H-PPO): ``Dict(speed=Box(0, vmax, (n,), float32), guard=MultiDiscrete([m]*n))``
+    (``Box(−vmax, vmax)`` when the scenario allows reversing).
+
+    ``action_mode="discrete"`` (D-PPO, Stable-Baselines3-compatible): ``MultiDiscrete([vmax+1]*n + [m]*n)``: ``n``
+    integer speeds ``0..vmax`` (with reversing ``2·vmax+1`` levels, index ``k`` meaning speed ``k − vmax``),
+    then ``n`` guard targets. Needs an integer ``vmax``.
+
+    A guard only counts while the robot is inside its target's zone. Speeds outside ``[0, vmax]`` are clipped
+    (by the cost model); a NaN speed raises ``ValueError``.
+
+    ## Observation Space
+
+    ``encoding="weighted_hot"`` (the paper's): a ``Box(0, 1, ((n+m)(L+1),), float32)``, the weighted-hot vectors
+    ``h(x)[⌊x⌋] = 1 − frac(x)``, ``h(x)[⌊x⌋+1] = frac(x)`` of each position, in blocks of ``L+1``:
+
+    | Num                      | Observation                              | Min | Max |
+    |--------------------------|------------------------------------------|-----|-----|
+    | ``i(L+1) … i(L+1)+L``    | weighted-hot of robot ``i``'s position   | 0   | 1   |
+    | ``(n+j)(L+1) … +L``      | weighted-hot of adversary ``j``'s position | 0 | 1   |
+
+    ``encoding="scalar"`` (ablation): ``Box(0, 1, (n+m,), float32)``: robot positions, then adversary positions,
+    divided by ``L``.
+
+    ## Rewards
+
+    ``−cost`` of the step (SPEC §1), no shaping: ``−dt·Σ_i [p·1(s'_i < L) + Σ_j G_j·η·f_j(s'_i)]``. The episode's
+    return is minus the team cost ``J``.
+
+    ## Starting State
+
+    Robots at the scenario's ``start`` (all 0 by default). Each adversary's position is drawn uniformly from its
+    set ``D_j`` with ``self.np_random`` at every reset, unless fixed by ``positions=`` (all episodes) or
+    ``reset(options={"positions": [z1, …]})`` (that episode).
+
+    ## Episode End
+
+    1. Termination: every robot is at ``L``.
+    2. Truncation: the scenario's ``max_steps`` steps have been taken (and not terminated).
+
+    ## Arguments
+
+    ```python
+    gymnasium.make("covermove/Route-v0", scenario="M2", n_robots=3, action_mode="hybrid",
+                   encoding="weighted_hot", positions=None, render_mode=None)
+    ```
+
+    - ``scenario``: a preset name (``"M1"``, ``"M2"``, ``"M3"``), a TOML file or a ``Scenario``.
+    - ``n_robots``: team size (default: the scenario's).
+    - ``action_mode``: ``"hybrid"`` or ``"discrete"``; ``encoding``: ``"weighted_hot"`` or ``"scalar"``.
+    - ``positions``: fix the adversary positions for every episode.
+    - ``render_mode``: ``None`` or ``"rgb_array"`` (the route, shaded zones and robots, coloured by guard).
+
+    ``info`` (reset and step) holds ``robot_positions`` ``(n,)`` and ``adversary_positions`` ``(m,)``; a step's
+    also ``risk`` and ``time_penalty`` (the step cost's parts) and ``guards`` (the guard each robot applied, -1
+    where none counted). ``env.unwrapped.move_adversaries([z1, …])`` moves the adversaries mid-episode (the
+    paper's adaptation experiment): the next step's cost and observation use the new positions.
+
+    ## Version History
+
+    - v0: initial version.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": RENDER_FPS}
+
+    def __init__(
+        self,
+        scenario: ScenarioLike = "M2",
+        n_robots: int | None = None,
+        action_mode: str = "hybrid",
+        encoding: str = "weighted_hot",
+        positions: Sequence[float] | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        self.core = RouteCore(scenario, n_robots, action_mode, encoding, positions, render_mode)
+        self.scenario = self.core.scenario
+        self.render_mode = render_mode
+        self.observation_space = self.core.observation_space
+        self.action_space = self.core.team_action_space()
+        self._positions = self.core.start.copy()
+        self._adversaries = self.core.draw_positions(np.random.default_rng(0), 1)[0]
+        self._guards = np.full(self.core.n, cost.NO_GUARD, dtype=np.int64)
+        self._steps = 0
+        self._episode_cost = 0.0
+        self._renderer: Any = None
+
+    # ------------------------------------------------------------------ API
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        """Start an episode; ``options={"positions": [z1, …]}`` fixes the adversaries for this episode."""
+        super().reset(seed=seed)
+        options = options or {}
+        if options.get("positions") is not None:
+            self._adversaries = self.core.check_positions(options["positions"])
+        else:
+            self._adversaries = self.core.draw_positions(self.np_random, 1)[0]
+        self._positions = self.core.start.copy()
+        self._guards = np.full(self.core.n, cost.NO_GUARD, dtype=np.int64)
+        self._steps = 0
+        self._episode_cost = 0.0
+        return self._observation(), self._info()
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
+        speeds, guards = self.core.decode(action)
+        z = self._adversaries[None]
+        out = cost.step(self.scenario, self._positions[None], speeds[None], z, guards[None])
+        self._positions = out.next_positions[0]
+        self._guards = self.core.effective_guards(out.next_positions, z, out.guards)[0]
+        self._steps += 1
+        risk, time_penalty = float(out.risk[0]), float(out.time_penalty[0])
+        self._episode_cost += risk + time_penalty
+        terminated = bool(np.all(self._positions >= self.core.length))
+        truncated = not terminated and self._steps >= self.scenario.max_steps
+        info = self._info()
+        info.update(risk=risk, time_penalty=time_penalty, guards=self._guards.copy())
+        return self._observation(), -(risk + time_penalty), terminated, truncated, info
+
+    def move_adversaries(self, positions: Sequence[float]) -> None:
+        """Move the adversaries to ``positions`` (validated); the next step's cost and observation use them."""
+        self._adversaries = self.core.check_positions(positions)
+
+    def render(self) -> np.ndarray | None:
+        """An RGB image ``(H, W, 3)`` of the route in ``render_mode="rgb_array"``, else ``None``."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' to make().")
+            return None
+        if self._renderer is None:
+            self._renderer = self.core.make_renderer()
+        return self._renderer.draw(self._positions, self._adversaries, self._guards, self._steps, self._episode_cost)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------ helpers
+
+    @property
+    def adversary_positions(self) -> np.ndarray:
+        """The current adversary positions ``(m,)`` (a copy)."""
+        return self._adversaries.copy()
+
+    @property
+    def robot_positions(self) -> np.ndarray:
+        """The current robot positions ``(n,)`` (a copy)."""
+        return self._positions.copy()
+
+    def _observation(self) -> np.ndarray:
+        return self.core.encode(self._positions, self._adversaries)
+
+    def _info(self) -> dict[str, Any]:
+        return {"robot_positions": self._positions.copy(), "adversary_positions": self._adversaries.copy()}
+
+
+class RouteVectorEnv(gym.vector.VectorEnv):
+    """``num_envs`` independent copies of :class:`RouteEnv`, stepped together by one batched cost-model call.
+
+    Same arguments, spaces (batched with :func:`gymnasium.vector.utils.batch_space`), rewards and episode ends
+    as :class:`RouteEnv`; there is no Python loop over sub-environments. Autoreset follows Gymnasium's
+    ``AutoresetMode.NEXT_STEP``: a sub-environment that ended on the previous step is reset on this step (its
+    action is ignored, its reward is 0 and it is neither terminated nor truncated). Adversary positions are drawn
+    per sub-environment from ``self.np_random`` at every reset and autoreset (unless fixed by ``positions=``).
+
+    ``info`` is a dict of arrays: ``robot_positions`` ``(B, n)``, ``adversary_positions`` ``(B, m)`` and, after a
+    step, ``risk`` and ``time_penalty`` ``(B,)``. ``reset(options=...)`` accepts ``positions`` (``(m,)`` or
+    ``(B, m)``) and Gymnasium's ``reset_mask`` ``(B,)``; :meth:`move_adversaries` moves adversaries mid-episode.
+    ``max_episode_steps`` (passed by ``make_vec`` when the spec has one) shortens the horizon.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": list(RENDER_MODES),
+        "render_fps": RENDER_FPS,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+    }
+
+    def __init__(
+        self,
+        num_envs: int,
+        scenario: ScenarioLike = "M2",
+        n_robots: int | None = None,
+        action_mode: str = "hybrid",
+        encoding: str = "weighted_hot",
+        positions: Sequence[float] | None = None,
+        render_mode: str | None = None,
+        **kwargs: Any,
+    ) -> None:
+        max_episode_steps = kwargs.pop("max_episode_steps", None)
+        if kwargs:
+            raise TypeError(f"RouteVectorEnv got unexpected keyword argument(s): {', '.join(sorted(kwargs))}")
+        if int(num_envs) < 1:
+            raise ValueError(f"num_envs must be at least 1, got {num_envs}")
+        self.num_envs = int(num_envs)
+        self.core = RouteCore(scenario, n_robots, action_mode, encoding, positions, render_mode)
+        self.scenario = self.core.scenario
+        self.render_mode = render_mode
+        self.max_steps = self.scenario.max_steps
+        if max_episode_steps is not None:
+            self.max_steps = min(self.max_steps, int(max_episode_steps))
+        self.single_observation_space = self.core.observation_space
+        self.single_action_space = self.core.team_action_space()
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+
+        b, n = self.num_envs, self.core.n
+        self._batch = (b,)
+        self._positions = np.broadcast_to(self.core.start, (b, n)).copy()
+        self._adversaries = self.core.draw_positions(np.random.default_rng(0), b)
+        self._steps = np.zeros(b, dtype=np.int64)
+        self._autoreset = np.zeros(b, dtype=bool)
+        self._episode_cost = np.zeros(b)
+        self._guards = np.full((b, n), cost.NO_GUARD, dtype=np.int64)
+        self._renderer: Any = None
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every sub-environment (or those in ``options["reset_mask"]``)."""
+        super().reset(seed=seed)
+        options = options or {}
+        mask = options.get("reset_mask")
+        rows = np.arange(self.num_envs) if mask is None else np.flatnonzero(np.asarray(mask, dtype=bool))
+        if mask is not None and np.shape(mask) != self._batch:
+            raise ValueError(f"reset_mask must have shape ({self.num_envs},), got {np.shape(mask)}")
+        if options.get("positions") is not None:
+            z = self.core.check_batch_positions(options["positions"], self.num_envs)[rows]
+        else:
+            z = self.core.draw_positions(self.np_random, len(rows))
+        self._reset_rows(rows, z)
+        return self.core.encode(self._positions, self._adversaries), self._info()
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        speeds, guards = self.core.decode(actions, self._batch)
+        reset_rows = np.flatnonzero(self._autoreset)
+        if reset_rows.size and self.core.action_mode == "hybrid":  # ignored actions: make them harmless (NaN)
+            speeds = speeds.astype(np.float64)
+            guards = guards.copy()
+            speeds[reset_rows] = 0.0
+            guards[reset_rows] = cost.NO_GUARD
+        out = cost.step(self.scenario, self._positions, speeds, self._adversaries, guards)
+        np.copyto(self._positions, out.next_positions)
+        risk, time_penalty = out.risk, out.time_penalty
+        rewards = -(risk + time_penalty)
+        self._steps += 1
+        if reset_rows.size:
+            self._reset_rows(reset_rows, self.core.draw_positions(self.np_random, reset_rows.size))
+            risk, time_penalty = risk.copy(), time_penalty.copy()
+            rewards[reset_rows] = risk[reset_rows] = time_penalty[reset_rows] = 0.0
+        self._episode_cost -= rewards
+        terminated = self._all_finished()
+        truncated = (self._steps >= self.max_steps) & ~terminated
+        self._autoreset = terminated | truncated
+        if self.render_mode is not None:
+            self._guards = self.core.effective_guards(self._positions, self._adversaries, guards)
+            self._guards[reset_rows] = cost.NO_GUARD
+        info = self._info()
+        info["risk"], info["time_penalty"] = risk, time_penalty
+        return self.core.encode(self._positions, self._adversaries), rewards, terminated, truncated, info
+
+    def move_adversaries(self, positions: Any, mask: Any = None) -> None:
+        """Move adversaries to ``positions`` (``(m,)`` or ``(B, m)``, validated) in every sub-environment or in
+        those selected by the boolean ``mask`` ``(B,)``; the next step uses them."""
+        z = self.core.check_batch_positions(positions, self.num_envs)
+        rows = slice(None) if mask is None else np.asarray(mask, dtype=bool)
+        self._adversaries[rows] = z[rows]
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One RGB image per sub-environment in ``render_mode="rgb_array"`` (slow for many environments)."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'.")
+            return None
+        if self._renderer is None:
+            self._renderer = self.core.make_renderer()
+        draw = self._renderer.draw
+        return tuple(
+            draw(self._positions[i], self._adversaries[i], self._guards[i], self._steps[i], self._episode_cost[i])
+            for i in range(self.num_envs)
+        )
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    @property
+    def adversary_positions(self) -> np.ndarray:
+        """The current adversary positions ``(B, m)`` (a copy)."""
+        return self._adversaries.copy()
+
+    @property
+    def robot_positions(self) -> np.ndarray:
+        """The current robot positions ``(B, n)`` (a copy)."""
+        return self._positions.copy()
+
+    def _reset_rows(self, rows: np.ndarray, adversaries: np.ndarray) -> None:
+        self._positions[rows] = self.core.start
+        self._adversaries[rows] = adversaries
+        self._steps[rows] = 0
+        self._autoreset[rows] = False
+        self._episode_cost[rows] = 0.0
+        self._guards[rows] = cost.NO_GUARD
+
+    def _all_finished(self) -> np.ndarray:
+        """Whether every robot is at ``L``, ``(B,)`` (a loop over the few robots beats a small-axis reduction)."""
+        length = self.core.length
+        done = self._positions[:, 0] >= length
+        for k in range(1, self.core.n):
+            done &= self._positions[:, k] >= length
+        return done
+
+    def _info(self) -> dict[str, Any]:
+        return {"robot_positions": self._positions.copy(), "adversary_positions": self._adversaries.copy()}
