@@ -133,8 +133,7 @@ class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
         )
         best = int(np.argmin(out.risk))  # the time penalty is the same in every row
         self._positions = out.next_positions[best].copy()
-        chosen = slice(best, best + 1)
-        self._guards = self.core.effective_guards(out.next_positions[chosen], z[chosen], out.guards[chosen])[0]
+        self._guards = out.guards[best].copy()
         self._steps += 1
         risk, time_penalty = float(out.risk[best]), float(out.time_penalty[best])
         self._episode_cost += risk + time_penalty

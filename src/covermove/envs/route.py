@@ -142,13 +142,6 @@ class RouteCore:
             return np.broadcast_to(self.fixed_positions, (rows, self.m)).copy()
         return self._set_table[self._set_rows, rng.integers(0, self._set_sizes, size=(rows, self.m))]
 
-    def effective_guards(self, next_positions: np.ndarray, adversaries: np.ndarray, guards: np.ndarray) -> np.ndarray:
-        """The guards that counted: a robot's target, or -1 where the robot is outside that target's zone."""
-        _, in_zone = cost.risk_and_zones(self.scenario, next_positions, adversaries)
-        guards = np.asarray(guards, dtype=np.int64)
-        hit = np.take_along_axis(in_zone, np.clip(guards, 0, None)[..., None], axis=-1)[..., 0]
-        return np.where((guards >= 0) & hit, guards, cost.NO_GUARD)
-
     def make_renderer(self) -> Any:
         from covermove.envs.render import RouteRenderer
 
@@ -274,7 +267,7 @@ class RouteEnv(gym.Env[np.ndarray, Any]):
         z = self._adversaries[None]
         out = cost.step(self.scenario, self._positions[None], speeds[None], z, guards[None])
         self._positions = out.next_positions[0]
-        self._guards = self.core.effective_guards(out.next_positions, z, out.guards)[0]
+        self._guards = out.guards[0]  # the guards that counted, -1 elsewhere
         self._steps += 1
         risk, time_penalty = float(out.risk[0]), float(out.time_penalty[0])
         self._episode_cost += risk + time_penalty
@@ -419,7 +412,7 @@ class RouteVectorEnv(gym.vector.VectorEnv):
         truncated = (self._steps >= self.max_steps) & ~terminated
         self._autoreset = terminated | truncated
         if self.render_mode is not None:
-            self._guards = self.core.effective_guards(self._positions, self._adversaries, guards)
+            self._guards = out.guards.copy()
             self._guards[reset_rows] = cost.NO_GUARD
         info = self._info()
         info["risk"], info["time_penalty"] = risk, time_penalty
