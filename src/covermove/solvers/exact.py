@@ -86,6 +86,7 @@ class _Ranker:
         self.table = np.array([[comb(x, i + 1) for i in range(n)] for x in range(top)], dtype=np.int64)
         self.shift = np.arange(n)
         self.column = np.arange(n)
+        self.columns = [np.ascontiguousarray(self.table[:, i]) for i in range(n)]
 
     def __call__(self, sorted_indices: np.ndarray) -> np.ndarray:
         return self.table[sorted_indices + self.shift, self.column].sum(axis=-1)
@@ -203,25 +204,28 @@ class _JointModel:
         order = np.argsort(-level_of, kind="stable")
         bounds = np.flatnonzero(np.diff(level_of[order])) + 1
         per_chunk = max(1, _CHUNK_ROWS // len(joint))
+        width = self.levels + 1
+        next_flat = grid.next_index.astype(np.intp).ravel()  # [g·(K+1) + level]
+        joint_t = joint.T.astype(np.intp)  # (n, J)
         for group in np.split(order, bounds):
             if level_of[group[0]] == n * self.finish:
                 continue  # the goal
             for lo in range(0, len(group), per_chunk):
                 ranks = group[lo : lo + per_chunk]
-                here = self.states[ranks].astype(np.int64)  # (N, n)
-                nxt = np.stack(
-                    [grid.next_index[here[:, k, None], joint[None, :, k]].reshape(-1) for k in range(n)]
-                )  # (n, N·J) robot-major
-                stay = np.ones(nxt.shape[1], dtype=bool)
-                for k in range(n):
-                    stay &= nxt[k] == np.repeat(here[:, k], len(joint))
-                kind = nxt * (self.levels + 1) + np.tile(joint.T, (1, len(ranks)))
+                here = self.states[ranks].T.astype(np.intp)  # (n, N)
+                # Robot-major (n, N, J): robot k's next grid index and its (grid index, speed level) kind.
+                nxt = np.take(next_flat, here[:, :, None] * width + joint_t[:, None, :])
+                kind = nxt * width + joint_t[:, None, :]
+                stay = nxt[0] == here[0, :, None]
+                for k in range(1, n):
+                    stay &= nxt[k] == here[k, :, None]
+                nxt, kind, stay = nxt.reshape(n, -1), kind.reshape(n, -1), stay.reshape(-1)
                 step_cost = _step_costs(self.scenario, nxt, kind, self.raw_t, self.factor_t, self.finish)
                 step_cost[stay] = np.inf
                 sorted_nxt = _sort_rows(nxt)
-                next_rank = self.rank.table[sorted_nxt[0], 0]
+                next_rank = np.take(self.rank.columns[0], sorted_nxt[0])
                 for k in range(1, n):
-                    next_rank = next_rank + self.rank.table[sorted_nxt[k] + k, k]
+                    next_rank += np.take(self.rank.columns[k], sorted_nxt[k] + k)
                 yield ranks, next_rank, step_cost
 
 
