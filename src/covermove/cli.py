@@ -121,25 +121,53 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
 
 def _load_plan(path: str) -> dict[str, Any]:
+    """A plan file: ``{speeds, guards?, positions?}`` or the JSON that ``solve --json`` prints."""
     from covermove.errors import CovermoveError
 
     try:
         data = json.loads(Path(path).read_text())
     except OSError as exc:
         raise CovermoveError(f"{path}: cannot read plan: {exc.strerror}") from None
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise CovermoveError(f"{path}: malformed JSON: {exc}") from None
     if isinstance(data, dict) and isinstance(data.get("trajectory"), dict):
         data = {**data["trajectory"], "positions": data.get("positions")}
     if not isinstance(data, dict) or "speeds" not in data:
         raise CovermoveError(f"{path}: a plan needs 'speeds' (and optionally 'guards', 'positions')")
+    for key in ("speeds", "guards"):
+        rows = data.get(key)
+        if rows is not None and not (isinstance(rows, list) and all(isinstance(r, list) for r in rows)):
+            raise CovermoveError(f"{path}: {key}: expected a list of rows, one per step")
+    z = data.get("positions")
+    if z is not None:
+        flat = z if not (isinstance(z, list) and z and isinstance(z[0], list)) else [v for row in z for v in row]
+        if not isinstance(z, list) or not z or any(isinstance(v, bool) or not isinstance(v, int | float) for v in flat):
+            raise CovermoveError(f"{path}: positions: expected adversary positions (one list, or one row per step)")
     return data
+
+
+def _plan_trajectory(args: argparse.Namespace, plan: dict[str, Any]):
+    """Replay a plan on the scenario of ``args``; the plan's own adversary positions unless ``--positions``."""
+    from covermove.errors import CovermoveError
+    from covermove.trajectory import replay
+
+    scenario = _scenario(args)
+    n = scenario.n_robots
+    for key in ("speeds", "guards"):
+        rows = plan.get(key)
+        if rows is not None and any(len(r) != n for r in rows):
+            raise CovermoveError(f"{key}: every row needs {n} values, one per robot")
+    z = plan.get("positions") if args.positions is None else None
+    if z is not None and len(z) and isinstance(z[0], list):
+        z = z[: len(plan["speeds"])]  # a schedule: one row per step
+    elif z is None:
+        z = scenario.reference_positions
+    return scenario, replay(scenario, z, plan["speeds"], plan.get("guards"))
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     from covermove.errors import CovermoveError
     from covermove.solvers import SolveResult
-    from covermove.trajectory import replay
 
     plan: dict[str, Any] = _load_plan(args.plan) if args.plan else {}
     if args.speeds is not None:
@@ -151,17 +179,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         plan["guards"] = [[int(g) for g in row] for row in rows]
     if "speeds" not in plan:
         raise CovermoveError("simulate needs --speeds or --plan")
-    if args.positions is None and plan.get("positions") is not None and not isinstance(plan["positions"][0], list):
-        args.positions = ",".join(str(z) for z in plan["positions"])
-    scenario = _scenario(args)
-    n = scenario.n_robots
-    for key in ("speeds", "guards"):
-        rows = plan.get(key)
-        if rows is not None and any(not isinstance(r, list) or len(r) != n for r in rows):
-            raise CovermoveError(f"{key}: every row needs {n} values, one per robot")
-    trajectory = replay(scenario, scenario.reference_positions, plan["speeds"], plan.get("guards"))
-    result = SolveResult("replay", scenario, scenario.reference_positions, trajectory, 0.0)
-    _report(result, args)
+    scenario, trajectory = _plan_trajectory(args, plan)
+    z = tuple(float(v) for v in trajectory.adversary_positions[0]) if trajectory.steps else scenario.reference_positions
+    _report(SolveResult("replay", scenario, z, trajectory, 0.0), args)
     return 0
 
 
@@ -169,13 +189,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from covermove import plots
 
     if args.plan:
-        from covermove.trajectory import replay
-
-        plan = _load_plan(args.plan)
-        if args.positions is None and plan.get("positions") is not None:
-            args.positions = ",".join(str(z) for z in plan["positions"])
-        scenario = _scenario(args)
-        trajectory = replay(scenario, scenario.reference_positions, plan["speeds"], plan.get("guards"))
+        scenario, trajectory = _plan_trajectory(args, _load_plan(args.plan))
         fig = plots.plot_trajectory(scenario, trajectory)
     else:
         scenario = _scenario(args)

@@ -6,9 +6,9 @@ pyplot state is needed; pass ``ax=`` to draw into an existing axes instead.
 
 from __future__ import annotations
 
+import io
 import math
 import os
-import secrets
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -17,6 +17,7 @@ import numpy as np
 
 from covermove import cost
 from covermove.errors import CovermoveError
+from covermove.io import write_bytes_atomic
 from covermove.scenario import Adversary, Scenario, load_scenario
 from covermove.trajectory import Trajectory
 
@@ -485,14 +486,7 @@ def save_figure(fig: Figure, path: str | os.PathLike[str]) -> Path:
     suffix = path.suffix.lower()
     if suffix not in SAVE_FORMATS:
         raise CovermoveError(f"{path}: unsupported figure format {path.suffix!r} (use {', '.join(SAVE_FORMATS)})")
-    folder = path.parent
-    folder.mkdir(parents=True, exist_ok=True)
-    # A hidden sibling with the same suffix, created by savefig itself so it gets the usual file mode.
-    temp = folder / f".{path.stem}.{os.getpid()}.{secrets.token_hex(4)}.tmp{suffix}"
-    try:
-        fig.savefig(temp, format=suffix[1:], dpi=150, bbox_inches="tight")
-        os.replace(temp, path)
-    except BaseException:
-        temp.unlink(missing_ok=True)
-        raise
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format=suffix[1:], dpi=150, bbox_inches="tight")
+    write_bytes_atomic(path, buffer.getvalue())
     return path

@@ -304,7 +304,9 @@ def solve_horizon(
         value = new_value
     optimum = float(value[model.start])
     if not np.isfinite(optimum):
-        raise CovermoveError(f"no plan on this speed lattice brings every robot to L within {scenario.max_steps} steps")
+        raise CovermoveError(
+            f"max_steps: no plan on this speed lattice brings every robot to L within {scenario.max_steps} steps"
+        )
     # Forward: from the start, with the fewest steps that still reach the optimum ... (values are monotone).
     solution = ExactSolution(scenario, z, model.grid, value, layers[-1], model.joint, size, 0.0)
     positions_now = model.grid.values[model.grid.start_index].copy()
@@ -361,6 +363,9 @@ def plan(
 
 class ExactPolicy:
     """Closed-loop optimal policy: looks up the value function; re-plans when an adversary moves.
+
+    It is the stationary optimum (the shortest path to ``L``, without a horizon): where ``max_steps`` binds, use
+    the open-loop :func:`plan`, which then solves over time layers.
 
     Call it as a :data:`covermove.trajectory.Policy`: ``policy(robot_positions, adversary_positions, t)``.
     """

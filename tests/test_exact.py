@@ -1,0 +1,371 @@
+"""The exact lattice solver (``covermove.solvers.exact``) against independent expectations.
+
+The reference for tiny instances is a brute force written here in plain Python: it explores every sequence of
+joint speeds on the lattice ``{0, vmax/K, …, vmax}`` (memoised on the sorted joint position, which is sound
+because the robots are homogeneous), and finds the best guards of every step by enumerating all ``(m+1)^n``
+guard assignments with the SPEC §1 formula of ``conftest.spec_step`` (which reads the plain parameter
+dictionary, never covermove's parsed scenario or cost model).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from functools import cache
+from typing import Any
+
+import numpy as np
+import pytest
+
+from covermove.errors import CovermoveError, ProblemTooLarge
+from covermove.scenario import load_scenario
+from covermove.solvers import solve
+from covermove.solvers.exact import ExactPolicy, solve_lattice
+from covermove.trajectory import replay, simulate
+
+# --------------------------------------------------------------------------- independent brute force
+
+BASE = {"route_length": 50, "n_robots": 1, "max_speed": 3.0, "time_penalty": 1.0, "guard_strength": 0.6}
+
+
+def brute_force(
+    spec: Any,
+    params: dict[str, Any],
+    z: list[float],
+    levels: int | None = None,
+    horizon: int | None = None,
+    start: list[float] | None = None,
+) -> float:
+    """Least team cost over every joint-speed plan on the lattice that brings every robot to ``L``.
+
+    ``horizon``: only plans with at most that many steps. Standing still (no robot moves) is skipped: it returns
+    to the same state at a non-negative cost, so it never lowers the optimum.
+    """
+    top = {**BASE, **params}
+    length, vmax, n = float(top["route_length"]), float(top["max_speed"]), int(top["n_robots"])
+    k = int(vmax) if levels is None else levels
+    lattice = [i * vmax / k for i in range(k + 1)]
+    if start is None:
+        start = [float(s) for s in top.get("start", [0.0] * n)]
+
+    @cache
+    def step_cost(state: tuple[float, ...], speeds: tuple[float, ...]) -> tuple[tuple[float, ...], float]:
+        nxt, _, time_penalty = spec.step(params, list(state), list(speeds), z, [-1] * n)
+        return tuple(nxt), spec.best_risk(params, list(state), list(speeds), z) + time_penalty
+
+    @cache
+    def value(state: tuple[float, ...], left: int | None) -> float:
+        if all(s >= length for s in state):
+            return 0.0
+        if left == 0:
+            return math.inf
+        best = math.inf
+        for speeds in itertools.product(lattice, repeat=n):
+            nxt, c = step_cost(state, speeds)
+            if nxt == state:
+                continue
+            best = min(best, c + value(tuple(sorted(nxt)), None if left is None else left - 1))
+        return best
+
+    return value(tuple(sorted(start)), horizon)
+
+
+def tiny(make_scenario: Any, adversaries: list[dict[str, Any]], **top: Any):
+    """``(params, scenario, z)`` for a scenario given as plain values (every adversary at one position)."""
+    params = {**top, "adversaries": adversaries}
+    return params, make_scenario(adversaries, **top), [float(a["position"]) for a in adversaries]
+
+
+TRI_MID = {"position": 3, "left": 2, "right": 2, "peak": 4}
+TRI_POWER2 = {"position": 3, "left": 3, "right": 2, "peak": 6, "power": 2.0}
+TABLE_END = {"position": 5, "profile": [[-2, 0], [0, 4], [3, 1]]}  # zone [3, 8], f(8) = 1: risk at the goal
+TABLE_END5 = {"position": 3, "profile": [[-2, 0], [0, 3], [2, 2]]}  # zone [1, 5], f(5) = 2
+
+# id → (adversaries, top-level parameters). Routes 4–8, vmax 1–2, 1–3 robots, 1–2 adversaries.
+TINY: dict[str, tuple[list[dict[str, Any]], dict[str, Any]]] = {
+    "L6-v2-n2-triangle": ([TRI_MID], {"route_length": 6, "max_speed": 2.0, "n_robots": 2}),
+    "L8-v2-n2-power2+table-end": (
+        [TRI_POWER2, TABLE_END],
+        {"route_length": 8, "max_speed": 2.0, "n_robots": 2, "time_penalty": 0.5, "guard_strength": 0.5},
+    ),
+    "L5-v1-n3-table-end": (
+        [TABLE_END5],
+        {"route_length": 5, "max_speed": 1.0, "n_robots": 3, "guard_strength": 0.75},
+    ),
+    "L7-v2-n1-two-overlapping": (
+        [{"position": 3, "left": 3, "right": 3, "peak": 5}, {"position": 5, "left": 2, "right": 2, "peak": 3}],
+        {"route_length": 7, "max_speed": 2.0, "n_robots": 1, "time_penalty": 0.05, "risk_scale": 2.0},
+    ),
+    "L6-v2-n3-two-adversaries": (
+        [TRI_MID, {"position": 4, "profile": [[-1, 2], [0, 3], [2, 0]]}],
+        {"route_length": 6, "max_speed": 2.0, "n_robots": 3, "time_penalty": 0.25},
+    ),
+    "L6-v2-dt0.5-n2-table": (
+        [{"position": 3, "profile": [[-3, 0], [-1, 5], [2, 1]]}],
+        {"route_length": 6, "max_speed": 2.0, "dt": 0.5, "n_robots": 2, "time_penalty": 0.5, "guard_strength": 0.4},
+    ),
+    "L4-v2-n2-p0": (
+        [{"position": 2, "left": 2, "right": 2, "peak": 4}],
+        {"route_length": 4, "max_speed": 2.0, "n_robots": 2, "time_penalty": 0.0},
+    ),
+    "L8-v2-n2-long-wait": (
+        [{"position": 4, "left": 4, "right": 4, "peak": 10}],
+        {"route_length": 8, "max_speed": 2.0, "n_robots": 2, "time_penalty": 0.1, "guard_strength": 0.9},
+    ),
+}
+
+
+@pytest.mark.parametrize("key", list(TINY))
+def test_exact_equals_brute_force(make_scenario, spec, key):
+    adversaries, top = TINY[key]
+    params, scn, z = tiny(make_scenario, adversaries, **top)
+    expected = brute_force(spec, params, z)
+    result = solve(scn, "exact")
+    assert result.cost == pytest.approx(expected, abs=1e-9)
+    assert result.lower_bound == pytest.approx(expected, abs=1e-9)
+    assert result.trajectory.finished
+    # The value function at the start is the optimum as well.
+    solution = solve_lattice(scn, z)
+    assert solution.cost_to_go(scn.start_positions) == pytest.approx(expected, abs=1e-9)
+
+
+@pytest.mark.parametrize("key", ["L6-v2-n2-triangle", "L8-v2-n2-power2+table-end", "L6-v2-dt0.5-n2-table"])
+def test_exact_half_integer_lattice_equals_brute_force(make_scenario, spec, key):
+    adversaries, top = TINY[key]
+    params, scn, z = tiny(make_scenario, adversaries, **top)
+    k = 2 * int(top["max_speed"])
+    expected = brute_force(spec, params, z, levels=k)
+    result = solve(scn, "exact", speed_levels=k)
+    assert result.cost == pytest.approx(expected, abs=1e-9)
+    # Every speed of the plan is a multiple of vmax/K.
+    grid = np.asarray(result.trajectory.speeds) * k / top["max_speed"]
+    assert np.allclose(grid, np.round(grid))
+
+
+def test_exact_with_distinct_starts_equals_brute_force(make_scenario, spec):
+    # Robots on two cosets of the lattice (step 1): 0 and 0.5.
+    adversaries, top = TINY["L6-v2-n2-triangle"]
+    top = {**top, "start": [0.0, 0.5]}
+    params, scn, z = tiny(make_scenario, adversaries, **top)
+    expected = brute_force(spec, params, z)
+    result = solve(scn, "exact")
+    assert result.cost == pytest.approx(expected, abs=1e-9)
+    assert result.trajectory.positions[0].tolist() == [0.0, 0.5]
+    assert result.trajectory.finished
+
+
+# --------------------------------------------------------------------------- presets and the SPEC worked check
+
+
+def test_spec_worked_check_m1_two_robots():
+    scn = load_scenario("M1", n_robots=2)
+    result = solve(scn, "exact")
+    assert result.positions == (25.0,)
+    assert result.cost == pytest.approx(86.0, abs=1e-9)
+    assert result.steps == 24
+    assert result.lower_bound == pytest.approx(result.cost, abs=1e-9)
+    assert result.gap == 0
+    data = result.to_json()
+    assert data["cost"] == pytest.approx(86.0, abs=1e-9)
+    assert data["lower_bound"] == pytest.approx(86.0, abs=1e-9)
+    assert data["gap"] == 0
+    trajectory = data["trajectory"]
+    again = replay(scn, data["positions"], trajectory["speeds"], trajectory["guards"])
+    assert again.cost == pytest.approx(86.0, abs=1e-9)
+    assert again.positions.tolist() == trajectory["positions"]
+
+
+@pytest.mark.parametrize(
+    ("preset", "robots", "expected"),
+    [("M1", 2, 86.0), ("M2", 2, None), ("M3", 2, None), ("M1", 3, 111.92)],
+)
+def test_plan_replay_equals_reported_cost(preset, robots, expected):
+    scn = load_scenario(preset, n_robots=robots)
+    result = solve(scn, "exact")
+    data = result.to_json()
+    trajectory = data["trajectory"]
+    assert len(trajectory["positions"]) == result.steps + 1
+    assert len(trajectory["speeds"]) == len(trajectory["guards"]) == result.steps
+    again = replay(scn, data["positions"], trajectory["speeds"], trajectory["guards"])
+    assert again.cost == pytest.approx(result.cost, abs=1e-9)
+    assert again.finished
+    assert result.cost == pytest.approx(result.risk + result.time_penalty, abs=1e-9)
+    assert result.lower_bound == pytest.approx(result.cost, abs=1e-9)
+    assert result.gap == pytest.approx(0.0, abs=1e-12)
+    if expected is not None:
+        assert result.cost == pytest.approx(expected, abs=1e-9)
+
+
+def test_exact_beats_the_full_speed_and_baseline_plans_on_presets():
+    for preset in ("M1", "M2", "M3"):
+        scn = load_scenario(preset, n_robots=2)
+        exact = solve(scn, "exact").cost
+        assert exact <= solve(scn, "baseline").cost + 1e-9
+        assert exact <= solve(scn, "full-speed").cost + 1e-9
+
+
+# --------------------------------------------------------------------------- finer lattice, homogeneity
+
+
+def test_half_integer_lattice_never_worse_on_m1():
+    scn = load_scenario("M1", n_robots=2)
+    assert solve(scn, "exact", speed_levels=6).cost <= solve(scn, "exact", speed_levels=3).cost + 1e-9
+
+
+@pytest.mark.parametrize("key", ["L6-v2-n2-triangle", "L8-v2-n2-power2+table-end", "L7-v2-n1-two-overlapping"])
+def test_half_integer_lattice_never_worse_tiny(make_scenario, key):
+    adversaries, top = TINY[key]
+    _, scn, _ = tiny(make_scenario, adversaries, **top)
+    k = int(top["max_speed"])
+    assert solve(scn, "exact", speed_levels=2 * k).cost <= solve(scn, "exact", speed_levels=k).cost + 1e-9
+
+
+def test_cost_does_not_depend_on_robot_order_same_start():
+    # All robots at 0: relabelling the robots of the optimal plan (permuting columns) gives the same cost.
+    for robots in (2, 3):
+        scn = load_scenario("M1", n_robots=robots)
+        result = solve(scn, "exact")
+        speeds, guards = result.trajectory.speeds, result.trajectory.guards
+        for perm in itertools.permutations(range(robots)):
+            again = replay(scn, None, speeds[:, perm], guards[:, perm])
+            assert again.cost == pytest.approx(result.cost, abs=1e-9)
+
+
+def test_cost_does_not_depend_on_robot_order_distinct_starts(make_scenario, spec):
+    adversaries = [{"position": 4, "left": 3, "right": 3, "peak": 6}]
+    top = {"route_length": 8, "max_speed": 2.0, "n_robots": 3, "time_penalty": 0.5}
+    costs = []
+    for start in ([0.0, 2.0, 4.0], [4.0, 0.0, 2.0], [2.0, 4.0, 0.0]):
+        scn = make_scenario(adversaries, **top, start=start)
+        result = solve(scn, "exact")
+        assert result.trajectory.positions[0].tolist() == start
+        assert result.trajectory.finished
+        costs.append(result.cost)
+    params = {**top, "start": [0.0, 2.0, 4.0], "adversaries": adversaries}
+    expected = brute_force(spec, params, [4.0])
+    assert costs == pytest.approx([expected] * 3, abs=1e-9)
+
+
+def test_start_zero_two_works(make_scenario, spec):
+    adversaries, top = TINY["L6-v2-n2-triangle"]
+    params, scn, z = tiny(make_scenario, adversaries, **{**top, "start": [0.0, 2.0]})
+    result = solve(scn, "exact")
+    assert result.trajectory.positions[0].tolist() == [0.0, 2.0]
+    assert result.cost == pytest.approx(brute_force(spec, params, z), abs=1e-9)
+    assert replay(scn, z, result.trajectory.speeds, result.trajectory.guards).cost == pytest.approx(result.cost)
+    # And on M1 (route 50) with start = [0, 2]: the plan finishes and replays to its cost.
+    m1 = load_scenario("M1").with_overrides(n_robots=2, start=[0.0, 2.0])
+    r = solve(m1, "exact")
+    assert r.trajectory.finished
+    assert r.trajectory.positions[0].tolist() == [0.0, 2.0]
+    assert replay(m1, None, r.trajectory.speeds, r.trajectory.guards).cost == pytest.approx(r.cost, abs=1e-9)
+    swapped = load_scenario("M1").with_overrides(n_robots=2, start=[2.0, 0.0])
+    assert solve(swapped, "exact").cost == pytest.approx(r.cost, abs=1e-9)
+
+
+# --------------------------------------------------------------------------- closed-loop policy
+
+
+def test_exact_policy_reproduces_open_loop_optimum():
+    scn = load_scenario("M1", n_robots=2)
+    z = scn.reference_positions
+    trajectory = simulate(scn, ExactPolicy(scn), positions=z)
+    assert trajectory.finished
+    assert trajectory.cost == pytest.approx(86.0, abs=1e-9)
+    assert trajectory.cost == pytest.approx(solve(scn, "exact").cost, abs=1e-9)
+    assert solve_lattice(scn, z).cost_to_go(scn.start_positions) == pytest.approx(86.0, abs=1e-9)
+
+
+def test_exact_policy_replans_when_the_adversary_moves():
+    scn = load_scenario("M1", n_robots=2)
+    switch = 7
+    schedule = np.array([[25.0]] * switch + [[29.0]])  # (T, m): moves from 25 to 29 at step 7, then stays
+    policy = ExactPolicy(scn)
+    trajectory = simulate(scn, policy, positions=schedule)
+    assert trajectory.finished
+    assert trajectory.adversary_positions[:switch, 0].tolist() == [25.0] * switch
+    assert np.all(trajectory.adversary_positions[switch:, 0] == 29.0)
+    again = replay(scn, trajectory.adversary_positions, trajectory.speeds, trajectory.guards)
+    assert again.cost == pytest.approx(trajectory.cost, abs=1e-9)
+    # Before the move it follows the plan for 25, after it the optimal continuation for 29.
+    before = solve_lattice(scn, (25.0,))
+    after = solve_lattice(scn, (29.0,))
+    for t in range(switch):
+        assert trajectory.speeds[t].tolist() == before.action(trajectory.positions[t]).tolist()
+    rest = float(trajectory.step_cost[switch:].sum())
+    assert rest == pytest.approx(after.cost_to_go(trajectory.positions[switch]), abs=1e-9)
+
+
+def test_exact_policy_continuation_equals_brute_force(make_scenario, spec):
+    adversaries = [{"positions": [2, 3, 4], "reference": 3, "left": 2, "right": 2, "peak": 4}]
+    top = {"route_length": 7, "max_speed": 2.0, "n_robots": 2, "time_penalty": 0.5}
+    scn = make_scenario(adversaries, **top)
+    params = {**top, "adversaries": adversaries}
+    schedule = np.array([[3.0], [3.0], [4.0]])
+    trajectory = simulate(scn, ExactPolicy(scn), positions=schedule)
+    assert trajectory.finished
+    assert trajectory.cost == pytest.approx(
+        replay(scn, trajectory.adversary_positions, trajectory.speeds, trajectory.guards).cost, abs=1e-9
+    )
+    # The first two steps are optimal for z = 3 from the start ...
+    head = float(trajectory.step_cost[:2].sum())
+    first = brute_force(spec, params, [3.0])
+    assert head + brute_force(spec, params, [3.0], start=list(trajectory.positions[2])) == pytest.approx(first)
+    # ... and the rest is the optimal crossing for z = 4 from where the robots stood at the switch.
+    rest = float(trajectory.step_cost[2:].sum())
+    assert rest == pytest.approx(brute_force(spec, params, [4.0], start=list(trajectory.positions[2])), abs=1e-9)
+
+
+# --------------------------------------------------------------------------- refusal
+
+
+def test_refuses_a_big_problem_quickly():
+    scn = load_scenario("M2", n_robots=6)
+    t0 = time.perf_counter()
+    with pytest.raises(ProblemTooLarge) as info:
+        solve(scn, "exact", speed_levels=6)
+    assert time.perf_counter() - t0 < 1.0
+    message = str(info.value)
+    assert "states" in message
+    assert "GiB" in message
+    assert "\n" not in message
+
+
+def test_tiny_max_transitions_forces_refusal():
+    scn = load_scenario("M1", n_robots=2)
+    t0 = time.perf_counter()
+    with pytest.raises(ProblemTooLarge, match="states"):
+        solve(scn, "exact", max_transitions=10)
+    assert time.perf_counter() - t0 < 1.0
+    assert isinstance(ProblemTooLarge("x"), CovermoveError)
+
+
+# --------------------------------------------------------------------------- horizon
+
+
+def test_exact_respects_max_steps(make_scenario, spec):
+    # Strong, wide risk and a tiny time penalty: the optimum creeps and needs many steps.
+    adversaries, top = TINY["L8-v2-n2-long-wait"]
+    params, scn, z = tiny(make_scenario, adversaries, **top)
+    free = solve(scn, "exact")
+    horizon = free.steps - 2
+    assert horizon >= 4  # at least the minimum crossing time ceil(8 / 2)
+    unconstrained = brute_force(spec, params, z)
+    constrained = brute_force(spec, params, z, horizon=horizon)
+    assert free.cost == pytest.approx(unconstrained, abs=1e-9)
+    assert constrained > unconstrained + 1e-6  # every optimal plan is longer than the horizon
+    limited = make_scenario(adversaries, **top, max_steps=horizon)
+    result = solve(limited, "exact")
+    assert result.steps <= horizon
+    assert result.trajectory.finished
+    assert result.cost == pytest.approx(constrained, abs=1e-9)
+    assert result.lower_bound is None or result.lower_bound <= result.cost + 1e-9
+
+
+def test_exact_infeasible_horizon_is_a_clear_error(make_scenario):
+    # Route 8 at vmax 2 needs 4 steps; 3 are not enough on any lattice.
+    adversaries, top = TINY["L8-v2-n2-long-wait"]
+    limited = make_scenario(adversaries, **top, max_steps=3)
+    with pytest.raises(CovermoveError, match=r"max_steps|within 3 steps"):
+        solve(limited, "exact")
