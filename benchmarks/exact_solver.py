@@ -88,7 +88,7 @@ def main() -> None:
         states = f"{row['states']:,}" if "states" in row else ""
         transitions = f"{row['transitions']:.3g}" if "transitions" in row else ""
         if "refused" in row:
-            cells = [f"refused early (estimate {row['estimate_gib']:.1f} GiB)", f"{row['peak_rss_mib']:.0f}", "", ""]
+            cells = ["refused at once (over the 2e9-transition limit)", f"{row['peak_rss_mib']:.0f}", "", ""]
         elif "timeout" in row or "error" in row:
             cells = [f"timeout {row['timeout']:.0f} s" if "timeout" in row else row["error"], "", "", ""]
         else:

@@ -112,10 +112,15 @@ def _report(result: Any, args: argparse.Namespace) -> None:
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
+    from covermove.errors import CovermoveError
     from covermove.solvers import solve
 
     scenario = _scenario(args)
-    options = {} if args.speed_levels is None else {"speed_levels": args.speed_levels}
+    options: dict[str, Any] = {} if args.speed_levels is None else {"speed_levels": args.speed_levels}
+    if args.max_transitions is not None:
+        if args.method != "exact":
+            raise CovermoveError("--max-transitions applies to --method exact only")
+        options["max_transitions"] = args.max_transitions
     _report(solve(scenario, args.method, positions=None, **options), args)
     return 0
 
@@ -233,6 +238,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", default="exact", help="exact, baseline or full-speed (default: exact)")
     p.add_argument(
         "--speed-levels", type=int, metavar="K", help="speed lattice {0, vmax/K, …, vmax} (default K = vmax)"
+    )
+    p.add_argument(
+        "--max-transitions", type=float, metavar="T", help="exact: refuse problems above T transitions (default 2e9)"
     )
     p.add_argument("--json", action="store_true", help="print one JSON object (SPEC §6)")
     p.add_argument("--plot", metavar="FILE", help="write the trajectory figure (png, pdf or svg)")

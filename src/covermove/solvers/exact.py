@@ -46,9 +46,21 @@ class ProblemSize:
 
     def describe(self) -> str:
         return (
-            f"{self.states:,} joint states × {self.joint_speeds:,} joint speeds = {self.transitions:.3g} transitions, "
+            f"{self.states:,} joint states × {self.joint_speeds:,} joint speeds = {self.transitions:.3g} transitions "
+            f"(roughly {_duration(self.transitions * _SECONDS_PER_TRANSITION)}), "
             f"about {self.memory_bytes / 2**30:.2f} GiB"
         )
+
+
+def _duration(seconds: float) -> str:
+    for unit, size in (("years", 365 * 86400), ("days", 86400), ("h", 3600), ("min", 60)):
+        if seconds >= 2 * size:
+            return f"{seconds / size:,.0f} {unit}"
+    return f"{seconds:.0f} s"
+
+
+_SECONDS_PER_TRANSITION = 2e-7
+"""Measured order of magnitude on the project's machine (M2, 4 robots: 2.9e8 transitions in about 55 s)."""
 
 
 def problem_size(scenario: Scenario, levels: int) -> ProblemSize:
@@ -60,7 +72,7 @@ def problem_size(scenario: Scenario, levels: int) -> ProblemSize:
     joint = (levels + 1) ** n
     m = scenario.n_adversaries
     per_state = 8 + 8 + 2 * n + 8  # value, policy, grid indices, sweep order
-    per_row = n * (8 * 5 + 2 * m * 9) + 8 * 8  # one transition's working arrays
+    per_row = 2 * (n * (8 * 5 + 2 * m * 9) + 8 * 8)  # one transition's working arrays and their temporaries
     memory = states * per_state + _CHUNK_ROWS * per_row + (m**n) * 8 * 4096
     return ProblemSize(points, states, joint, states * joint, memory)
 
