@@ -241,3 +241,13 @@ def test_bad_input_is_one_line_and_status_2(error_folder, case):
         assert seconds < 10  # refused before any work (the start-up of Python included)
     if ERRORS[case][1].endswith(".toml"):
         assert ERRORS[case][1] in lines[0]  # the message names the file
+
+
+def test_solve_with_a_moving_adversary_replans(tmp_path):
+    figure = tmp_path / "adapt.png"
+    proc = covermove("solve", "M1", "--robots", "2", "--move", "8:29", "--json", "--plot", str(figure), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["method"].startswith("exact (closed loop")
+    assert out["trajectory"]["positions"][-1] == [50, 50]
+    assert complete_png(figure)

@@ -121,6 +121,17 @@ def cmd_solve(args: argparse.Namespace) -> int:
         if args.method != "exact":
             raise CovermoveError("--max-transitions applies to --method exact only")
         options["max_transitions"] = args.max_transitions
+    if args.move:
+        from covermove.adaptation import run
+
+        moves = []
+        for text in args.move:
+            step, _, positions = text.partition(":")
+            if not step.strip().isdigit() or not positions:
+                raise CovermoveError(f"--move: expected STEP:Z1,Z2,…, got {text!r}")
+            moves.append((int(step), _floats(positions, "--move")))
+        _report(run(scenario, args.method, moves, **options), args)
+        return 0
     _report(solve(scenario, args.method, positions=None, **options), args)
     return 0
 
@@ -228,6 +239,10 @@ def build_parser() -> argparse.ArgumentParser:
         if positions:
             p.add_argument("--positions", metavar="Z1,Z2,…", help="adversary positions (default: the reference)")
 
+    def output_args(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--json", action="store_true", help="print one JSON object (SPEC §6)")
+        p.add_argument("--plot", metavar="FILE", help="write the trajectory figure (png, pdf or svg)")
+
     p = sub.add_parser("scenarios", help="list the presets, or show one scenario")
     p.add_argument("scenario", nargs="?", help="a preset or a TOML file to show")
     p.add_argument("--robots", type=int, metavar="N", help=argparse.SUPPRESS)
@@ -242,8 +257,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--max-transitions", type=float, metavar="T", help="exact: refuse problems above T transitions (default 2e9)"
     )
-    p.add_argument("--json", action="store_true", help="print one JSON object (SPEC §6)")
-    p.add_argument("--plot", metavar="FILE", help="write the trajectory figure (png, pdf or svg)")
+    p.add_argument(
+        "--move",
+        action="append",
+        metavar="STEP:Z1,…",
+        help="move the adversaries at STEP (repeatable): exact re-plans closed-loop, others keep their plan",
+    )
+    output_args(p)
     p.set_defaults(func=cmd_solve)
 
     p = sub.add_parser("simulate", help="replay a plan through the cost model and report its cost")
@@ -251,8 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speeds", metavar="ROWS", help='speeds per step, e.g. "3,3;3,0" (rows ";", robots ",")')
     p.add_argument("--guards", metavar="ROWS", help='guards per step, e.g. --guards="0,0;-1,0" (default: best)')
     p.add_argument("--plan", metavar="FILE", help="a JSON plan: {speeds, guards, positions} or solve --json output")
-    p.add_argument("--json", action="store_true", help="print one JSON object (SPEC §6)")
-    p.add_argument("--plot", metavar="FILE", help="write the trajectory figure")
+    output_args(p)
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("plot", help="draw a scenario's risk profiles, or a plan's trajectory with --plan")
