@@ -15,7 +15,6 @@ import numpy as np
 from covermove import cost
 from covermove.scenario import Scenario
 
-_PALETTE = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
 _GRID = 600  # samples of the route for the zone shading
 _MAX_ALPHA = 0.8
 
@@ -41,10 +40,9 @@ class RouteRenderer:
         colors, figure_cls, canvas_cls = _matplotlib()
         self.scenario = scenario
         n, m, length = scenario.n_robots, scenario.n_adversaries, scenario.route_length
-        self.colours = []
-        for j, adversary in enumerate(scenario.adversaries):
-            name = adversary.name
-            self.colours.append(colors.to_rgb(name if colors.is_color_like(name) else _PALETTE[j % len(_PALETTE)]))
+        from covermove.plots import adversary_colours
+
+        self.colours = [colors.to_rgb(c) for c in adversary_colours(scenario)]  # the same colours as the figures
         self._grid = np.linspace(0.0, length, _GRID)
         peaks = [a.profile.max_value() * scenario.risk_scale for a in scenario.adversaries]
         self._peak = max(max(peaks), 1e-12)
