@@ -380,3 +380,18 @@ def test_batched_equals_one_by_one(instances, data):
             assert single.guards[0].tolist() == batched.guards[b].tolist()
             assert single.risk[0] == pytest.approx(batched.risk[b], abs=1e-12)
             assert single.time_penalty[0] == batched.time_penalty[b]
+
+
+@given(data=st.data())
+def test_least_risk_without_guards_equals_the_risk_of_the_best_guards(instances, data):
+    """The exact solver's guard-free path (risk only) agrees with step() and its best guards."""
+    inst = data.draw(instances())
+    scn = inst["scenario"]
+    start, speeds, z = np.array(inst["start"]), np.array(inst["speeds"]), np.array(inst["z"])
+    out = cost.step(scn, start, speeds, z)
+    clipped = cost.clip_speeds(scn, speeds)
+    raw, in_zone = cost.risk_and_zones(scn, cost.move(scn, start, clipped), z)
+    factor = cost.guard_factors(in_zone, cost.guard_alpha(scn, clipped))
+    risk, guards = cost.best_guard_risk_rm(np.moveaxis(raw, 0, -1), np.moveaxis(factor, 0, -1), want_guards=False)
+    assert guards is None
+    np.testing.assert_allclose(scn.dt * risk, out.risk, rtol=1e-12, atol=1e-12)
