@@ -210,6 +210,11 @@ ERRORS = {
     "plan empty positions": ["simulate", "M1", "--robots", "2", "--plan", "empty_positions.json"],
     "too large": ["solve", "M2", "--robots", "6", "--speed-levels", "6"],
     "plot suffix": ["solve", "M1", "--robots", "2", "--method", "full-speed", "--plot", "out.xyz"],
+    "plot suffix before solving": ["solve", "M1", "--robots", "2", "--json", "--plot", "out.txt"],
+    "plan guards not numbers": ["simulate", "M1", "--robots", "2", "--plan", "guards_text.json"],
+    "max-transitions nan": ["solve", "M1", "--max-transitions", "nan"],
+    "move outside horizon": ["solve", "M1", "--move", "100:25"],
+    "max_steps not an integer": ["solve", "max_steps_float.toml"],
 }
 
 
@@ -221,6 +226,10 @@ def error_folder(tmp_path_factory):
     (folder / "bad.json").write_text('{"speeds": [[3, 3], ')
     (folder / "speeds_number.json").write_text('{"speeds": 5}')
     (folder / "empty_positions.json").write_text('{"speeds": [[3, 3]], "positions": []}')
+    (folder / "guards_text.json").write_text('{"speeds": [[3, 3]], "guards": [["a", 0]]}')
+    (folder / "max_steps_float.toml").write_text(
+        M1_TOML.replace("guard_strength = 0.6", "guard_strength = 0.6\nmax_steps = 1e30")
+    )
     return folder
 
 
@@ -236,6 +245,8 @@ def test_bad_input_is_one_line_and_status_2(error_folder, case):
     assert lines[0].startswith("covermove"), out.stderr
     assert "Traceback" not in out.stderr
     assert set(error_folder.iterdir()) == before  # nothing written, no partial file
+    if case == "plot suffix before solving":
+        assert out.stdout == ""  # refused before any result is printed
     if case == "too large":
         assert "states" in out.stderr and "GiB" in out.stderr
         assert seconds < 10  # refused before any work (the start-up of Python included)
@@ -248,6 +259,24 @@ def test_solve_with_a_moving_adversary_replans(tmp_path):
     proc = covermove("solve", "M1", "--robots", "2", "--move", "8:29", "--json", "--plot", str(figure), cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
-    assert out["method"].startswith("exact (closed loop")
+    assert out["method"] == "exact"
+    assert out["details"]["mode"] == "closed loop"
+    assert out["adversary_schedule"][7] == [25.0] and out["adversary_schedule"][8] == [29.0]
     assert out["trajectory"]["positions"][-1] == [50, 50]
     assert complete_png(figure)
+
+
+def test_compare_keeps_outputs_inside_the_folder_and_reports_methods_that_do_not_apply(tmp_path):
+    odd = tmp_path / "inputs" / "scen"  # no .toml suffix: the name is the file's stem
+    odd.parent.mkdir()
+    odd.write_text(M1_TOML.replace('name = "mine"', 'name = "../escape"').replace("max_speed = 3.0", "max_speed = 2.5"))
+    out = tmp_path / "out"
+    proc = covermove(
+        "compare", str(odd), "M1", "--robots", "2", "--methods", "exact,full-speed", "--out", str(out), cwd=tmp_path
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["inputs", "out"]  # nothing escaped
+    rows = json.loads((out / "costs.json").read_text())
+    odd_exact = next(r for r in rows if r["scenario"] == "../escape" and r["method"] == "exact")
+    assert "speed-levels" in odd_exact["refused"]  # non-integer vmax: exact needs a lattice, the run goes on
+    assert (out / "escape_full-speed.json").is_file() and (out / "M1_exact.json").is_file()

@@ -123,7 +123,9 @@ def test_exact_equals_brute_force(make_scenario, spec, key):
     expected = brute_force(spec, params, z)
     result = solve(scn, "exact")
     assert result.cost == pytest.approx(expected, abs=1e-9)
-    assert result.lower_bound == pytest.approx(expected, abs=1e-9)
+    assert result.details["finishing_optimum"] == pytest.approx(expected, abs=1e-9)
+    # The lower bound covers truncated episodes too: the optimum, unless the truncation bound is lower.
+    assert result.lower_bound == pytest.approx(min(expected, result.details["truncation_bound"]), abs=1e-9)
     assert result.trajectory.finished
     # The value function at the start is the optimum as well.
     solution = solve_lattice(scn, z)
@@ -191,8 +193,11 @@ def test_plan_replay_equals_reported_cost(preset, robots, expected):
     assert again.cost == pytest.approx(result.cost, abs=1e-9)
     assert again.finished
     assert result.cost == pytest.approx(result.risk + result.time_penalty, abs=1e-9)
-    assert result.lower_bound == pytest.approx(result.cost, abs=1e-9)
-    assert result.gap == pytest.approx(0.0, abs=1e-12)
+    bound = result.details["truncation_bound"]
+    assert result.lower_bound == pytest.approx(min(result.cost, bound), abs=1e-9)
+    assert result.details["optimal_over_truncated_episodes"] == (result.cost <= bound)
+    if result.cost <= bound:
+        assert result.gap == pytest.approx(0.0, abs=1e-12)
     if expected is not None:
         assert result.cost == pytest.approx(expected, abs=1e-9)
 
@@ -369,3 +374,15 @@ def test_exact_infeasible_horizon_is_a_clear_error(make_scenario):
     limited = make_scenario(adversaries, **top, max_steps=3)
     with pytest.raises(CovermoveError, match=r"max_steps|within 3 steps"):
         solve(limited, "exact")
+
+
+@pytest.mark.parametrize("dt", [0.2, 0.1])
+def test_time_steps_not_exact_in_binary_replay_exactly(dt):
+    """Float sums of lattice speeds (65 × 0.2 = 12.999999999999996) must not move robots off the lattice."""
+    scn = load_scenario("M1", n_robots=2, dt=dt, max_steps=1000)
+    for method in ("exact", "baseline"):
+        result = solve(scn, method)  # solve() raises if the replay differs from the method's own value
+        assert result.trajectory.finished
+        # The exact plan can wait exactly at the zone's near edge when the lattice reaches it.
+        if method == "exact" and dt == 0.1:
+            assert 13.0 in result.trajectory.positions

@@ -29,15 +29,27 @@ def schedule(scenario: Scenario, moves: Sequence[tuple[int, Sequence[float]]]) -
 
 
 def run(scenario: Scenario, method: str, moves: Sequence[tuple[int, Sequence[float]]], **options: float) -> SolveResult:
-    """Cross the route while adversaries move as ``moves`` say; the cost is the replayed one, as always."""
+    """Cross the route while adversaries move as ``moves`` say; the cost is the replayed one, as always.
+
+    The result's ``details`` say ``mode`` (closed or open loop) and the ``moves``; its trajectory records the
+    adversary positions of every step, and its JSON carries them as ``adversary_schedule``.
+    """
     z = schedule(scenario, moves)
     start = time.perf_counter()
     if method == "exact":
-        from covermove.solvers.exact import ExactPolicy
+        from covermove.solvers.exact import MAX_TRANSITIONS, ExactPolicy
 
-        trajectory = simulate(scenario, ExactPolicy(scenario, options.get("speed_levels")), positions=z)
+        policy = ExactPolicy(scenario, options.get("speed_levels"), options.get("max_transitions", MAX_TRANSITIONS))
+        trajectory = simulate(scenario, policy, positions=z)
+        if not trajectory.finished:
+            raise CovermoveError(
+                f"max_steps: the closed-loop policy (the stationary optimum) needs more than {scenario.max_steps} "
+                "steps here; raise max_steps"
+            )
+        mode = "closed loop"
     else:
         planned = solve(scenario, method, **options).trajectory
-        trajectory = replay(scenario, z[: planned.steps], planned.speeds, None)
-    label = f"{method} ({'closed loop' if method == 'exact' else 'open loop'}, adversaries move)"
-    return SolveResult(label, scenario, tuple(z[0]), trajectory, time.perf_counter() - start)
+        trajectory = replay(scenario, z[: planned.steps], planned.speeds, planned.guards)
+        mode = "open loop"
+    details = {"mode": mode, "moves": [[int(step), [float(v) for v in zs]] for step, zs in moves]}
+    return SolveResult(method, scenario, tuple(z[0]), trajectory, time.perf_counter() - start, details=details)

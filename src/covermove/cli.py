@@ -105,16 +105,41 @@ def _report(result: Any, args: argparse.Namespace) -> None:
         )
         if result.lower_bound is not None:
             print(f"  lower bound {result.lower_bound:.4f}, gap {result.gap:.2e}")
+        if result.details.get("optimal_over_truncated_episodes") is False:
+            print(
+                "  optimal among crossings that finish within max_steps; by SPEC §1 a truncated episode (robots "
+                f"that never arrive) is only bounded below by {result.details['truncation_bound']:g}"
+            )
     if args.plot:
         from covermove.plots import plot_trajectory
 
-        _save_plot(plot_trajectory(result.scenario, result.trajectory, method=result.method), args.plot)
+        label = result.method + (f" ({result.details['mode']})" if "mode" in result.details else "")
+        _save_plot(plot_trajectory(result.scenario, result.trajectory, method=label), args.plot)
+
+
+def _check_plot_path(args: argparse.Namespace) -> None:
+    from covermove.errors import CovermoveError
+    from covermove.plots import SAVE_FORMATS
+
+    if getattr(args, "plot", None) and Path(args.plot).suffix.lower() not in SAVE_FORMATS:
+        raise CovermoveError(f"--plot: {args.plot}: unsupported figure format (use {', '.join(SAVE_FORMATS)})")
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
     from covermove.errors import CovermoveError
     from covermove.solvers import solve
 
+    _check_plot_path(args)
     scenario = _scenario(args)
     options: dict[str, Any] = {} if args.speed_levels is None else {"speed_levels": args.speed_levels}
     if args.max_transitions is not None:
@@ -146,8 +171,8 @@ def _load_plan(path: str) -> dict[str, Any]:
         raise CovermoveError(f"{path}: cannot read plan: {exc.strerror}") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise CovermoveError(f"{path}: malformed JSON: {exc}") from None
-    if isinstance(data, dict) and isinstance(data.get("trajectory"), dict):
-        data = {**data["trajectory"], "positions": data.get("positions")}
+    if isinstance(data, dict) and isinstance(data.get("trajectory"), dict):  # the output of solve --json
+        data = {**data["trajectory"], "positions": data.get("adversary_schedule", data.get("positions"))}
     if not isinstance(data, dict) or "speeds" not in data:
         raise CovermoveError(f"{path}: a plan needs 'speeds' (and optionally 'guards', 'positions')")
     for key in ("speeds", "guards"):
@@ -195,6 +220,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         plan["guards"] = [[int(g) for g in row] for row in rows]
     if "speeds" not in plan:
         raise CovermoveError("simulate needs --speeds or --plan")
+    _check_plot_path(args)
     scenario, trajectory = _plan_trajectory(args, plan)
     z = tuple(float(v) for v in trajectory.adversary_positions[0]) if trajectory.steps else scenario.reference_positions
     _report(SolveResult("replay", scenario, z, trajectory, 0.0), args)
@@ -255,7 +281,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--speed-levels", type=int, metavar="K", help="speed lattice {0, vmax/K, …, vmax} (default K = vmax)"
     )
     p.add_argument(
-        "--max-transitions", type=float, metavar="T", help="exact: refuse problems above T transitions (default 2e9)"
+        "--max-transitions",
+        type=_positive,
+        metavar="T",
+        help="exact: refuse problems above T transitions (default 2e9)",
     )
     p.add_argument(
         "--move",

@@ -48,10 +48,20 @@ def clip_speeds(scenario: Scenario, speeds: np.ndarray) -> np.ndarray:
     return np.clip(speeds, scenario.min_speed, scenario.max_speed)
 
 
+POSITION_DECIMALS = 9
+"""Positions are rounded to this many decimals after each move, so that float sums of speeds that are exact in
+decimal (``13 = 65 × 0.2``) land exactly where the arithmetic says, not at ``12.999999999999996``."""
+
+
+def snap(positions: np.ndarray) -> np.ndarray:
+    """Round positions to :data:`POSITION_DECIMALS` decimals (floating-point noise only)."""
+    return np.round(positions, POSITION_DECIMALS)
+
+
 def move(scenario: Scenario, positions: np.ndarray, speeds: np.ndarray) -> np.ndarray:
-    """Next positions ``clip(s + v·dt, 0, L)``; finished robots stay at ``L``. Speeds must be clipped."""
+    """Next positions ``clip(s + v·dt, 0, L)``, snapped; finished robots stay at ``L``. Speeds must be clipped."""
     length = scenario.route_length
-    moved = np.clip(positions + speeds * scenario.dt, 0.0, length)
+    moved = np.clip(snap(positions + speeds * scenario.dt), 0.0, length)
     return np.where(positions >= length, length, moved)
 
 
@@ -230,6 +240,8 @@ def best_guards(raw: np.ndarray, in_zone: np.ndarray, alpha: np.ndarray) -> np.n
 def check_guards(scenario: Scenario, guards: np.ndarray) -> np.ndarray:
     """Guards as integers in ``{-1, 0, …, m−1}``; anything else is an error."""
     guards = np.asarray(guards)
+    if guards.dtype.kind not in "iuf":
+        raise PlanError("guards must be integers (-1 = no guard)")
     if guards.dtype.kind == "f":
         if np.isnan(guards).any():
             raise PlanError("guards contain NaN")

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from covermove.errors import ProblemTooLarge
+from covermove.errors import CovermoveError
 from covermove.io import write_text_atomic
 from covermove.scenario import load_scenario
 
@@ -27,23 +28,22 @@ def compare(
 
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
-        from covermove.errors import CovermoveError
-
         raise CovermoveError(f"unknown method {unknown[0]!r} (known: {', '.join(METHODS)})")
     loaded = [load_scenario(name, n_robots=n_robots) for name in scenarios]  # validate all before any work
+    stems = _file_stems([s.name for s in loaded])
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
-    for scenario in loaded:
+    for scenario, stem in zip(loaded, stems, strict=True):
         if figures:
             from covermove.plots import plot_environment, save_figure
 
-            save_figure(plot_environment(scenario), out / f"{scenario.name}_environment.png")
+            save_figure(plot_environment(scenario), out / f"{stem}_environment.png")
         for method in methods:
             options = {"speed_levels": speed_levels} if speed_levels and method in ("exact", "baseline") else {}
             row: dict[str, Any] = {"scenario": scenario.name, "n_robots": scenario.n_robots, "method": method}
             try:
                 result = solve(scenario, method, **options)
-            except ProblemTooLarge as exc:
+            except CovermoveError as exc:  # too large, or this method does not apply: the others still run
                 row["refused"] = str(exc)
                 rows.append(row)
                 print(f"{scenario.name} {method}: refused ({exc})", file=sys.stderr)
@@ -55,13 +55,25 @@ def compare(
                 from covermove.plots import plot_trajectory, save_figure
 
                 fig = plot_trajectory(scenario, result.trajectory, method=method)
-                save_figure(fig, out / f"{scenario.name}_{method}.png")
-            write_text_atomic(out / f"{scenario.name}_{method}.json", json.dumps(result.to_json()) + "\n")
+                save_figure(fig, out / f"{stem}_{method}.png")
+            write_text_atomic(out / f"{stem}_{method}.json", json.dumps(result.to_json()) + "\n")
     table = cost_table(rows)
     write_text_atomic(out / "costs.md", table)
     write_text_atomic(out / "costs.json", json.dumps(rows, indent=1) + "\n")
     print(table)
     return rows
+
+
+def _file_stems(names: Sequence[str]) -> list[str]:
+    """Safe, distinct file-name stems for scenario names (``../x`` must not leave the output folder)."""
+    stems: list[str] = []
+    for name in names:
+        stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._") or "scenario"
+        candidate, k = stem, 2
+        while candidate in stems:
+            candidate, k = f"{stem}-{k}", k + 1
+        stems.append(candidate)
+    return stems
 
 
 def cost_table(rows: Sequence[dict[str, Any]]) -> str:

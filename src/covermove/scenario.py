@@ -19,6 +19,8 @@ import numpy as np
 from covermove.errors import ScenarioError
 
 PRESETS = ("M1", "M2", "M3")
+MAX_STEPS_LIMIT = 1_000_000
+"""Horizons beyond this are surely typos; rejecting them keeps solvers from allocating per-step tables."""
 
 
 @dataclass(frozen=True)
@@ -144,7 +146,7 @@ class Scenario:
             if key not in _TOP_KEYS or key == "adversaries":
                 raise ScenarioError(self.name, key, "unknown override")
             data[key] = value
-        if "n_robots" in overrides and "start" not in overrides:
+        if "n_robots" in overrides and "start" not in overrides and overrides["n_robots"] != self.n_robots:
             starts = set(self.start)
             if len(starts) > 1:
                 raise ScenarioError(self.name, "n_robots", "cannot change the team size when start differs per robot")
@@ -187,7 +189,7 @@ def _number(source: str, key: str, value: Any) -> float:
 
 
 def _integer(source: str, key: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not float(value).is_integer():
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise ScenarioError(source, key, f"must be an integer, got {value!r}")
     return int(value)
 
@@ -284,7 +286,7 @@ def from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
     for key in _REQUIRED:
         if key not in data:
             raise ScenarioError(source, key, "missing required key")
-    name = data.get("name", Path(source).stem if source.endswith(".toml") else source)
+    name = data.get("name", Path(source).stem)
     if not isinstance(name, str) or not name:
         raise ScenarioError(source, "name", "must be a non-empty string")
     route_length = _positive(source, "route_length", _number(source, "route_length", data["route_length"]))
@@ -303,8 +305,8 @@ def from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
     if risk_scale < 0:
         raise ScenarioError(source, "risk_scale", f"must be non-negative, got {risk_scale:g}")
     max_steps = _integer(source, "max_steps", data.get("max_steps", 100))
-    if max_steps < 1:
-        raise ScenarioError(source, "max_steps", f"must be at least 1, got {max_steps}")
+    if not 1 <= max_steps <= MAX_STEPS_LIMIT:
+        raise ScenarioError(source, "max_steps", f"must lie in 1..{MAX_STEPS_LIMIT:,}, got {max_steps}")
     allow_reverse = data.get("allow_reverse", False)
     if not isinstance(allow_reverse, bool):
         raise ScenarioError(source, "allow_reverse", f"must be true or false, got {allow_reverse!r}")

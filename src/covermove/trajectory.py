@@ -164,8 +164,9 @@ def simulate(
         if np.all(s >= scenario.route_length):
             break
         v, g = policy(s.copy(), z[t].copy(), t)
-        v = cost.clip_speeds(scenario, np.asarray(v, dtype=np.float64).reshape(1, -1))
-        out = cost.step(scenario, s[None], v, z[t : t + 1], None if g is None else np.asarray(g).reshape(1, -1))
+        v = cost.clip_speeds(scenario, _rows(np.reshape(v, (1, -1)), scenario.n_robots, "policy speeds", np.float64))
+        g = None if g is None else _rows(np.reshape(g, (1, -1)), scenario.n_robots, "policy guards", None)
+        out = cost.step(scenario, s[None], v, z[t : t + 1], g)
         speeds.append(v[0])
         guards.append(out.guards[0])
         s = out.next_positions[0]

@@ -35,7 +35,7 @@ def plan(scenario: Scenario, positions: Sequence[float], speed_levels: int | Non
     start = scenario.start_positions
     last = int(np.ceil((length - start.min()) / step - 1e-9))  # displacement index at which all have arrived
     shift = np.arange(last + 1)
-    here = np.minimum(start[None, :] + shift[:, None] * step, length)  # (D, n) positions at each displacement
+    here = np.minimum(cost.snap(start[None, :] + shift[:, None] * step), length)  # (D, n) positions per displacement
     speeds = np.arange(levels + 1) * (scenario.max_speed / levels)
 
     # Every (displacement, common speed) pair, costed in one batched call of the cost model.
@@ -49,7 +49,7 @@ def plan(scenario: Scenario, positions: Sequence[float], speed_levels: int | Non
     guards = guards.reshape(last + 1, levels + 1, n)
 
     # Backward over time: value[t, d] = least cost to finish from displacement d within t steps.
-    horizon = scenario.max_steps
+    horizon = min(scenario.max_steps, last)  # every step but standing still advances the team
     value = np.full((horizon + 1, last + 1), np.inf)
     value[:, last] = 0.0
     choice = np.zeros((horizon + 1, last + 1), dtype=np.int64)
@@ -60,7 +60,7 @@ def plan(scenario: Scenario, positions: Sequence[float], speed_levels: int | Non
         value[left] = total[np.arange(last + 1), choice[left]]
         value[left, last] = 0.0
     if not np.isfinite(value[horizon, 0]):
-        raise CovermoveError(f"the baseline cannot bring the team to L within max_steps = {horizon}")
+        raise CovermoveError(f"max_steps: the baseline cannot bring the team to L within {scenario.max_steps} steps")
     # Forward: take the fewest steps that reach the optimal value.
     d, left = 0, int(np.argmax(value[:, 0] <= value[horizon, 0]))
     levels_used, guard_rows = [], []

@@ -143,15 +143,27 @@ class ExactSolution:
         return float(self.value[self.state_index(robot_positions)[0]])
 
     def rollout(self) -> np.ndarray:
-        """Optimal speeds ``(T, n)`` from the start until every robot is at ``L``."""
-        s = self.scenario
-        positions = self.grid.values[self.grid.start_index].copy()
-        speeds = []
-        while not np.all(positions >= s.route_length):
-            v = self.action(positions)
-            speeds.append(v)
-            positions = cost.move(s, positions, v)
-        return np.array(speeds).reshape(-1, s.n_robots)
+        """Optimal speeds ``(T, n)`` from the start until every robot is at ``L`` (followed on grid indices)."""
+        return _follow(self.grid, self.joint_speeds, self._rank, lambda rank, _: self.best_joint[rank])
+
+
+def _follow(grid: PositionGrid, joint: np.ndarray, rank: _Ranker, choose) -> np.ndarray:
+    """Speeds ``(T, n)`` of the path that ``choose(state rank, step) -> joint index`` takes from the start.
+
+    The path is followed on grid indices, never on float positions; every step advances a robot, so it ends
+    within ``n·G`` steps.
+    """
+    index = grid.start_index.copy()
+    n, speeds = len(index), []
+    for t in range(n * grid.size + 1):
+        if np.all(index == grid.finish_index):
+            return np.array(speeds).reshape(-1, n)
+        order = np.argsort(index, kind="stable")
+        levels = np.empty(n, dtype=np.int64)
+        levels[order] = joint[choose(int(rank(index[order][None, :])[0]), t)]
+        speeds.append(grid.speeds[levels])
+        index = grid.next_index[index, levels]
+    raise RuntimeError("the optimal path did not reach the goal")  # unreachable: every step moves a robot
 
 
 def _sort_rows(rows: np.ndarray) -> np.ndarray:
@@ -319,19 +331,9 @@ def solve_horizon(
         raise CovermoveError(
             f"max_steps: no plan on this speed lattice brings every robot to L within {scenario.max_steps} steps"
         )
-    # Forward: from the start, with the fewest steps that still reach the optimum ... (values are monotone).
-    solution = ExactSolution(scenario, z, model.grid, value, layers[-1], model.joint, size, 0.0)
-    positions_now = model.grid.values[model.grid.start_index].copy()
-    speeds = []
-    for left in range(scenario.max_steps, 0, -1):
-        if np.all(positions_now >= scenario.route_length):
-            break
-        rank, order = solution.state_index(positions_now)
-        v = np.zeros(scenario.n_robots)
-        v[order] = model.grid.speeds[model.joint[layers[left - 1][rank]]]
-        speeds.append(v)
-        positions_now = cost.move(scenario, positions_now, v)
-    return np.array(speeds).reshape(-1, scenario.n_robots), optimum
+    # Forward from the start: at step t, max_steps − t steps are left.
+    speeds = _follow(model.grid, model.joint, model.rank, lambda rank, t: layers[scenario.max_steps - t - 1][rank])
+    return speeds, optimum
 
 
 def truncation_bound(scenario: Scenario) -> float:
@@ -352,10 +354,15 @@ def plan(
     max_transitions: int = MAX_TRANSITIONS,
     memory_limit: int = MEMORY_LIMIT_BYTES,
 ) -> Plan:
-    """The optimal plan over the speed lattice; the replayed cost must equal the value function at the start."""
+    """The optimal plan over the speed lattice; the replayed cost must equal the value function at the start.
+
+    The plan is optimal among episodes that bring every robot to ``L`` within ``max_steps``. ``lower_bound`` bounds
+    every episode on the lattice, truncated ones included (SPEC §1 gives those a cost too): it is the optimum
+    when that beats :func:`truncation_bound`, else the bound.
+    """
     solution = solve_lattice(scenario, positions, speed_levels, max_transitions, memory_limit)
     speeds = solution.rollout()
-    optimum = solution.cost_to_go(solution.grid.values[solution.grid.start_index])
+    optimum = float(solution.value[solution._rank(np.sort(solution.grid.start_index)[None, :])[0]])
     horizon_bound = len(speeds) > scenario.max_steps
     if horizon_bound:  # the unconstrained optimum is too slow: solve over time layers
         speeds, optimum = solve_horizon(scenario, positions, speed_levels, max_transitions, memory_limit)
@@ -367,10 +374,12 @@ def plan(
         "joint_states": solution.size.states,
         "transitions": solution.size.transitions,
         "horizon_binding": horizon_bound,
+        "finishing_optimum": optimum,
         "truncation_bound": bound,
         "optimal_over_truncated_episodes": bool(optimum <= bound),
     }
-    return Plan(speeds=speeds, guards=None, lower_bound=optimum, objective=optimum, details=details)
+    # Every episode on the lattice either finishes (cost ≥ optimum) or is truncated (cost ≥ bound).
+    return Plan(speeds=speeds, guards=None, lower_bound=min(optimum, bound), objective=optimum, details=details)
 
 
 class ExactPolicy:
@@ -382,15 +391,18 @@ class ExactPolicy:
     Call it as a :data:`covermove.trajectory.Policy`: ``policy(robot_positions, adversary_positions, t)``.
     """
 
-    def __init__(self, scenario: Scenario, speed_levels: int | None = None) -> None:
+    def __init__(
+        self, scenario: Scenario, speed_levels: int | None = None, max_transitions: float = MAX_TRANSITIONS
+    ) -> None:
         self.scenario = scenario
         self.speed_levels = speed_levels
+        self.max_transitions = max_transitions
         self._solutions: dict[tuple[float, ...], ExactSolution] = {}
 
     def solution(self, positions: Sequence[float]) -> ExactSolution:
         key = tuple(float(z) for z in positions)
         if key not in self._solutions:
-            self._solutions[key] = solve_lattice(self.scenario, key, self.speed_levels)
+            self._solutions[key] = solve_lattice(self.scenario, key, self.speed_levels, self.max_transitions)
         return self._solutions[key]
 
     def __call__(self, robot_positions: np.ndarray, adversary_positions: np.ndarray, t: int) -> tuple[np.ndarray, None]:

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from covermove import cost
 from covermove.errors import CovermoveError
 from covermove.scenario import Scenario
 
@@ -59,7 +60,7 @@ class PositionGrid:
         for c, s0 in enumerate(cosets):
             count = int(np.ceil((length - s0) / step - 1e-9)) if s0 < length else 0
             for k in range(count):
-                points[(c, k)] = s0 + k * step
+                points[(c, k)] = float(cost.snap(s0 + k * step))  # as cost.move computes them
         keys = sorted(points, key=lambda key: points[key])
         values: list[float] = []
         index: dict[tuple[int, int], int] = {}

@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from covermove.scenario import Scenario
 from covermove.trajectory import Trajectory
 
@@ -67,5 +69,8 @@ class SolveResult:
         out["finished"] = self.trajectory.finished
         if self.details:
             out["details"] = self.details
+        placements = self.trajectory.adversary_positions
+        if len(placements) and not np.all(placements == placements[0]):  # adversaries moved mid-episode
+            out["adversary_schedule"] = placements.tolist()
         out["trajectory"] = self.trajectory.to_dict()
         return out
