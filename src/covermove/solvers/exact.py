@@ -139,6 +139,10 @@ class ExactSolution:
             speeds[order] = self.grid.speeds[self.joint_speeds[joint]]
         return speeds
 
+    def start_value(self) -> float:
+        """The optimal cost from the scenario's start (the state looked up by grid index, not by position)."""
+        return float(self.value[self._rank(np.sort(self.grid.start_index)[None, :])[0]])
+
     def cost_to_go(self, robot_positions: np.ndarray) -> float:
         return float(self.value[self.state_index(robot_positions)[0]])
 
@@ -362,7 +366,7 @@ def plan(
     """
     solution = solve_lattice(scenario, positions, speed_levels, max_transitions, memory_limit)
     speeds = solution.rollout()
-    optimum = float(solution.value[solution._rank(np.sort(solution.grid.start_index)[None, :])[0]])
+    optimum = solution.start_value()
     horizon_bound = len(speeds) > scenario.max_steps
     if horizon_bound:  # the unconstrained optimum is too slow: solve over time layers
         speeds, optimum = solve_horizon(scenario, positions, speed_levels, max_transitions, memory_limit)
