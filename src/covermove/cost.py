@@ -208,13 +208,6 @@ def _batch_major(a: np.ndarray, batch: tuple[int, ...]) -> np.ndarray:
     return np.moveaxis(a, -1, 0).reshape(batch + a.shape[:-1])
 
 
-def guard_products(in_zone: np.ndarray, alpha: np.ndarray, guards: np.ndarray) -> np.ndarray:
-    """``G_j = Π_k α_kj`` for every adversary, ``(B, m)``; a guard counts only inside its zone."""
-    factor = _robot_major(guard_factors(in_zone, alpha), 2)
-    guards = _robot_major(np.broadcast_to(guards, in_zone.shape[:-1]), 1)
-    return _batch_major(guard_products_rm(factor, guards), in_zone.shape[:-2])
-
-
 def robot_risk(raw: np.ndarray, in_zone: np.ndarray, alpha: np.ndarray, guards: np.ndarray) -> np.ndarray:
     """Each robot's guarded risk ``Σ_j G_j·η·f_j(s'_i)`` (not yet scaled by dt), ``(B, n)``."""
     factor = _robot_major(guard_factors(in_zone, alpha), 2)
