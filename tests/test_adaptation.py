@@ -42,7 +42,7 @@ def test_closed_loop_exact_replans_optimally_after_the_move(m1_two):
     assert again.cost == pytest.approx(traj.cost, abs=1e-9)
     # After the move, the cost still to pay is the new placement's optimal cost-to-go from where the team stands.
     after = float(traj.step_cost[move_at:].sum())
-    to_go = solve_lattice(m1_two, [29]).cost_to_go(traj.positions[move_at])
+    to_go = solve_lattice(m1_two, [29]).cost_to_go(traj.robot_positions[move_at])
     assert after == pytest.approx(to_go, abs=1e-9)
 
 

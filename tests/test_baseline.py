@@ -101,7 +101,7 @@ def test_baseline_by_hand(make_scenario, spec):
     assert result.risk == pytest.approx(6.25, abs=1e-12)
     assert result.time_penalty == pytest.approx(1.0, abs=1e-12)
     assert result.steps == 3
-    assert result.trajectory.positions.tolist() == [[0, 0], [1, 1], [3, 3], [4, 4]]
+    assert result.trajectory.robot_positions.tolist() == [[0, 0], [1, 1], [3, 3], [4, 4]]
     speeds = result.trajectory.speeds.tolist()
     assert speeds[:2] == [[1, 1], [2, 2]]
     assert speeds[2] in ([1, 1], [2, 2])  # from 3 either speed reaches 4 at the same cost
@@ -159,7 +159,7 @@ def test_baseline_equals_brute_force_over_common_speeds(make_scenario, spec, key
     assert np.all(speeds == speeds[:, :1])  # one common speed per step
     # The guards are the greedy ones at every post-move position.
     for t in range(result.steps):
-        for k, s in enumerate(result.trajectory.positions[t + 1]):
+        for k, s in enumerate(result.trajectory.robot_positions[t + 1]):
             assert result.trajectory.guards[t, k] == greedy(spec, adversaries, float(s)), (t, k, s)
     # The exact optimum over joint speeds and guards is never worse.
     assert solve(scn, "exact").cost <= result.cost + 1e-9
@@ -208,7 +208,7 @@ def test_greedy_guards_on_the_m2_overlap(spec):
     # And every step of the M2 baseline plan guards by that rule.
     result = solve(load_scenario("M2", n_robots=2), "baseline")
     for t in range(result.steps):
-        for k, s in enumerate(result.trajectory.positions[t + 1]):
+        for k, s in enumerate(result.trajectory.robot_positions[t + 1]):
             assert result.trajectory.guards[t, k] == greedy(spec, [red, blue], float(s))
 
 

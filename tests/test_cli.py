@@ -128,13 +128,17 @@ def test_simulate_speeds_and_guards(tmp_path):
     # Two steps at full speed: positions 3 and 6, outside the zone [13, 37]; time penalty 2 per step.
     out = covermove("simulate", "M1", "--robots", "2", "--speeds", "3,3;3,3", "--json", cwd=tmp_path)
     assert out.returncode == 0, out.stderr
-    assert json.loads(out.stdout)["cost"] == pytest.approx(4.0, abs=1e-12)
+    data = json.loads(out.stdout)
+    # Two steps do not cross the route: the episode is unfinished, so it has no cost (docs/model.md §2.7).
+    assert data["finished"] is False and data["cost"] is None
+    assert data["accumulated_cost"] == pytest.approx(4.0, abs=1e-12)
+    assert data["robot_final_positions"] == [6.0, 6.0]
     out = covermove(
         "simulate", "M1", "--robots", "2", "--speeds", "3,3;3,3", "--guards=0,-1;0,0", "--json", cwd=tmp_path
     )
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
-    assert data["cost"] == pytest.approx(4.0, abs=1e-12)
+    assert data["accumulated_cost"] == pytest.approx(4.0, abs=1e-12)
     # Both robots are outside the zone: a reported guard is the given one or -1 (it does not count).
     for row, given in zip(data["trajectory"]["guards"], [[0, -1], [0, 0]], strict=True):
         assert all(g in (want, -1) for g, want in zip(row, given, strict=True))

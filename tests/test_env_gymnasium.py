@@ -66,7 +66,7 @@ def test_reverse_speeds_widen_the_spaces():
     scenario = load_scenario("M1").with_overrides(allow_reverse=True)
     env = make(scenario=scenario, n_robots=2, action_mode="hybrid")
     assert env.action_space["speed"] == gym.spaces.Box(-3.0, 3.0, (2,), np.float32)
-    env = make(scenario=scenario, n_robots=2, action_mode="discrete", positions=[25])
+    env = make(scenario=scenario, n_robots=2, action_mode="discrete", adversary_positions=[25])
     assert env.action_space == gym.spaces.MultiDiscrete([7, 7, 1, 1])
     env.reset(seed=0)
     _, _, _, _, info = env.step([6, 0, 0, 0])  # index 6 = speed +3, index 0 = speed −3 (clipped at 0)
@@ -106,7 +106,7 @@ def test_scenario_from_toml_path(tmp_path):
 
 
 def test_weighted_hot_observation_decodes_to_positions():
-    env = make(scenario="M2", action_mode="hybrid", positions=[23, 47])
+    env = make(scenario="M2", action_mode="hybrid", adversary_positions=[23, 47])
     env.reset(seed=0)
     obs, *_ = env.step(hybrid([1.5, 3.0, 0.25], [0, 1, 0]))
     blocks = obs.reshape(5, 71)
@@ -119,7 +119,7 @@ def test_weighted_hot_observation_decodes_to_positions():
 
 
 def test_scalar_observation():
-    env = make(scenario="M1", n_robots=2, action_mode="discrete", encoding="scalar", positions=[25])
+    env = make(scenario="M1", n_robots=2, action_mode="discrete", encoding="scalar", adversary_positions=[25])
     obs, _ = env.reset(seed=0)
     np.testing.assert_allclose(obs, [0.0, 0.0, 0.5])
     obs, *_ = env.step([3, 1, 0, 0])
@@ -131,7 +131,7 @@ def test_scalar_observation():
 
 def test_hand_computed_rewards_m1():
     """M1, 2 robots, adversary at 25 (zone [13, 37], f(s) = 12 − |s − 25|), β = 0.6, vmax = 3."""
-    env = make(scenario="M1", n_robots=2, action_mode="hybrid", positions=[25])
+    env = make(scenario="M1", n_robots=2, action_mode="hybrid", adversary_positions=[25])
     env.reset(seed=0)
     for _ in range(4):  # 3, 6, 9, 12: outside the zone, only the time penalty of two robots
         _, reward, terminated, truncated, info = env.step(hybrid([3, 3], [0, 0]))
@@ -179,7 +179,7 @@ def test_reward_is_minus_the_spec_cost(spec):
 
 
 def test_termination_and_truncation():
-    env = make(scenario="M1", n_robots=2, action_mode="discrete", positions=[25])
+    env = make(scenario="M1", n_robots=2, action_mode="discrete", adversary_positions=[25])
     env.reset(seed=0)
     for step in range(1, 18):  # 17 full-speed steps reach 51 -> clipped to 50
         _, _, terminated, truncated, info = env.step([3, 3, 0, 0])
@@ -194,7 +194,7 @@ def test_termination_and_truncation():
 
 
 def test_one_robot_finished_pays_no_time_penalty():
-    env = make(scenario="M1", n_robots=2, action_mode="discrete", positions=[25])
+    env = make(scenario="M1", n_robots=2, action_mode="discrete", adversary_positions=[25])
     env.reset(seed=0)
     for _ in range(17):
         _, reward, terminated, _, info = env.step([3, 0, 0, 0])
@@ -207,12 +207,12 @@ def test_one_robot_finished_pays_no_time_penalty():
 
 
 def test_out_of_range_speeds_are_clipped():
-    env = make(scenario="M1", n_robots=3, action_mode="hybrid", positions=[25])
+    env = make(scenario="M1", n_robots=3, action_mode="hybrid", adversary_positions=[25])
     env.reset(seed=0)
     _, reward, _, _, info = env.step(hybrid([7.0, -2.0, 1.0], [0, 0, 0]))
     np.testing.assert_array_equal(info["robot_positions"], [3.0, 0.0, 1.0])
     assert reward == -3.0
-    env = make(scenario="M1", n_robots=2, action_mode="discrete", positions=[25])
+    env = make(scenario="M1", n_robots=2, action_mode="discrete", adversary_positions=[25])
     env.reset(seed=0)
     _, _, _, _, info = env.step([9, 2, 0, 0])  # speed index 9 > vmax: clipped to 3
     np.testing.assert_array_equal(info["robot_positions"], [3.0, 2.0])
@@ -265,22 +265,22 @@ def test_positions_are_drawn_uniformly_from_each_set():
 
 
 def test_fixed_positions_and_reset_options():
-    env = make(scenario="M2", action_mode="discrete", positions=[22, 48])
+    env = make(scenario="M2", action_mode="discrete", adversary_positions=[22, 48])
     for seed in range(4):
         np.testing.assert_array_equal(env.reset(seed=seed)[1]["adversary_positions"], [22, 48])
-    _, info = env.reset(options={"positions": [21, 50]})
+    _, info = env.reset(options={"adversary_positions": [21, 50]})
     np.testing.assert_array_equal(info["adversary_positions"], [21, 50])
     np.testing.assert_array_equal(env.reset()[1]["adversary_positions"], [22, 48])  # only for that episode
     with pytest.raises(ScenarioError, match="outside the route"):
-        env.reset(options={"positions": [5, 48]})  # zone [-10, 20]
+        env.reset(options={"adversary_positions": [5, 48]})  # zone [-10, 20]
     with pytest.raises(ScenarioError, match="expected 2"):
-        env.reset(options={"positions": [22]})
+        env.reset(options={"adversary_positions": [22]})
     with pytest.raises(ScenarioError):
-        RouteEnv(scenario="M2", positions=[22, 60])
+        RouteEnv(scenario="M2", adversary_positions=[22, 60])
 
 
 def test_move_adversaries_takes_effect_on_the_next_step():
-    env = make(scenario="M1", n_robots=2, action_mode="discrete", positions=[25])
+    env = make(scenario="M1", n_robots=2, action_mode="discrete", adversary_positions=[25])
     env.reset(seed=0)
     for _ in range(4):
         env.step([3, 3, 0, 0])  # at 12, 12
@@ -323,7 +323,7 @@ def test_vector_env_equals_single_envs_with_autoreset(scenario, action_mode):
     singles = [RouteEnv(scenario=scenario, n_robots=2, action_mode=action_mode) for _ in range(b)]
     obs, info = envs.reset(seed=7)
     for i, env in enumerate(singles):
-        single_obs, _ = env.reset(options={"positions": info["adversary_positions"][i]})
+        single_obs, _ = env.reset(options={"adversary_positions": info["adversary_positions"][i]})
         np.testing.assert_array_equal(obs[i], single_obs)
     envs.action_space.seed(7)
     rng = np.random.default_rng(7)
@@ -337,7 +337,7 @@ def test_vector_env_equals_single_envs_with_autoreset(scenario, action_mode):
         for i, env in enumerate(singles):
             if ended[i]:
                 resets += 1
-                single_obs, _ = env.reset(options={"positions": info["adversary_positions"][i]})
+                single_obs, _ = env.reset(options={"adversary_positions": info["adversary_positions"][i]})
                 single = (single_obs, 0.0, False, False)
             else:
                 action = actions[i] if action_mode == "discrete" else {k: v[i] for k, v in actions.items()}
@@ -352,13 +352,13 @@ def test_vector_env_equals_single_envs_with_autoreset(scenario, action_mode):
 
 def test_vector_env_reset_options_and_move_adversaries():
     envs = RouteVectorEnv(4, scenario="M2", action_mode="discrete")
-    _, info = envs.reset(seed=0, options={"positions": [21, 49]})
+    _, info = envs.reset(seed=0, options={"adversary_positions": [21, 49]})
     np.testing.assert_array_equal(info["adversary_positions"], [[21, 49]] * 4)
     per_env = [[20, 45], [21, 46], [22, 47], [23, 48]]
-    _, info = envs.reset(options={"positions": per_env})
+    _, info = envs.reset(options={"adversary_positions": per_env})
     np.testing.assert_array_equal(info["adversary_positions"], per_env)
     envs.step(np.array([[3, 3, 3, 0, 0, 0]] * 4))
-    _, info = envs.reset(options={"reset_mask": np.array([True, False, True, False]), "positions": [25, 50]})
+    _, info = envs.reset(options={"reset_mask": np.array([True, False, True, False]), "adversary_positions": [25, 50]})
     np.testing.assert_array_equal(info["adversary_positions"], [[25, 50], [21, 46], [25, 50], [23, 48]])
     np.testing.assert_array_equal(info["robot_positions"][:, 0], [0, 3, 0, 3])
     envs.move_adversaries([24, 45], mask=np.array([False, True, False, False]))

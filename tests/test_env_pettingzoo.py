@@ -51,7 +51,7 @@ def test_team_reward_and_observation_match_the_gym_env():
     single = RouteEnv(scenario="M2", action_mode="discrete")
     observations, infos = env.reset(seed=11)
     z = infos["robot_0"]["adversary_positions"]
-    single_obs, _ = single.reset(options={"positions": z})
+    single_obs, _ = single.reset(options={"adversary_positions": z})
     np.testing.assert_array_equal(observations["robot_2"], single_obs)
     rng = np.random.default_rng(11)
     for _ in range(10):
@@ -90,7 +90,7 @@ def test_finished_robot_leaves_and_still_guards_at_the_end():
 
 
 def test_finished_robot_outside_every_zone_guards_nothing():
-    env = parallel_env(scenario="M1", n_robots=2, action_mode="discrete", positions=[25])
+    env = parallel_env(scenario="M1", n_robots=2, action_mode="discrete", adversary_positions=[25])
     env.reset(seed=0)
     for _ in range(17):
         env.step({agent: np.array([3 if agent == "robot_0" else 1, 0]) for agent in env.agents})
@@ -120,13 +120,13 @@ def test_missing_or_unknown_actions_and_nan():
         env.step({"robot_0": act})
     with pytest.raises(ValueError, match="unknown agent"):
         env.step({"robot_0": act, "robot_1": act, "robot_9": act})
-    with pytest.raises(ValueError, match="NaN"):
+    with pytest.raises(ValueError, match="finite"):
         env.step({"robot_0": act, "robot_1": {"speed": np.full(1, np.nan), "guard": 0}})
 
 
 def test_reset_positions_move_adversaries_and_render():
     env = parallel_env(scenario="M1", n_robots=2, action_mode="discrete", render_mode="rgb_array")
-    _, infos = env.reset(seed=0, options={"positions": [22]})
+    _, infos = env.reset(seed=0, options={"adversary_positions": [22]})
     np.testing.assert_array_equal(infos["robot_0"]["adversary_positions"], [22])
     env.move_adversaries([28])
     _, _, _, _, infos = env.step({a: np.array([3, 0]) for a in env.agents})

@@ -123,9 +123,9 @@ def test_exact_equals_brute_force(make_scenario, spec, key):
     expected = brute_force(spec, params, z)
     result = solve(scn, "exact")
     assert result.cost == pytest.approx(expected, abs=1e-9)
-    assert result.details["finishing_optimum"] == pytest.approx(expected, abs=1e-9)
-    # The lower bound covers truncated episodes too: the optimum, unless the truncation bound is lower.
-    assert result.lower_bound == pytest.approx(min(expected, result.details["truncation_bound"]), abs=1e-9)
+    # The bound is over crossings (docs/model.md §2.7): the optimum itself, so the gap is exactly 0.
+    assert result.lower_bound == pytest.approx(expected, abs=1e-9)
+    assert result.gap == 0.0
     assert result.trajectory.finished
     # The value function at the start is the optimum as well.
     solution = solve_lattice(scn, z)
@@ -153,7 +153,7 @@ def test_exact_with_distinct_starts_equals_brute_force(make_scenario, spec):
     expected = brute_force(spec, params, z)
     result = solve(scn, "exact")
     assert result.cost == pytest.approx(expected, abs=1e-9)
-    assert result.trajectory.positions[0].tolist() == [0.0, 0.5]
+    assert result.trajectory.robot_positions[0].tolist() == [0.0, 0.5]
     assert result.trajectory.finished
 
 
@@ -163,7 +163,7 @@ def test_exact_with_distinct_starts_equals_brute_force(make_scenario, spec):
 def test_spec_worked_check_m1_two_robots():
     scn = load_scenario("M1", n_robots=2)
     result = solve(scn, "exact")
-    assert result.positions == (25.0,)
+    assert result.adversary_positions == (25.0,)
     assert result.cost == pytest.approx(86.0, abs=1e-9)
     assert result.steps == 24
     assert result.lower_bound == pytest.approx(result.cost, abs=1e-9)
@@ -175,7 +175,7 @@ def test_spec_worked_check_m1_two_robots():
     trajectory = data["trajectory"]
     again = replay(scn, data["positions"], trajectory["speeds"], trajectory["guards"])
     assert again.cost == pytest.approx(86.0, abs=1e-9)
-    assert again.positions.tolist() == trajectory["positions"]
+    assert again.robot_positions.tolist() == trajectory["positions"]
 
 
 @pytest.mark.parametrize(
@@ -193,11 +193,14 @@ def test_plan_replay_equals_reported_cost(preset, robots, expected):
     assert again.cost == pytest.approx(result.cost, abs=1e-9)
     assert again.finished
     assert result.cost == pytest.approx(result.risk + result.time_penalty, abs=1e-9)
-    bound = result.details["truncation_bound"]
-    assert result.lower_bound == pytest.approx(min(result.cost, bound), abs=1e-9)
-    assert result.details["optimal_over_truncated_episodes"] == (result.cost <= bound)
-    if result.cost <= bound:
-        assert result.gap == pytest.approx(0.0, abs=1e-12)
+    assert result.lower_bound == pytest.approx(result.cost, abs=1e-9)
+    assert result.gap == 0.0 and data["gap"] == 0.0
+    # The bound on unfinished episodes stays a detail; in M2 and M3 halting "costs" less than any crossing.
+    bound = result.details["unfinished_bound"]
+    # One robot unfinished for 100 steps; each other one pays until it could arrive (ceil(L/3) − 1 steps).
+    assert bound == pytest.approx(100 + (math.ceil(scn.route_length / 3) - 1) * (robots - 1))
+    if preset != "M1":
+        assert bound < result.cost
     if expected is not None:
         assert result.cost == pytest.approx(expected, abs=1e-9)
 
@@ -244,7 +247,7 @@ def test_cost_does_not_depend_on_robot_order_distinct_starts(make_scenario, spec
     for start in ([0.0, 2.0, 4.0], [4.0, 0.0, 2.0], [2.0, 4.0, 0.0]):
         scn = make_scenario(adversaries, **top, start=start)
         result = solve(scn, "exact")
-        assert result.trajectory.positions[0].tolist() == start
+        assert result.trajectory.robot_positions[0].tolist() == start
         assert result.trajectory.finished
         costs.append(result.cost)
     params = {**top, "start": [0.0, 2.0, 4.0], "adversaries": adversaries}
@@ -256,14 +259,14 @@ def test_start_zero_two_works(make_scenario, spec):
     adversaries, top = TINY["L6-v2-n2-triangle"]
     params, scn, z = tiny(make_scenario, adversaries, **{**top, "start": [0.0, 2.0]})
     result = solve(scn, "exact")
-    assert result.trajectory.positions[0].tolist() == [0.0, 2.0]
+    assert result.trajectory.robot_positions[0].tolist() == [0.0, 2.0]
     assert result.cost == pytest.approx(brute_force(spec, params, z), abs=1e-9)
     assert replay(scn, z, result.trajectory.speeds, result.trajectory.guards).cost == pytest.approx(result.cost)
     # And on M1 (route 50) with start = [0, 2]: the plan finishes and replays to its cost.
     m1 = load_scenario("M1").with_overrides(n_robots=2, start=[0.0, 2.0])
     r = solve(m1, "exact")
     assert r.trajectory.finished
-    assert r.trajectory.positions[0].tolist() == [0.0, 2.0]
+    assert r.trajectory.robot_positions[0].tolist() == [0.0, 2.0]
     assert replay(m1, None, r.trajectory.speeds, r.trajectory.guards).cost == pytest.approx(r.cost, abs=1e-9)
     swapped = load_scenario("M1").with_overrides(n_robots=2, start=[2.0, 0.0])
     assert solve(swapped, "exact").cost == pytest.approx(r.cost, abs=1e-9)
@@ -275,7 +278,7 @@ def test_start_zero_two_works(make_scenario, spec):
 def test_exact_policy_reproduces_open_loop_optimum():
     scn = load_scenario("M1", n_robots=2)
     z = scn.reference_positions
-    trajectory = simulate(scn, ExactPolicy(scn), positions=z)
+    trajectory = simulate(scn, ExactPolicy(scn), adversary_positions=z)
     assert trajectory.finished
     assert trajectory.cost == pytest.approx(86.0, abs=1e-9)
     assert trajectory.cost == pytest.approx(solve(scn, "exact").cost, abs=1e-9)
@@ -287,7 +290,7 @@ def test_exact_policy_replans_when_the_adversary_moves():
     switch = 7
     schedule = np.array([[25.0]] * switch + [[29.0]])  # (T, m): moves from 25 to 29 at step 7, then stays
     policy = ExactPolicy(scn)
-    trajectory = simulate(scn, policy, positions=schedule)
+    trajectory = simulate(scn, policy, adversary_positions=schedule)
     assert trajectory.finished
     assert trajectory.adversary_positions[:switch, 0].tolist() == [25.0] * switch
     assert np.all(trajectory.adversary_positions[switch:, 0] == 29.0)
@@ -297,9 +300,9 @@ def test_exact_policy_replans_when_the_adversary_moves():
     before = solve_lattice(scn, (25.0,))
     after = solve_lattice(scn, (29.0,))
     for t in range(switch):
-        assert trajectory.speeds[t].tolist() == before.action(trajectory.positions[t]).tolist()
+        assert trajectory.speeds[t].tolist() == before.action(trajectory.robot_positions[t]).tolist()
     rest = float(trajectory.step_cost[switch:].sum())
-    assert rest == pytest.approx(after.cost_to_go(trajectory.positions[switch]), abs=1e-9)
+    assert rest == pytest.approx(after.cost_to_go(trajectory.robot_positions[switch]), abs=1e-9)
 
 
 def test_exact_policy_continuation_equals_brute_force(make_scenario, spec):
@@ -308,7 +311,7 @@ def test_exact_policy_continuation_equals_brute_force(make_scenario, spec):
     scn = make_scenario(adversaries, **top)
     params = {**top, "adversaries": adversaries}
     schedule = np.array([[3.0], [3.0], [4.0]])
-    trajectory = simulate(scn, ExactPolicy(scn), positions=schedule)
+    trajectory = simulate(scn, ExactPolicy(scn), adversary_positions=schedule)
     assert trajectory.finished
     assert trajectory.cost == pytest.approx(
         replay(scn, trajectory.adversary_positions, trajectory.speeds, trajectory.guards).cost, abs=1e-9
@@ -316,10 +319,10 @@ def test_exact_policy_continuation_equals_brute_force(make_scenario, spec):
     # The first two steps are optimal for z = 3 from the start ...
     head = float(trajectory.step_cost[:2].sum())
     first = brute_force(spec, params, [3.0])
-    assert head + brute_force(spec, params, [3.0], start=list(trajectory.positions[2])) == pytest.approx(first)
+    assert head + brute_force(spec, params, [3.0], start=list(trajectory.robot_positions[2])) == pytest.approx(first)
     # ... and the rest is the optimal crossing for z = 4 from where the robots stood at the switch.
     rest = float(trajectory.step_cost[2:].sum())
-    assert rest == pytest.approx(brute_force(spec, params, [4.0], start=list(trajectory.positions[2])), abs=1e-9)
+    assert rest == pytest.approx(brute_force(spec, params, [4.0], start=list(trajectory.robot_positions[2])), abs=1e-9)
 
 
 # --------------------------------------------------------------------------- refusal
@@ -385,4 +388,4 @@ def test_time_steps_not_exact_in_binary_replay_exactly(dt):
         assert result.trajectory.finished
         # The exact plan can wait exactly at the zone's near edge when the lattice reaches it.
         if method == "exact" and dt == 0.1:
-            assert 13.0 in result.trajectory.positions
+            assert 13.0 in result.trajectory.robot_positions

@@ -43,8 +43,8 @@ def robot_lines(ax):
 def test_m1_plan_is_the_hand_made_bounding_overwatch(m1):
     _, trajectory = m1
     assert trajectory.finished and trajectory.steps == len(M1_PLAN)
-    assert trajectory.positions[5].tolist() == [13, 13]
-    assert trajectory.positions[13].tolist() == [37, 13]
+    assert trajectory.robot_positions[5].tolist() == [13, 13]
+    assert trajectory.robot_positions[13].tolist() == [37, 13]
 
 
 def test_trajectory_figure_axes_title_and_lines(m1):
@@ -58,7 +58,7 @@ def test_trajectory_figure_axes_title_and_lines(m1):
     assert ax.get_ylabel() == "position on route"
     lines = robot_lines(ax)
     assert len(lines) == scenario.n_robots
-    np.testing.assert_array_equal(lines[1].get_ydata(), trajectory.positions[:, 1])
+    np.testing.assert_array_equal(lines[1].get_ydata(), trajectory.robot_positions[:, 1])
     title = ax.get_title(loc="left")
     assert "M1" in title and "hand plan" in title and "2 robots" in title
     assert f"{trajectory.cost:.2f}" in title
@@ -156,7 +156,7 @@ def test_environment_figure():
 
 def test_environment_candidates_and_placement():
     scenario = load_scenario("M1")
-    ax = plots.plot_environment(scenario, positions=[21]).axes[0]
+    ax = plots.plot_environment(scenario, adversary_positions=[21]).axes[0]
     curves = [line for line in ax.get_lines() if line.get_label().startswith("red")]
     assert len(curves) == 1 and "z = 21" in curves[0].get_label()
     xs, ys = np.asarray(curves[0].get_xdata()), np.asarray(curves[0].get_ydata())

@@ -61,8 +61,8 @@ def test_spec_worked_check_optimal_overwatch_costs_86():
     traj = replay(scn, [25], speeds, guards)
     assert traj.steps == 24
     assert traj.finished
-    assert traj.positions[-1].tolist() == [50.0, 50.0]
-    assert traj.positions[13].tolist() == [17.0, 37.0]
+    assert traj.robot_positions[-1].tolist() == [50.0, 50.0]
+    assert traj.robot_positions[13].tolist() == [17.0, 37.0]
     np.testing.assert_allclose(traj.step_cost, OVERWATCH_86_STEP_COSTS, atol=1e-12)
     assert traj.total_risk == pytest.approx(40.0, abs=1e-9)
     assert traj.total_time_penalty == pytest.approx(46.0, abs=1e-12)
@@ -87,8 +87,8 @@ def test_simple_bounding_overwatch_by_phases():
     traj = replay(scn, [25], speeds, guards)
     # J = 10 + 35.2 + 35.2 + 8 = 88.4 in 26 steps; risk 38.4, time penalty 50.
     assert traj.steps == 26
-    assert traj.positions[13].tolist() == [13.0, 37.0]
-    assert traj.positions[21].tolist() == [37.0, 37.0]
+    assert traj.robot_positions[13].tolist() == [13.0, 37.0]
+    assert traj.robot_positions[21].tolist() == [37.0, 37.0]
     assert traj.total_risk == pytest.approx(38.4, abs=1e-9)
     assert traj.total_time_penalty == pytest.approx(50.0, abs=1e-12)
     assert traj.cost == pytest.approx(88.4, abs=1e-9)
@@ -108,7 +108,7 @@ def test_full_speed_m1_by_hand():
 def test_trajectory_shapes_and_dict():
     scn = load_scenario("M1", n_robots=2)
     traj = replay(scn, [25], [[3, 3], [3, 0]], [[-1, -1], [-1, -1]])
-    assert traj.positions.shape == (3, 2)
+    assert traj.robot_positions.shape == (3, 2)
     assert traj.speeds.shape == traj.guards.shape == (2, 2)
     assert traj.adversary_positions.shape == (2, 1)
     assert not traj.finished
@@ -127,14 +127,14 @@ def test_replay_with_an_adversary_schedule():
 
 def test_replay_of_an_empty_plan():
     traj = replay(load_scenario("M1"), None, [])
-    assert traj.steps == 0 and traj.cost == 0.0 and traj.positions.tolist() == [[0.0, 0.0, 0.0]]
+    assert traj.steps == 0 and traj.cost == 0.0 and traj.robot_positions.tolist() == [[0.0, 0.0, 0.0]]
 
 
 def test_replay_clips_speeds_and_records_them():
     scn = load_scenario("M1", n_robots=1)
     traj = replay(scn, [25], [[5], [-1]])
     assert traj.speeds.tolist() == [[3.0], [0.0]]
-    assert traj.positions[:, 0].tolist() == [0.0, 3.0, 3.0]
+    assert traj.robot_positions[:, 0].tolist() == [0.0, 3.0, 3.0]
 
 
 def test_replay_rejects_bad_plans():
@@ -213,7 +213,7 @@ def test_replay_reproduces_the_sum_of_steps(instances, spec, data):
         assert traj.steps == rows
         assert traj.cost == pytest.approx(total, abs=1e-9)
         assert traj.cost == pytest.approx(spec_total, abs=1e-9)
-        assert traj.positions[-1].tolist() == s.tolist()
+        assert traj.robot_positions[-1].tolist() == s.tolist()
 
 
 # --------------------------------------------------------------------------- simulate
@@ -231,7 +231,7 @@ def test_simulate_full_speed_equals_replay(preset):
     steps = int(np.ceil(scn.route_length / scn.max_speed))
     assert sim.steps == steps and sim.finished
     rep = replay(scn, None, [[scn.max_speed] * n] * steps)
-    np.testing.assert_array_equal(sim.positions, rep.positions)
+    np.testing.assert_array_equal(sim.robot_positions, rep.robot_positions)
     np.testing.assert_array_equal(sim.speeds, rep.speeds)
     np.testing.assert_array_equal(sim.guards, rep.guards)
     np.testing.assert_allclose(sim.step_cost, rep.step_cost, atol=1e-12)

@@ -195,7 +195,7 @@ def test_overrides():
 
 @pytest.mark.parametrize(("preset", "positions"), [("M1", [22]), ("M2", [20, 50]), ("M3", [22, 38, 40])])
 def test_positions_override_fixes_every_adversary(preset, positions):
-    scn = load_scenario(preset, positions=positions)
+    scn = load_scenario(preset, adversary_positions=positions)
     assert scn.position_sets() == [(float(z),) for z in positions]
     assert scn.reference_positions == tuple(float(z) for z in positions)
     base = load_scenario(preset)
@@ -206,15 +206,15 @@ def test_positions_override_fixes_every_adversary(preset, positions):
 @pytest.mark.parametrize(("preset", "positions"), [("M1", [25, 25]), ("M2", [25]), ("M3", []), ("M1", [])])
 def test_positions_override_with_the_wrong_count(preset, positions):
     with pytest.raises(ScenarioError) as info:
-        load_scenario(preset, positions=positions)
+        load_scenario(preset, adversary_positions=positions)
     assert "positions" in str(info.value) and "\n" not in str(info.value)
 
 
 def test_positions_override_outside_the_route():
     with pytest.raises(ScenarioError, match="outside"):
-        load_scenario("M1", positions=[5])  # zone [−7, 17]
+        load_scenario("M1", adversary_positions=[5])  # zone [−7, 17]
     with pytest.raises(ScenarioError, match="outside"):
-        load_scenario("M2", positions=[25, 60])  # blue zone [45, 75] beyond L = 70
+        load_scenario("M2", adversary_positions=[25, 60])  # blue zone [45, 75] beyond L = 70
 
 
 def test_unknown_override():
@@ -318,7 +318,7 @@ INVALID = {
     "start too long": (_with("n_robots = 2", "n_robots = 2\nstart = [0, 0, 0]"), "start", r"2"),
     "start outside": (_with("n_robots = 2", "n_robots = 2\nstart = [0, 51]"), "start", r"\[0, 50\]"),
     "reference not a position": (_with("peak = 12", "peak = 12\nreference = 26"), "reference", r"not one"),
-    "n_robots 0": (_with("n_robots = 2", "n_robots = 0"), "n_robots", r"at least 1"),
+    "n_robots 0": (_with("n_robots = 2", "n_robots = 0"), "n_robots", r"must lie in 1\.\."),
     "n_robots fractional": (_with("n_robots = 2", "n_robots = 2.5"), "n_robots", r"integer"),
     "route string": (_with("route_length = 50", 'route_length = "50"'), "route_length", r"number"),
 }
@@ -358,4 +358,4 @@ def test_overrides_accept_numpy_numbers():
     # A numpy integer is an integer: "must be an integer, got np.int64(2)" would contradict itself.
     assert load_scenario("M1", n_robots=np.int64(2)).n_robots == 2
     assert load_scenario("M1", max_steps=np.int64(40)).max_steps == 40
-    assert load_scenario("M1", positions=np.array([22.0])).position_sets() == [(22.0,)]
+    assert load_scenario("M1", adversary_positions=np.array([22.0])).position_sets() == [(22.0,)]

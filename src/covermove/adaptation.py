@@ -1,20 +1,20 @@
 """The paper's adaptation experiment: an adversary moves mid-episode.
 
-The exact method answers closed-loop: its value function is a feedback policy that re-plans as soon as the
-placement changes (:class:`covermove.solvers.exact.ExactPolicy`). Open-loop methods keep the plan they made for
-the initial placement, replayed under the new one.
+A closed-loop method (its registry entry says so) answers with its feedback policy, which re-plans as soon as the
+placement changes. Open-loop methods keep the plan they made for the initial placement, replayed under the new one.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 from covermove.errors import CovermoveError
 from covermove.scenario import Scenario
-from covermove.solvers import SolveResult, solve
+from covermove.solvers import SolveResult, check_crossable, get_method, solve
 from covermove.trajectory import replay, simulate
 
 
@@ -24,28 +24,24 @@ def schedule(scenario: Scenario, moves: Sequence[tuple[int, Sequence[float]]]) -
     for step, positions in sorted(moves, key=lambda move: move[0]):
         if not 0 <= step < scenario.max_steps:
             raise CovermoveError(f"--move: step {step} lies outside 0..{scenario.max_steps - 1}")
-        rows[step:] = scenario.check_positions(positions, source="--move")
+        rows[step:] = scenario.check_adversary_positions(positions, source="--move")
     return rows
 
 
-def run(scenario: Scenario, method: str, moves: Sequence[tuple[int, Sequence[float]]], **options: float) -> SolveResult:
+def run(scenario: Scenario, method: str, moves: Sequence[tuple[int, Sequence[float]]], **options: Any) -> SolveResult:
     """Cross the route while adversaries move as ``moves`` say; the cost is the replayed one, as always.
 
     The result's ``details`` say ``mode`` (closed or open loop) and the ``moves``; its trajectory records the
-    adversary positions of every step, and its JSON carries them as ``adversary_schedule``.
+    adversary positions of every step, and its JSON carries them as ``adversary_schedule``. A closed-loop episode
+    that does not bring every robot to ``L`` within ``max_steps`` is reported as unfinished.
     """
+    entry, argument = get_method(method)
+    options = entry.check_options({**options, **argument})
     z = schedule(scenario, moves)
+    check_crossable(scenario)
     start = time.perf_counter()
-    if method == "exact":
-        from covermove.solvers.exact import MAX_TRANSITIONS, ExactPolicy
-
-        policy = ExactPolicy(scenario, options.get("speed_levels"), options.get("max_transitions", MAX_TRANSITIONS))
-        trajectory = simulate(scenario, policy, positions=z)
-        if not trajectory.finished:
-            raise CovermoveError(
-                f"max_steps: the closed-loop policy (the stationary optimum) needs more than {scenario.max_steps} "
-                "steps here; raise max_steps"
-            )
+    if entry.closed_loop:
+        trajectory = simulate(scenario, entry.policy(scenario, **options), adversary_positions=z)
         mode = "closed loop"
     else:
         planned = solve(scenario, method, **options).trajectory

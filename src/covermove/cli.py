@@ -1,4 +1,8 @@
-"""The ``covermove`` command line (SPEC §6). Heavy modules are imported inside the commands."""
+"""The ``covermove`` command line (docs/model.md §7–§9). Heavy modules are imported inside the commands.
+
+Methods and their options come from the method registry (:mod:`covermove.solvers.registry`): the flags of
+``solve`` and ``compare`` are built from what the methods declare.
+"""
 
 from __future__ import annotations
 
@@ -22,13 +26,24 @@ class _Parser(argparse.ArgumentParser):
 def _floats(text: str, what: str) -> list[float]:
     from covermove.errors import CovermoveError
 
-    try:
-        values = [float(x) for x in text.replace(" ", "").split(",") if x != ""]
-    except ValueError:
-        raise CovermoveError(f"{what}: expected comma-separated numbers, got {text!r}") from None
+    values = []
+    for item in text.replace(" ", "").split(","):
+        if item == "":
+            continue
+        try:
+            if not item.isascii():
+                raise ValueError
+            values.append(float(item))
+        except ValueError:
+            raise CovermoveError(f"{what}: expected comma-separated numbers, got {_quote(text)}") from None
     if not values:
         raise CovermoveError(f"{what}: no values given")
     return values
+
+
+def _quote(text: str, limit: int = 60) -> str:
+    shown = text if len(text) <= limit else text[: limit - 1] + "…"
+    return ascii(shown)
 
 
 def _rows(text: str, what: str) -> list[list[float]]:
@@ -41,7 +56,7 @@ def _scenario(args: argparse.Namespace):
 
     overrides: dict[str, Any] = {"n_robots": getattr(args, "robots", None)}
     if getattr(args, "positions", None) is not None:
-        overrides["positions"] = _floats(args.positions, "--positions")
+        overrides["adversary_positions"] = _floats(args.positions, "--positions")
     return load_scenario(args.scenario, **overrides)
 
 
@@ -95,21 +110,33 @@ def _set(values: tuple[float, ...]) -> str:
 
 
 def _report(result: Any, args: argparse.Namespace) -> None:
+    from covermove.errors import CovermoveError
+
     if args.json:
-        print(json.dumps(result.to_json()))
+        try:
+            text = json.dumps(result.to_json(), allow_nan=False)
+        except ValueError:
+            raise CovermoveError(
+                "the result is not a finite number (floating-point overflow): scale the scenario's numbers down"
+            ) from None
+        print(text)
     else:
-        print(
-            f"{result.method} on {result.scenario.name} ({result.scenario.n_robots} robots, adversaries at "
-            f"{', '.join(f'{z:g}' for z in result.positions)}): cost {result.cost:.4f} = risk {result.risk:.4f} "
-            f"+ time {result.time_penalty:.4f}, {result.steps} steps, {result.solve_seconds:.3f} s"
-        )
-        if result.lower_bound is not None:
-            print(f"  lower bound {result.lower_bound:.4f}, gap {result.gap:.2e}")
-        if result.details.get("optimal_over_truncated_episodes") is False:
+        where = ", ".join(f"{z:g}" for z in result.adversary_positions)
+        head = f"{result.method} on {result.scenario.name} ({result.scenario.n_robots} robots, adversaries at {where})"
+        if result.finished:
             print(
-                "  optimal among crossings that finish within max_steps; by SPEC §1 a truncated episode (robots "
-                f"that never arrive) is only bounded below by {result.details['truncation_bound']:g}"
+                f"{head}: cost {result.cost:.4f} = risk {result.risk:.4f} + time {result.time_penalty:.4f}, "
+                f"{result.steps} steps, {result.solve_seconds:.3f} s"
             )
+        else:
+            reached = ", ".join(f"{s:g}" for s in result.trajectory.final_robot_positions)
+            print(
+                f"{head}: unfinished after {result.steps} steps: robots at {reached} of L = "
+                f"{result.scenario.route_length:g}; not a crossing (accumulated cost {result.cost:.4f}, "
+                "docs/model.md §2.7)"
+            )
+        if result.lower_bound is not None and result.finished:
+            print(f"  lower bound {result.lower_bound:.4f}, gap {result.gap:.2e}")
     if args.plot:
         from covermove.plots import plot_trajectory
 
@@ -125,39 +152,43 @@ def _check_plot_path(args: argparse.Namespace) -> None:
         raise CovermoveError(f"--plot: {args.plot}: unsupported figure format (use {', '.join(SAVE_FORMATS)})")
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (value > 0 and value != float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
+def _method_options(args: argparse.Namespace, spec: str) -> dict[str, Any]:
+    """The method options given on the command line; one the method does not take is an error naming the flag."""
+    from covermove.errors import CovermoveError
+    from covermove.solvers.registry import all_options, get_method
+
+    entry, _ = get_method(spec)
+    given = {name: getattr(args, name) for name in all_options() if getattr(args, name, None) is not None}
+    for name in given:
+        if name not in entry.option_names:
+            takes = ", ".join(o.flag for o in entry.options) or "none"
+            raise CovermoveError(f"{all_options()[name].flag} does not apply to --method {spec} (its options: {takes})")
+    return given
+
+
+def _parse_move(text: str) -> tuple[int, list[float]]:
+    from covermove.errors import CovermoveError
+
+    step, _, positions = text.partition(":")
+    step = step.strip()
+    if not (step.isascii() and step.isdigit()) or not positions:
+        raise CovermoveError(f"--move: expected STEP:Z1,Z2,… with a step 0, 1, 2, …, got {_quote(text)}")
+    return int(step), _floats(positions, "--move")
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
-    from covermove.errors import CovermoveError
     from covermove.solvers import solve
 
     _check_plot_path(args)
+    options = _method_options(args, args.method)
     scenario = _scenario(args)
-    options: dict[str, Any] = {} if args.speed_levels is None else {"speed_levels": args.speed_levels}
-    if args.max_transitions is not None:
-        if args.method != "exact":
-            raise CovermoveError("--max-transitions applies to --method exact only")
-        options["max_transitions"] = args.max_transitions
     if args.move:
         from covermove.adaptation import run
 
-        moves = []
-        for text in args.move:
-            step, _, positions = text.partition(":")
-            if not step.strip().isdigit() or not positions:
-                raise CovermoveError(f"--move: expected STEP:Z1,Z2,…, got {text!r}")
-            moves.append((int(step), _floats(positions, "--move")))
+        moves = [_parse_move(text) for text in args.move]
         _report(run(scenario, args.method, moves, **options), args)
         return 0
-    _report(solve(scenario, args.method, positions=None, **options), args)
+    _report(solve(scenario, args.method, **options), args)
     return 0
 
 
@@ -166,25 +197,27 @@ def _load_plan(path: str) -> dict[str, Any]:
     from covermove.errors import CovermoveError
 
     try:
-        data = json.loads(Path(path).read_text())
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
-        raise CovermoveError(f"{path}: cannot read plan: {exc.strerror}") from None
+        raise CovermoveError(f"{path}: cannot read plan: {exc.strerror or exc}") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise CovermoveError(f"{path}: malformed JSON: {exc}") from None
+        raise CovermoveError(f"{path}: malformed JSON: {' '.join(str(exc).split())[:200]}") from None
+    except RecursionError:
+        raise CovermoveError(f"{path}: malformed plan: JSON nested too deeply") from None
     if isinstance(data, dict) and isinstance(data.get("trajectory"), dict):  # the output of solve --json
         data = {**data["trajectory"], "positions": data.get("adversary_schedule", data.get("positions"))}
     if not isinstance(data, dict) or "speeds" not in data:
         raise CovermoveError(f"{path}: a plan needs 'speeds' (and optionally 'guards', 'positions')")
     for key in ("speeds", "guards"):
         rows = data.get(key)
-        if rows is not None and not (isinstance(rows, list) and all(isinstance(r, list) for r in rows)):
-            raise CovermoveError(f"{path}: {key}: expected a list of rows, one per step")
-    z = data.get("positions")
-    if z is not None:
-        flat = z if not (isinstance(z, list) and z and isinstance(z[0], list)) else [v for row in z for v in row]
-        if not isinstance(z, list) or not z or any(isinstance(v, bool) or not isinstance(v, int | float) for v in flat):
-            raise CovermoveError(f"{path}: positions: expected adversary positions (one list, or one row per step)")
+        if rows is not None and not (isinstance(rows, list) and all(_is_number_row(r) for r in rows)):
+            raise CovermoveError(f"{path}: {key}: expected a list of rows of numbers, one row per step")
+    data["source"] = path
     return data
+
+
+def _is_number_row(row: Any) -> bool:
+    return isinstance(row, list) and all(isinstance(v, int | float) and not isinstance(v, bool) for v in row)
 
 
 def _plan_trajectory(args: argparse.Namespace, plan: dict[str, Any]):
@@ -194,16 +227,15 @@ def _plan_trajectory(args: argparse.Namespace, plan: dict[str, Any]):
 
     scenario = _scenario(args)
     n = scenario.n_robots
+    source = plan.get("source", "plan")
     for key in ("speeds", "guards"):
         rows = plan.get(key)
         if rows is not None and any(len(r) != n for r in rows):
-            raise CovermoveError(f"{key}: every row needs {n} values, one per robot")
+            raise CovermoveError(f"{source}: {key}: every row needs {n} values, one per robot")
+    steps = len(plan["speeds"])
     z = plan.get("positions") if args.positions is None else None
-    if z is not None and len(z) and isinstance(z[0], list):
-        z = z[: len(plan["speeds"])]  # a schedule: one row per step
-    elif z is None:
-        z = scenario.reference_positions
-    return scenario, replay(scenario, z, plan["speeds"], plan.get("guards"))
+    schedule = scenario.adversary_schedule(z, steps, source=f"{source}: positions") if z is not None else None
+    return scenario, replay(scenario, schedule, plan["speeds"], plan.get("guards"))
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -223,7 +255,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     _check_plot_path(args)
     scenario, trajectory = _plan_trajectory(args, plan)
     z = tuple(float(v) for v in trajectory.adversary_positions[0]) if trajectory.steps else scenario.reference_positions
-    _report(SolveResult("replay", scenario, z, trajectory, 0.0), args)
+    _report(SolveResult("plan", scenario, z, trajectory, 0.0), args)
     return 0
 
 
@@ -242,16 +274,42 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from covermove.report import compare
+    from covermove.solvers.registry import all_options
 
     methods = [m for m in args.methods.split(",") if m]
-    compare(args.scenarios, methods, out=Path(args.out), n_robots=args.robots, speed_levels=args.speed_levels)
+    options = {name: getattr(args, name) for name in all_options() if getattr(args, name, None) is not None}
+    compare(args.scenarios, methods, out=Path(args.out), n_robots=args.robots, **options)
     return 0
 
 
 # --------------------------------------------------------------------------- parser
 
 
+def _option_type(option: Any):
+    """An argparse ``type`` from a registry option: parse and check, errors as argparse errors."""
+
+    def convert(text: str) -> Any:
+        from covermove.errors import CovermoveError
+
+        try:
+            return option.from_text(text)
+        except CovermoveError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    convert.__name__ = option.name
+    return convert
+
+
+def _robots(text: str) -> int:
+    stripped = text.strip()
+    if not (stripped.isascii() and stripped.isdigit()) or int(stripped) < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {_quote(text)}")
+    return int(stripped)
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from covermove.solvers.registry import COMPARED_BY_DEFAULT, DEFAULT_METHOD, all_options, method_specs
+
     parser = _Parser(
         prog="covermove",
         description="Plan how a team of robots crosses a route under adversarial risk (bounding overwatch).",
@@ -261,36 +319,34 @@ def build_parser() -> argparse.ArgumentParser:
 
     def scenario_args(p: argparse.ArgumentParser, positions: bool = True) -> None:
         p.add_argument("scenario", help="a preset (M1, M2, M3) or a TOML file")
-        p.add_argument("--robots", type=int, metavar="N", help="number of robots (overrides the scenario)")
+        p.add_argument("--robots", type=_robots, metavar="N", help="number of robots (overrides the scenario)")
         if positions:
             p.add_argument("--positions", metavar="Z1,Z2,…", help="adversary positions (default: the reference)")
 
     def output_args(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--json", action="store_true", help="print one JSON object (SPEC §6)")
+        p.add_argument("--json", action="store_true", help="print one JSON object (docs/model.md §8)")
         p.add_argument("--plot", metavar="FILE", help="write the trajectory figure (png, pdf or svg)")
+
+    def method_option_args(p: argparse.ArgumentParser) -> None:
+        for option in all_options().values():
+            p.add_argument(option.flag, type=_option_type(option), metavar=option.metavar, help=option.help)
 
     p = sub.add_parser("scenarios", help="list the presets, or show one scenario")
     p.add_argument("scenario", nargs="?", help="a preset or a TOML file to show")
-    p.add_argument("--robots", type=int, metavar="N", help=argparse.SUPPRESS)
+    p.add_argument("--robots", type=_robots, metavar="N", help=argparse.SUPPRESS)
     p.set_defaults(func=cmd_scenarios)
 
     p = sub.add_parser("solve", help="plan with a method and report the replayed cost")
     scenario_args(p)
-    p.add_argument("--method", default="exact", help="exact, baseline or full-speed (default: exact)")
     p.add_argument(
-        "--speed-levels", type=int, metavar="K", help="speed lattice {0, vmax/K, …, vmax} (default K = vmax)"
+        "--method", default=DEFAULT_METHOD, help=f"{', '.join(method_specs())} (default: {DEFAULT_METHOD})"
     )
-    p.add_argument(
-        "--max-transitions",
-        type=_positive,
-        metavar="T",
-        help="exact: refuse problems above T transitions (default 2e9)",
-    )
+    method_option_args(p)
     p.add_argument(
         "--move",
         action="append",
         metavar="STEP:Z1,…",
-        help="move the adversaries at STEP (repeatable): exact re-plans closed-loop, others keep their plan",
+        help="move the adversaries at STEP (repeatable): closed-loop methods re-plan, others keep their plan",
     )
     output_args(p)
     p.set_defaults(func=cmd_solve)
@@ -311,9 +367,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("compare", help="solve scenarios with several methods; write a cost table and figures")
     p.add_argument("scenarios", nargs="+", help="presets or TOML files")
-    p.add_argument("--methods", default="exact,baseline,full-speed", help="comma-separated methods")
-    p.add_argument("--robots", type=int, metavar="N", help="number of robots (overrides the scenarios)")
-    p.add_argument("--speed-levels", type=int, metavar="K", help="speed lattice for exact and baseline")
+    p.add_argument("--methods", default=",".join(COMPARED_BY_DEFAULT), help="comma-separated methods")
+    p.add_argument("--robots", type=_robots, metavar="N", help="number of robots (overrides the scenarios)")
+    method_option_args(p)
     p.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
     p.set_defaults(func=cmd_compare)
     return parser
@@ -327,11 +383,21 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except CovermoveError as exc:
-        print(f"covermove: error: {exc}", file=sys.stderr)
+        print(f"covermove: error: {_one_line(str(exc))}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except OSError as exc:
-        print(f"covermove: error: {exc.filename or ''}: {exc.strerror}", file=sys.stderr)
+        print(f"covermove: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except (RecursionError, MemoryError) as exc:
+        print(f"covermove: error: input too large or nested too deeply ({type(exc).__name__})", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("covermove: interrupted", file=sys.stderr)
+        return 130
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
 
 
 if __name__ == "__main__":

@@ -8,7 +8,8 @@ Every array carries a leading batch axis: robot positions and speeds are ``(B, n
     G_j    = Π_k α_kj
     cost   = dt·Σ_i [ p·1(s'_i < L) + Σ_j G_j·η·f_j(s'_i) ]
 
-Environments, solvers and replays all call :func:`step` (or its parts below); nothing else computes a cost.
+Replays and solvers call :func:`step` (or its parts below); the environments call :func:`transition`, which is
+:func:`step` with the rule for finished robots (docs/model.md §2). Nothing else computes a cost.
 """
 
 from __future__ import annotations
@@ -41,10 +42,13 @@ class StepResult:
 
 
 def clip_speeds(scenario: Scenario, speeds: np.ndarray) -> np.ndarray:
-    """Speeds clipped to ``[0, vmax]`` (``[−vmax, vmax]`` with reversing); NaN is an error."""
-    speeds = np.asarray(speeds, dtype=np.float64)
-    if np.isnan(speeds).any():
-        raise PlanError("speeds contain NaN")
+    """Speeds clipped to ``[0, vmax]`` (``[−vmax, vmax]`` with reversing); a non-finite speed is an error."""
+    try:
+        speeds = np.asarray(speeds, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise PlanError("speeds must be numbers") from None
+    if not np.isfinite(speeds).all():
+        raise PlanError("speeds must be finite numbers (got NaN or infinity)")
     return np.clip(speeds, scenario.min_speed, scenario.max_speed)
 
 
@@ -232,7 +236,10 @@ def best_guards(raw: np.ndarray, in_zone: np.ndarray, alpha: np.ndarray) -> np.n
 
 def check_guards(scenario: Scenario, guards: np.ndarray) -> np.ndarray:
     """Guards as integers in ``{-1, 0, …, m−1}``; anything else is an error."""
-    guards = np.asarray(guards)
+    try:
+        guards = np.asarray(guards)
+    except (TypeError, ValueError):
+        raise PlanError("guards must be integers (-1 = no guard)") from None
     if guards.dtype.kind not in "iuf":
         raise PlanError("guards must be integers (-1 = no guard)")
     if guards.dtype.kind == "f":
@@ -246,20 +253,56 @@ def check_guards(scenario: Scenario, guards: np.ndarray) -> np.ndarray:
     return guards
 
 
+def best_guards_given(
+    raw: np.ndarray, in_zone: np.ndarray, alpha: np.ndarray, guards: np.ndarray, choose: np.ndarray
+) -> np.ndarray:
+    """Guards ``(B, n)``: the robots in ``choose`` take the joint best guards given the others' ``guards``.
+
+    The other robots' guards are kept as given; a chosen robot with no useful target gets ``-1``.
+    """
+    factor = guard_factors(in_zone, np.broadcast_to(alpha, raw.shape[:-1]))
+    targets = np.arange(raw.shape[-1])
+    fixed = ~choose[..., None] & (targets != guards[..., None])
+    factor = np.where(fixed, 1.0, factor)  # a robot whose guard is given affects only the adversary it guards
+    _, chosen = best_guard_risk_rm(_robot_major(raw, 2), _robot_major(factor, 2))
+    return np.where(choose, _batch_major(chosen, raw.shape[:-2]), guards)
+
+
 def step(
     scenario: Scenario,
     positions: np.ndarray,
     speeds: np.ndarray,
     adversary_positions: np.ndarray,
     guards: np.ndarray | None = None,
+    choose: np.ndarray | None = None,
 ) -> StepResult:
-    """Step B worlds at once; ``guards=None`` picks the best guard assignment (:func:`best_guards`)."""
+    """Step B worlds at once with the given speeds and guards.
+
+    ``guards=None`` picks the best guard assignment of every robot (:func:`best_guards`); ``choose`` ``(B, n)``
+    marks robots whose given guard is replaced by the best one given the other robots' guards.
+    """
     positions = np.asarray(positions, dtype=np.float64)
     speeds = clip_speeds(scenario, speeds)
     next_positions = move(scenario, positions, speeds)
     raw, in_zone = risk_and_zones(scenario, next_positions, adversary_positions)
     alpha = guard_alpha(scenario, speeds)
-    guards = best_guards(raw, in_zone, alpha) if guards is None else check_guards(scenario, guards)
+    if guards is None:
+        guards = best_guards(raw, in_zone, alpha)
+    else:
+        guards = np.broadcast_to(check_guards(scenario, guards), next_positions.shape)
+        if choose is not None:
+            rows = np.flatnonzero(np.any(choose, axis=-1).reshape(-1))
+            if rows.size:  # search only the worlds where some robot's guard is to be chosen
+                n, m = scenario.n_robots, scenario.n_adversaries
+                flat = guards.reshape(-1, n).copy()
+                flat[rows] = best_guards_given(
+                    raw.reshape(-1, n, m)[rows],
+                    in_zone.reshape(-1, n, m)[rows],
+                    np.broadcast_to(alpha, next_positions.shape).reshape(-1, n)[rows],
+                    flat[rows],
+                    np.broadcast_to(choose, next_positions.shape).reshape(-1, n)[rows],
+                )
+                guards = flat.reshape(next_positions.shape)
     per_robot = scenario.dt * robot_risk(raw, in_zone, alpha, guards)
     counts = np.take_along_axis(in_zone, np.maximum(guards, 0)[..., None], axis=-1)[..., 0]
     guards = np.where(counts & (guards >= 0), guards, NO_GUARD)  # report only guards that count
@@ -271,3 +314,28 @@ def step(
         time_penalty=scenario.dt * scenario.time_penalty * unfinished.sum(axis=-1),
         robot_risk=per_robot,
     )
+
+
+def transition(
+    scenario: Scenario,
+    positions: np.ndarray,
+    speeds: np.ndarray,
+    adversary_positions: np.ndarray,
+    guards: np.ndarray,
+) -> StepResult:
+    """The environments' step (docs/model.md §2): a finished robot's action is ignored.
+
+    A robot already at ``L`` stands there at speed 0 (its strongest guard factor) and guards the adversary that
+    minimises the step cost given the other robots' guards; the finished robots of a world choose jointly.
+    The single, vector and PettingZoo environments all step through this function.
+    """
+    positions = np.asarray(positions, dtype=np.float64)
+    finished = positions >= scenario.route_length
+    if not finished.any():
+        return step(scenario, positions, speeds, adversary_positions, guards)
+    try:
+        speeds = np.where(finished, 0.0, np.asarray(speeds, dtype=np.float64))
+        guards = np.where(finished, NO_GUARD, np.asarray(guards))
+    except (TypeError, ValueError):
+        raise PlanError(f"an action needs {scenario.n_robots} speeds and {scenario.n_robots} guards") from None
+    return step(scenario, positions, speeds, adversary_positions, guards, choose=finished)

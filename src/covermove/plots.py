@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 import math
 import os
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -65,6 +66,12 @@ def _matplotlib() -> Any:
     except ImportError:
         raise CovermoveError("plotting needs matplotlib: pip install matplotlib") from None
     return matplotlib
+
+
+def _label(name: str, limit: int = 40) -> str:
+    """A name for a figure: one line, at most ``limit`` characters, no mathtext (``$`` is drawn as is)."""
+    text = " ".join(str(name).split()).replace("$", r"\$")
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def _new_axes(ax: Axes | None, figsize: tuple[float, float]) -> tuple[Figure, Axes]:
@@ -135,7 +142,7 @@ def plot_trajectory(
     placement, which keeps overlapping zones readable.
     """
     mpl = _matplotlib()
-    positions = np.asarray(trajectory.positions, dtype=np.float64)
+    positions = np.asarray(trajectory.robot_positions, dtype=np.float64)
     speeds = np.asarray(trajectory.speeds, dtype=np.float64)
     guards = np.asarray(trajectory.guards, dtype=np.int64)
     steps, n = speeds.shape
@@ -188,7 +195,7 @@ def plot_trajectory(
                     lw=1.4,
                     ls=(0, (5, 3)),
                     zorder=1.5,
-                    label=f"{adversary.name} position",
+                    label=f"{_label(adversary.name)} position",
                 )
                 handles_extra.append(line)
 
@@ -281,7 +288,7 @@ def plot_trajectory(
             )
             handles = [*robot_handles, *guard_handles, no_guard, *handles_extra]
             labels = [h.get_label() for h in robot_handles]
-            labels += [f"{a.name}: zone, guarded" for a in scenario.adversaries]
+            labels += [f"{_label(a.name)}: zone, guarded" for a in scenario.adversaries]
             labels += ["no guard", *(h.get_label() for h in handles_extra)]
             ax.legend(
                 handles,
@@ -337,7 +344,8 @@ def _zone_image(scenario: Scenario, placement: np.ndarray, colours: Sequence[str
 
 
 def _trajectory_title(scenario: Scenario, trajectory: Trajectory, method: str | None, n: int) -> str:
-    head = f"{scenario.name}" + (f" — {method}" if method else "") + f", {n} robot{'s' if n != 1 else ''}"
+    head = f"{_label(scenario.name)}" + (f" — {_label(method)}" if method else "")
+    head += f", {n} robot{'s' if n != 1 else ''}"
     status = "" if trajectory.finished else ", unfinished"
     return (
         f"{head}, {trajectory.steps} steps{status}\n"
@@ -367,7 +375,7 @@ def _route_grid(scenario: Scenario, placements: np.ndarray) -> np.ndarray:
 
 def plot_environment(
     scenario: Scenario,
-    positions: Sequence[float] | None = None,
+    adversary_positions: Sequence[float] | None = None,
     ax: Axes | None = None,
     *,
     show_candidates: bool = True,
@@ -376,12 +384,13 @@ def plot_environment(
 ) -> Figure:
     """Each adversary's risk ``η·f_j`` over the route for one placement (the paper's Fig. 3).
 
-    ``positions`` defaults to the reference placement. With ``show_candidates`` the profiles at the other
+    ``adversary_positions`` defaults to the reference placement. With ``show_candidates`` the profiles at the other
     positions of each set ``D_j`` are drawn as light lines (the envelope of possible zones), and ``D_j`` is
     marked on the route axis.
     """
     mpl = _matplotlib()
-    z = np.array(scenario.check_positions(scenario.reference_positions if positions is None else positions))
+    placement = scenario.reference_positions if adversary_positions is None else adversary_positions
+    z = np.array(scenario.check_adversary_positions(placement))
     colours = adversary_colours(scenario)
     m = scenario.n_adversaries
     candidates = [np.array(sorted(set(a.positions)), dtype=np.float64) for a in scenario.adversaries]
@@ -431,7 +440,8 @@ def plot_environment(
         ax.set_axisbelow(True)
         placement_text = ", ".join(f"{v:g}" for v in z)
         ax.set_title(
-            title if title is not None else f"{scenario.name}: risk profiles at z = ({placement_text})", loc="left"
+            title if title is not None else f"{_label(scenario.name)}: risk profiles at z = ({placement_text})",
+            loc="left",
         )
         if legend and m:
             ax.legend(loc="upper left", handlelength=1.6, borderaxespad=0.3)
@@ -441,14 +451,14 @@ def plot_environment(
 def _adversary_label(adversary: Adversary, z: float) -> str:
     values = sorted(set(adversary.positions))
     if len(values) == 1:
-        return f"{adversary.name}, z = {z:g}"
+        return f"{_label(adversary.name)}, z = {z:g}"
     spread = f"{values[0]:g},…,{values[-1]:g}" if len(values) > 3 else ",".join(f"{v:g}" for v in values)
-    return f"{adversary.name}, z = {z:g} ∈ {{{spread}}}"
+    return f"{_label(adversary.name)}, z = {z:g} ∈ {{{spread}}}"
 
 
 def plot_environments(
     scenarios: Sequence[Scenario | str],
-    positions: Sequence[Sequence[float] | None] | None = None,
+    adversary_positions: Sequence[Sequence[float] | None] | None = None,
     *,
     ncols: int | None = None,
     show_candidates: bool = True,
@@ -458,16 +468,16 @@ def plot_environments(
     loaded = [load_scenario(s) for s in scenarios]
     if not loaded:
         raise CovermoveError("plot_environments needs at least one scenario")
-    if positions is not None and len(positions) != len(loaded):
-        raise CovermoveError(f"got {len(positions)} placements for {len(loaded)} scenarios")
+    if adversary_positions is not None and len(adversary_positions) != len(loaded):
+        raise CovermoveError(f"got {len(adversary_positions)} placements for {len(loaded)} scenarios")
     ncols = ncols or min(3, len(loaded))
     nrows = math.ceil(len(loaded) / ncols)
     with mpl.rc_context(_STYLE):
         fig = mpl.figure.Figure(figsize=(3.4 * ncols, 2.8 * nrows), layout="constrained")
         axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
         for k, (scenario, ax) in enumerate(zip(loaded, axes, strict=False)):
-            placement = None if positions is None else positions[k]
-            plot_environment(scenario, placement, ax=ax, show_candidates=show_candidates, title=scenario.name)
+            placement = None if adversary_positions is None else adversary_positions[k]
+            plot_environment(scenario, placement, ax=ax, show_candidates=show_candidates, title=_label(scenario.name))
             ax.legend(loc="upper left", fontsize=8, handlelength=1.2, borderaxespad=0.3)
             if k % ncols:
                 ax.set_ylabel("")
@@ -487,6 +497,8 @@ def save_figure(fig: Figure, path: str | os.PathLike[str]) -> Path:
     if suffix not in SAVE_FORMATS:
         raise CovermoveError(f"{path}: unsupported figure format {path.suffix!r} (use {', '.join(SAVE_FORMATS)})")
     buffer = io.BytesIO()
-    fig.savefig(buffer, format=suffix[1:], dpi=150, bbox_inches="tight")
+    with warnings.catch_warnings():  # missing glyphs or a tight layout that cannot fit odd names: draw anyway
+        warnings.simplefilter("ignore", UserWarning)
+        fig.savefig(buffer, format=suffix[1:], dpi=150, bbox_inches="tight")
     write_bytes_atomic(path, buffer.getvalue())
     return path

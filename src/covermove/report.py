@@ -19,17 +19,28 @@ def compare(
     methods: Sequence[str],
     out: Path,
     n_robots: int | None = None,
-    speed_levels: int | None = None,
     figures: bool = True,
+    **options: Any,
 ) -> list[dict[str, Any]]:
     """Solve every scenario (at its reference placement) with every method; write ``costs.md``, ``costs.json``,
-    one trajectory figure per run and one environment figure per scenario. Returns the table rows."""
-    from covermove.solvers import METHODS, solve
+    one trajectory figure per run and one environment figure per scenario. Returns the table rows.
 
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown:
-        raise CovermoveError(f"unknown method {unknown[0]!r} (known: {', '.join(METHODS)})")
-    loaded = [load_scenario(name, n_robots=n_robots) for name in scenarios]  # validate all before any work
+    ``options`` (e.g. ``speed_levels=6``) go to every method that takes them; an option that no listed method
+    takes is an error. Everything is validated before any work starts.
+    """
+    from covermove.solvers import get_method, solve
+
+    if not methods:
+        raise CovermoveError("compare needs at least one method")
+    entries = {spec: get_method(spec)[0] for spec in methods}
+    for key in options:
+        if not any(key in e.option_names for e in entries.values()):
+            raise CovermoveError(f"no listed method takes {key!r} ({', '.join(methods)})")
+    per_method = {
+        spec: entry.check_options({k: v for k, v in options.items() if k in entry.option_names})
+        for spec, entry in entries.items()
+    }
+    loaded = [load_scenario(name, n_robots=n_robots) for name in scenarios]
     stems = _file_stems([s.name for s in loaded])
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
@@ -38,25 +49,27 @@ def compare(
             from covermove.plots import plot_environment, save_figure
 
             save_figure(plot_environment(scenario), out / f"{stem}_environment.png")
-        for method in methods:
-            options = {"speed_levels": speed_levels} if speed_levels and method in ("exact", "baseline") else {}
-            row: dict[str, Any] = {"scenario": scenario.name, "n_robots": scenario.n_robots, "method": method}
+        for spec in methods:
+            label = _file_stems([spec])[0]
+            row: dict[str, Any] = {"scenario": scenario.name, "n_robots": scenario.n_robots, "method": spec}
             try:
-                result = solve(scenario, method, **options)
+                result = solve(scenario, spec, **per_method[spec])
             except CovermoveError as exc:  # too large, or this method does not apply: the others still run
                 row["refused"] = str(exc)
                 rows.append(row)
-                print(f"{scenario.name} {method}: refused ({exc})", file=sys.stderr)
+                print(f"{scenario.name} {spec}: refused ({exc})", file=sys.stderr)
                 continue
             row.update({k: v for k, v in result.to_json().items() if k != "trajectory"})
+            row["certifies_optimum"] = entries[spec].certifies_optimum
             rows.append(row)
-            print(f"{scenario.name} {method}: cost {result.cost:.4f} in {result.solve_seconds:.2f} s", file=sys.stderr)
+            outcome = f"cost {result.cost:.4f}" if result.finished else "unfinished"
+            print(f"{scenario.name} {spec}: {outcome} in {result.solve_seconds:.2f} s", file=sys.stderr)
             if figures:
                 from covermove.plots import plot_trajectory, save_figure
 
-                fig = plot_trajectory(scenario, result.trajectory, method=method)
-                save_figure(fig, out / f"{stem}_{method}.png")
-            write_text_atomic(out / f"{stem}_{method}.json", json.dumps(result.to_json()) + "\n")
+                fig = plot_trajectory(scenario, result.trajectory, method=spec)
+                save_figure(fig, out / f"{stem}_{label}.png")
+            write_text_atomic(out / f"{stem}_{label}.json", json.dumps(result.to_json()) + "\n")
     table = cost_table(rows)
     write_text_atomic(out / "costs.md", table)
     write_text_atomic(out / "costs.json", json.dumps(rows, indent=1) + "\n")
@@ -77,18 +90,32 @@ def _file_stems(names: Sequence[str]) -> list[str]:
 
 
 def cost_table(rows: Sequence[dict[str, Any]]) -> str:
-    """A markdown table: cost, risk, time, steps, solve time and the gap to the exact optimum per run."""
-    exact = {(r["scenario"], r["n_robots"]): r["cost"] for r in rows if r["method"] == "exact" and "cost" in r}
+    """A markdown table: cost, risk, time, steps, solve time and the gap to the certified optimum per run.
+
+    The ruler is the row of a method that certifies the optimum (``certifies_optimum``) for the same scenario
+    and team size; unfinished episodes are not crossings and get no cost (docs/model.md §2.7).
+    """
+    best: dict[tuple[str, int], float] = {}
+    for r in rows:
+        if r.get("certifies_optimum") and r.get("cost") is not None:
+            key = (r["scenario"], r["n_robots"])
+            best[key] = min(best.get(key, r["cost"]), r["cost"])
     lines = [
-        "| scenario | robots | method | cost J | risk | time penalty | steps | above exact | solve s |",
+        "| scenario | robots | method | cost J | risk | time penalty | steps | above optimum | solve s |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        if "cost" not in r:
+        if "refused" in r:
             lines.append(f"| {r['scenario']} | {r['n_robots']} | {r['method']} | refused | | | | | |")
             continue
-        best = exact.get((r["scenario"], r["n_robots"]))
-        above = f"{100 * (r['cost'] - best) / best:+.1f} %" if best else "–"
+        if r.get("cost") is None:
+            lines.append(
+                f"| {r['scenario']} | {r['n_robots']} | {r['method']} | unfinished | | | {r['steps']} | | "
+                f"{r['solve_seconds']:.2f} |"
+            )
+            continue
+        ruler = best.get((r["scenario"], r["n_robots"]))
+        above = f"{100 * (r['cost'] - ruler) / ruler:+.1f} %" if ruler else "–"
         lines.append(
             f"| {r['scenario']} | {r['n_robots']} | {r['method']} | {r['cost']:.2f} | {r['risk']:.2f} | "
             f"{r['time_penalty']:.2f} | {r['steps']} | {above} | {r['solve_seconds']:.2f} |"

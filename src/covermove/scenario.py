@@ -8,7 +8,7 @@ import json
 import math
 import numbers
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -21,6 +21,8 @@ from covermove.errors import ScenarioError
 PRESETS = ("M1", "M2", "M3")
 MAX_STEPS_LIMIT = 1_000_000
 """Horizons beyond this are surely typos; rejecting them keeps solvers from allocating per-step tables."""
+MAX_ROBOTS = 10_000
+"""Teams beyond this are surely typos (the per-robot tables of every method grow with the team)."""
 
 
 @dataclass(frozen=True)
@@ -121,38 +123,61 @@ class Scenario:
         """The sets ``D_j`` of candidate positions, one per adversary."""
         return [a.positions for a in self.adversaries]
 
-    def check_positions(self, positions: Sequence[float], source: str = "positions") -> tuple[float, ...]:
-        """Validate one adversary placement (one position per adversary, zones inside the route)."""
-        try:
-            values = tuple(float(z) for z in positions)
-        except (TypeError, ValueError):
-            raise ScenarioError(source, "positions", "must be numbers") from None
+    def check_adversary_positions(
+        self, positions: Any, source: str = "adversary_positions"
+    ) -> tuple[float, ...]:
+        """Validate one adversary placement: one finite position per adversary, each zone inside the route.
+
+        A position need not be one of the candidates ``D_j`` (an adversary may move anywhere its zone fits).
+        """
+        values = _number_row(source, positions)
         if len(values) != self.n_adversaries:
             raise ScenarioError(
-                source, "positions", f"expected {self.n_adversaries} value(s), one per adversary, got {len(values)}"
+                source, "adversary_positions",
+                f"expected {self.n_adversaries} value(s), one per adversary, got {len(values)}",
             )
         for adversary, z in zip(self.adversaries, values, strict=True):
-            _check_zone(source, f"positions ({adversary.name})", adversary, z, self.route_length)
+            _check_zone(source, f"adversary_positions ({adversary.name})", adversary, z, self.route_length)
         return values
+
+    def adversary_schedule(self, positions: Any, steps: int, source: str = "adversary_positions") -> np.ndarray:
+        """Adversary positions per step ``(steps, m)`` from one placement ``(m,)`` or a schedule of rows.
+
+        ``None`` is the reference placement. A schedule shorter than ``steps`` holds its last row; longer ones are
+        cut. Every row is validated as a placement.
+        """
+        if positions is None:
+            positions = self.reference_positions
+        if not _is_rows(positions):
+            placement = np.array(self.check_adversary_positions(positions, source))
+            return np.broadcast_to(placement, (steps, self.n_adversaries)).copy()
+        rows = [self.check_adversary_positions(row, source) for row in positions]
+        if not rows:
+            raise ScenarioError(source, "adversary_positions", "an adversary schedule needs at least one row")
+        table = np.array(rows[:steps], dtype=np.float64).reshape(-1, self.n_adversaries)
+        if len(table) < steps:
+            table = np.concatenate([table, np.repeat(np.array(rows[-1:]), steps - len(table), axis=0)])
+        return table
 
     def with_overrides(self, **overrides: Any) -> Scenario:
         """A copy with some fields replaced (``n_robots``, ``max_steps``, …) and re-validated.
 
-        ``positions=[z1, …]`` fixes every adversary at one position (it becomes its only candidate).
+        ``adversary_positions=[z1, …]`` fixes every adversary at one position (it becomes its only candidate).
         """
         data = to_dict(self)
-        positions = overrides.pop("positions", None)
+        positions = overrides.pop("adversary_positions", None)
         for key, value in overrides.items():
             if key not in _TOP_KEYS or key == "adversaries":
                 raise ScenarioError(self.name, key, "unknown override")
             data[key] = value
         if "n_robots" in overrides and "start" not in overrides and overrides["n_robots"] != self.n_robots:
+            _team_size(self.name, overrides["n_robots"])
             starts = set(self.start)
             if len(starts) > 1:
                 raise ScenarioError(self.name, "n_robots", "cannot change the team size when start differs per robot")
             data["start"] = [starts.pop() if starts else 0.0] * int(overrides["n_robots"])
         if positions is not None:
-            values = self.check_positions(positions, source=self.name)
+            values = self.check_adversary_positions(positions, source=self.name)
             for adv, z in zip(data["adversaries"], values, strict=True):
                 adv.pop("positions", None)
                 adv.pop("reference", None)
@@ -182,7 +207,7 @@ _ADV_KEYS = {"name", "position", "positions", "reference", "left", "right", "pea
 
 def _number(source: str, key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ScenarioError(source, key, f"must be a number, got {value!r}")
+        raise ScenarioError(source, key, f"must be a number, got {_short(value)}")
     if not math.isfinite(value):
         raise ScenarioError(source, key, f"must be finite, got {value!r}")
     return float(value)
@@ -190,14 +215,64 @@ def _number(source: str, key: str, value: Any) -> float:
 
 def _integer(source: str, key: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ScenarioError(source, key, f"must be an integer, got {value!r}")
+        raise ScenarioError(source, key, f"must be an integer, got {_short(value)}")
     return int(value)
+
+
+def _team_size(source: str, value: Any) -> int:
+    n = _integer(source, "n_robots", value)
+    if not 1 <= n <= MAX_ROBOTS:
+        raise ScenarioError(source, "n_robots", f"must lie in 1..{MAX_ROBOTS:,}, got {n}")
+    return n
 
 
 def _positive(source: str, key: str, value: float) -> float:
     if value <= 0:
         raise ScenarioError(source, key, f"must be positive, got {value!r}")
     return value
+
+
+def _number_row(source: str, values: Any) -> tuple[float, ...]:
+    """A flat sequence of finite real numbers (a list, tuple or 1-D array; a lone number is a row of one)."""
+    key = "adversary_positions"
+    if isinstance(values, np.ndarray):
+        if values.ndim > 1 or values.dtype.kind not in "iuf":
+            raise ScenarioError(source, key, f"expected one number per adversary, got an array of shape {values.shape}")
+        items: list[Any] = values.reshape(-1).tolist()
+    elif isinstance(values, numbers.Real) and not isinstance(values, bool):
+        items = [values]
+    elif isinstance(values, list | tuple):
+        items = list(values)
+    else:
+        raise ScenarioError(source, key, f"expected a list of numbers, one per adversary, got {type(values).__name__}")
+    for v in items:
+        if isinstance(v, bool) or not isinstance(v, numbers.Real):
+            raise ScenarioError(source, key, f"expected numbers, got {_short(v)}")
+    floats = tuple(float(v) for v in items)
+    if not all(math.isfinite(v) for v in floats):
+        raise ScenarioError(source, key, f"positions must be finite, got {list(floats)}")
+    return floats
+
+
+def _is_rows(values: Any) -> bool:
+    """Whether ``values`` is a schedule (rows of placements) rather than one placement."""
+    if isinstance(values, np.ndarray):
+        return values.ndim == 2
+    return isinstance(values, list | tuple) and len(values) > 0 and isinstance(values[0], list | tuple | np.ndarray)
+
+
+def _one_line(text: str, limit: int = 200) -> str:
+    """``text`` on one line, cut to ``limit`` characters."""
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def _short(value: Any, limit: int = 40) -> str:
+    """``repr`` cut to ``limit`` characters (no deep recursion into nested containers)."""
+    if isinstance(value, list | tuple | dict):
+        return f"a {type(value).__name__}"
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def _check_zone(source: str, key: str, adversary: Adversary, z: float, route_length: float) -> None:
@@ -290,9 +365,7 @@ def from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
     if not isinstance(name, str) or not name:
         raise ScenarioError(source, "name", "must be a non-empty string")
     route_length = _positive(source, "route_length", _number(source, "route_length", data["route_length"]))
-    n_robots = _integer(source, "n_robots", data["n_robots"])
-    if n_robots < 1:
-        raise ScenarioError(source, "n_robots", f"must be at least 1, got {n_robots}")
+    n_robots = _team_size(source, data["n_robots"])
     max_speed = _positive(source, "max_speed", _number(source, "max_speed", data["max_speed"]))
     dt = _positive(source, "dt", _number(source, "dt", data.get("dt", 1.0)))
     time_penalty = _number(source, "time_penalty", data["time_penalty"])
@@ -309,7 +382,7 @@ def from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
         raise ScenarioError(source, "max_steps", f"must lie in 1..{MAX_STEPS_LIMIT:,}, got {max_steps}")
     allow_reverse = data.get("allow_reverse", False)
     if not isinstance(allow_reverse, bool):
-        raise ScenarioError(source, "allow_reverse", f"must be true or false, got {allow_reverse!r}")
+        raise ScenarioError(source, "allow_reverse", f"must be true or false, got {_short(allow_reverse)}")
     raw_start = data.get("start", [0.0] * n_robots)
     if not isinstance(raw_start, list) or len(raw_start) != n_robots:
         raise ScenarioError(source, "start", f"must be a list of {n_robots} positions (one per robot)")
@@ -399,14 +472,16 @@ def loads(text: str, source: str = "<string>") -> Scenario:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(source, "<toml>", f"malformed TOML: {exc}") from None
+        raise ScenarioError(source, "<toml>", f"malformed TOML: {_one_line(str(exc))}") from None
+    except RecursionError:
+        raise ScenarioError(source, "<toml>", "malformed TOML: arrays or tables nested too deeply") from None
     return from_dict(data, source=source)
 
 
 def load_scenario(name_or_path: str | Path | Scenario, **overrides: Any) -> Scenario:
     """Load a preset (``"M1"``, ``"M2"``, ``"M3"``) or a TOML file, then apply overrides.
 
-    Overrides are scenario fields (``n_robots=4``, ``max_steps=60``, …) and ``positions=[z1, …]`` to fix the
+    Overrides are scenario fields (``n_robots=4``, ``max_steps=60``, …) and ``adversary_positions=[z1, …]`` to fix the
     adversaries; ``None`` values are ignored.
     """
     overrides = {k: v for k, v in overrides.items() if v is not None}
@@ -417,9 +492,14 @@ def load_scenario(name_or_path: str | Path | Scenario, **overrides: Any) -> Scen
         scenario = loads(text, source=str(name_or_path))
     else:
         path = Path(name_or_path)
-        if not path.is_file():
+        try:
+            is_file = path.is_file()
+        except (OSError, ValueError):  # a name too long for the file system, or with a NUL byte
+            is_file = False
+        if not is_file:
             known = ", ".join(PRESETS)
-            raise ScenarioError(str(name_or_path), "<scenario>", f"no such preset or file (presets: {known})")
+            source = _short(str(name_or_path), 80)
+            raise ScenarioError(source, "<scenario>", f"no such preset or file (presets: {known})")
         try:
             text = path.read_text()
         except (OSError, UnicodeDecodeError) as exc:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import itertools
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
@@ -14,6 +13,7 @@ from pettingzoo import ParallelEnv
 
 from covermove import cost
 from covermove.envs.route import RENDER_FPS, RENDER_MODES, RouteCore, ScenarioLike
+from covermove.errors import CovermoveError
 
 
 class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
@@ -23,16 +23,17 @@ class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
       ``Dict(speed=Box(0, vmax, (1,)), guard=Discrete(m))``; ``"discrete"`` ``MultiDiscrete([vmax+1, m])``.
     - Every agent observes the full, centralised observation (``encoding`` as in ``RouteEnv``); ``state()``
       returns it too.
-    - Team reward: every agent acting in a step gets ``−cost`` of the step (SPEC §1, no shaping).
+    - Team reward: every agent acting in a step gets ``−cost`` of the step (docs/model.md §1, no shaping).
     - A robot that reaches ``L`` is terminated on that step and leaves ``agents`` afterwards. It still sits at ``L``
-      and, per SPEC, may still guard (if ``L`` lies in a zone): a finished robot is stepped at speed 0 (the strongest
-      guard) with the guard that minimises the step cost given the live robots' actions, found by evaluating every
-      candidate assignment in one batched :func:`covermove.cost.step` call.
+      and may still guard (if ``L`` lies in a zone): as in every environment (docs/model.md §2), a finished robot
+      stands at speed 0 (the strongest guard) with the guard that minimises the step cost given the live robots'
+      guards — the rule of :func:`covermove.cost.transition`, which the Gymnasium environments share.
     - Every live agent is truncated when ``max_steps`` steps have been taken.
     - Actions of agents that are no longer live are ignored; a live agent without an action is an error.
 
     ``infos[agent]`` holds ``robot_positions``, ``adversary_positions`` and, after a step, ``risk``,
-    ``time_penalty`` and ``guards`` (-1 where no guard counted). ``reset(options={"positions": [...]})`` fixes the
+    ``time_penalty`` and ``guards`` (-1 where no guard counted). ``reset(options={"adversary_positions": [...]})``
+    fixes the
     adversaries for the episode; :meth:`move_adversaries` moves them mid-episode (effective from the next step).
     """
 
@@ -49,10 +50,10 @@ class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
         n_robots: int | None = None,
         action_mode: str = "hybrid",
         encoding: str = "weighted_hot",
-        positions: Sequence[float] | None = None,
+        adversary_positions: Sequence[float] | None = None,
         render_mode: str | None = None,
     ) -> None:
-        self.core = RouteCore(scenario, n_robots, action_mode, encoding, positions, render_mode)
+        self.core = RouteCore(scenario, n_robots, action_mode, encoding, adversary_positions, render_mode)
         self.scenario = self.core.scenario
         self.render_mode = render_mode
         self.possible_agents = [f"robot_{i}" for i in range(self.core.n)]
@@ -89,8 +90,8 @@ class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
         if seed is not None:
             self._np_random, _ = seeding.np_random(seed)
         options = options or {}
-        if options.get("positions") is not None:
-            self._adversaries = self.core.check_positions(options["positions"])
+        if options.get("adversary_positions") is not None:
+            self._adversaries = self.core.check_positions(options["adversary_positions"])
         else:
             self._adversaries = self.core.draw_positions(self.np_random, 1)[0]
         self._positions = self.core.start.copy()
@@ -111,31 +112,19 @@ class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
         guards = np.full(n, cost.NO_GUARD, dtype=np.int64)
         for agent in self.agents:
             if agent not in actions:
-                raise ValueError(f"no action for live agent {agent!r}")
+                raise CovermoveError(f"no action for live agent {agent!r}")
             i = self._index[agent]
             speed, guard = self._decode(actions[agent])
             speeds[i], guards[i] = speed, guard
         unknown = set(actions) - set(self._index)
         if unknown:
-            raise ValueError(f"actions for unknown agent(s): {', '.join(sorted(unknown))}")
+            raise CovermoveError(f"actions for unknown agent(s): {', '.join(sorted(unknown))}")
 
-        # Finished robots: speed 0 and every candidate guard assignment, evaluated in one batched cost-model call.
-        finished = [self._index[a] for a in self.possible_agents if a not in self.agents]
-        candidates = self._finished_guard_rows(guards, finished)
-        rows = len(candidates)
-        z = np.broadcast_to(self._adversaries, (rows, self.core.m))
-        out = cost.step(
-            self.scenario,
-            np.broadcast_to(self._positions, (rows, n)),
-            np.broadcast_to(speeds, (rows, n)),
-            z,
-            candidates,
-        )
-        best = int(np.argmin(out.risk))  # the time penalty is the same in every row
-        self._positions = out.next_positions[best].copy()
-        self._guards = out.guards[best].copy()
+        out = self.core.transition(self._positions[None], speeds[None], guards[None], self._adversaries[None])
+        self._positions = out.next_positions[0].copy()
+        self._guards = out.guards[0].copy()
         self._steps += 1
-        risk, time_penalty = float(out.risk[best]), float(out.time_penalty[best])
+        risk, time_penalty = float(out.risk[0]), float(out.time_penalty[0])
         self._episode_cost += risk + time_penalty
 
         observation = self.state()
@@ -175,39 +164,29 @@ class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
     def _decode(self, action: Any) -> tuple[float, int]:
         if self.core.action_mode == "hybrid":
             if not isinstance(action, dict) or "speed" not in action or "guard" not in action:
-                raise ValueError("a hybrid robot action is a dict with keys 'speed' and 'guard'")
-            speed = np.asarray(action["speed"], dtype=np.float64).reshape(-1)
-            guard = np.asarray(action["guard"]).reshape(-1)
+                raise CovermoveError("a hybrid robot action is a dict with keys 'speed' and 'guard'")
+            try:
+                speed = np.asarray(action["speed"], dtype=np.float64).reshape(-1)
+                guard = np.asarray(action["guard"], dtype=np.float64).reshape(-1)
+            except (TypeError, ValueError):
+                raise CovermoveError("a hybrid robot action has a numeric 'speed' and an integer 'guard'") from None
         else:
-            pair = np.asarray(action).reshape(-1)
+            try:
+                pair = np.asarray(action, dtype=np.float64).reshape(-1)
+            except (TypeError, ValueError):
+                raise CovermoveError("a discrete robot action is [speed index, guard]") from None
             if pair.size != 2:
-                raise ValueError("a discrete robot action is [speed index, guard]")
-            speed, guard = pair[:1].astype(np.float64) + self.core.speed_offset, pair[1:]
+                raise CovermoveError("a discrete robot action is [speed index, guard]")
+            speed, guard = pair[:1] + self.core.speed_offset, pair[1:]
         if speed.size != 1 or guard.size != 1:
-            raise ValueError("a robot action has one speed and one guard")
+            raise CovermoveError("a robot action has one speed and one guard")
         speed_value = float(speed[0])
-        if np.isnan(speed_value):
-            raise ValueError("speed is NaN")
+        if not np.isfinite(speed_value):
+            raise CovermoveError(f"speed must be finite, got {speed_value}")
         guard_value = float(guard[0])
         if not guard_value.is_integer():
-            raise ValueError(f"guard must be an integer, got {guard_value:g}")
+            raise CovermoveError(f"guard must be an integer, got {guard_value:g}")
         return speed_value, int(guard_value)
-
-    def _finished_guard_rows(self, guards: np.ndarray, finished: list[int]) -> np.ndarray:
-        """Candidate guard rows ``(R, n)``: the live robots' guards, each multiset of end-zone targets for the
-        finished robots (they are interchangeable: same position L, same speed 0)."""
-        if not finished:
-            return guards[None]
-        # Adversaries whose zone contains L: the only guards a robot sitting at L can apply.
-        end = np.full((1, 1), self.core.length)
-        _, in_zone = cost.risk_and_zones(self.scenario, end, self._adversaries[None])
-        targets = [int(j) for j in np.flatnonzero(in_zone[0, 0])]
-        if not targets:
-            return guards[None]
-        combos = list(itertools.combinations_with_replacement(targets, len(finished)))
-        rows = np.repeat(guards[None], len(combos), axis=0)
-        rows[:, finished] = np.array(combos, dtype=np.int64)
-        return rows
 
     def _info(self, **extra: Any) -> dict[str, Any]:
         info = {"robot_positions": self._positions.copy(), "adversary_positions": self._adversaries.copy()}
@@ -220,8 +199,8 @@ def parallel_env(
     n_robots: int | None = None,
     action_mode: str = "hybrid",
     encoding: str = "weighted_hot",
-    positions: Sequence[float] | None = None,
+    adversary_positions: Sequence[float] | None = None,
     render_mode: str | None = None,
 ) -> RouteParallelEnv:
     """The PettingZoo parallel environment ``covermove_route_v0`` (see :class:`RouteParallelEnv`)."""
-    return RouteParallelEnv(scenario, n_robots, action_mode, encoding, positions, render_mode)
+    return RouteParallelEnv(scenario, n_robots, action_mode, encoding, adversary_positions, render_mode)

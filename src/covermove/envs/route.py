@@ -1,6 +1,7 @@
 """Gymnasium environments of the route: ``RouteEnv`` (one team) and ``RouteVectorEnv`` (many teams, batched).
 
-Both step through :func:`covermove.cost.step`, the one cost model of SPEC §1; the reward is ``−cost``.
+Both step through :func:`covermove.cost.transition`, the one cost model (docs/model.md §1) with the rule for
+finished robots (§2) that the PettingZoo environment shares; the reward is ``−cost``.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from covermove import cost, encoding
+from covermove.errors import CovermoveError
 from covermove.scenario import Scenario, load_scenario
 
 ACTION_MODES = ("hybrid", "discrete")
@@ -38,22 +40,23 @@ class RouteCore:
         n_robots: int | None,
         action_mode: str,
         encoding: str,
-        positions: Sequence[float] | None,
+        adversary_positions: Sequence[float] | None,
         render_mode: str | None,
     ) -> None:
         if action_mode not in ACTION_MODES:
-            raise ValueError(f"unknown action_mode {action_mode!r}: expected one of {', '.join(ACTION_MODES)}")
+            raise CovermoveError(f"unknown action_mode {action_mode!r}: expected one of {', '.join(ACTION_MODES)}")
         if encoding not in ENCODINGS:
-            raise ValueError(f"unknown encoding {encoding!r}: expected one of {', '.join(ENCODINGS)}")
+            raise CovermoveError(f"unknown encoding {encoding!r}: expected one of {', '.join(ENCODINGS)}")
         if render_mode is not None and render_mode not in RENDER_MODES:
-            raise ValueError(f"unknown render_mode {render_mode!r}: expected None or one of {', '.join(RENDER_MODES)}")
+            modes = ", ".join(RENDER_MODES)
+            raise CovermoveError(f"unknown render_mode {render_mode!r}: expected None or one of {modes}")
         self.scenario = load_scenario(scenario, n_robots=n_robots)
         sc = self.scenario
         self.action_mode, self.encoding, self.render_mode = action_mode, encoding, render_mode
         self.n, self.m, self.length = sc.n_robots, sc.n_adversaries, sc.route_length
         vmax = sc.max_speed
         if action_mode == "discrete" and not float(vmax).is_integer():
-            raise ValueError(f"action_mode='discrete' needs an integer max_speed, got {vmax:g}")
+            raise CovermoveError(f"action_mode='discrete' needs an integer max_speed, got {vmax:g}")
         # Discrete speed index k means speed k + speed_offset (offset −vmax when reversing is allowed).
         self.speed_offset = int(sc.min_speed) if action_mode == "discrete" else 0
         self.start = sc.start_positions
@@ -62,7 +65,7 @@ class RouteCore:
         self._set_sizes = np.array([len(d) for d in sets])
         self._set_table = np.array([list(d) + [d[-1]] * (max(self._set_sizes) - len(d)) for d in sets])
         self._set_rows = np.arange(self.m)
-        self.fixed_positions = None if positions is None else self.check_positions(positions)
+        self.fixed_positions = None if adversary_positions is None else self.check_positions(adversary_positions)
 
         if encoding == "weighted_hot":
             size = (self.n + self.m) * (int(np.ceil(self.length)) + 1)
@@ -97,15 +100,23 @@ class RouteCore:
         shape = (*batch, n)
         if self.action_mode == "hybrid":
             if not isinstance(action, Mapping) or "speed" not in action or "guard" not in action:
-                raise ValueError("a hybrid action is a dict with keys 'speed' and 'guard'")
-            speeds = np.asarray(action["speed"], dtype=np.float64)
-            guards = np.asarray(action["guard"])
+                raise CovermoveError("a hybrid action is a dict with keys 'speed' and 'guard'")
+            try:
+                speeds = np.asarray(action["speed"], dtype=np.float64)
+                guards = np.asarray(action["guard"])
+            except (TypeError, ValueError):
+                raise CovermoveError("action['speed'] must be numbers and action['guard'] integers") from None
             if speeds.size != np.prod(shape) or guards.size != np.prod(shape):
-                raise ValueError(f"action['speed'] and action['guard'] must each have shape {shape}")
+                raise CovermoveError(f"action['speed'] and action['guard'] must each have shape {shape}")
             return speeds.reshape(shape), guards.reshape(shape)
-        action = np.asarray(action)
+        try:
+            action = np.asarray(action)
+        except (TypeError, ValueError):
+            raise CovermoveError(f"a discrete action is {2 * n} integers") from None
+        if action.dtype.kind not in "iuf":
+            raise CovermoveError(f"a discrete action is {2 * n} integers, got dtype {action.dtype}")
         if action.shape[-1:] != (2 * n,) or action.size != 2 * np.prod(shape):
-            raise ValueError(f"a discrete action has shape {(*batch, 2 * n)}: {n} speed indices, then {n} guards")
+            raise CovermoveError(f"a discrete action has shape {(*batch, 2 * n)}: {n} speed indices, then {n} guards")
         action = action.reshape((*batch, 2 * n))
         speeds = action[..., :n]
         if self.speed_offset:
@@ -121,20 +132,28 @@ class RouteCore:
     # ------------------------------------------------------------------ adversaries
 
     def check_positions(self, positions: Any) -> np.ndarray:
-        """One adversary placement ``(m,)`` validated by :meth:`Scenario.check_positions`."""
-        return np.array(self.scenario.check_positions(np.asarray(positions, dtype=np.float64).reshape(-1)))
+        """One adversary placement ``(m,)`` validated by :meth:`Scenario.check_adversary_positions`."""
+        return np.array(self.scenario.check_adversary_positions(positions))
 
     def check_batch_positions(self, positions: Any, rows: int) -> np.ndarray:
         """A placement ``(m,)`` for every row or one per row ``(rows, m)``, validated; returns ``(rows, m)``."""
-        z = np.asarray(positions, dtype=np.float64)
-        if z.ndim == 2:
-            if z.shape != (rows, self.m):
-                expected = f"({self.m},) or ({rows}, {self.m})"
-                raise ValueError(f"adversary positions must have shape {expected}, got {z.shape}")
-            for row in np.unique(z, axis=0):
-                self.check_positions(row)
-            return z.copy()
-        return np.broadcast_to(self.check_positions(z), (rows, self.m)).copy()
+        if (isinstance(positions, np.ndarray) and positions.ndim == 2) or (
+            isinstance(positions, list | tuple) and positions and isinstance(positions[0], list | tuple | np.ndarray)
+        ):
+            if len(positions) != rows:
+                raise CovermoveError(
+                    f"adversary_positions: expected one placement ({self.m} values) or {rows} rows of them, "
+                    f"got {len(positions)} rows"
+                )
+            return self.scenario.adversary_schedule(positions, rows)
+        return np.broadcast_to(self.check_positions(positions), (rows, self.m)).copy()
+
+    def transition(
+        self, positions: np.ndarray, speeds: np.ndarray, guards: np.ndarray, adversaries: np.ndarray
+    ) -> cost.StepResult:
+        """One batched step of every environment (:func:`covermove.cost.transition`: finished robots' actions
+        are ignored)."""
+        return cost.transition(self.scenario, positions, speeds, adversaries, guards)
 
     def draw_positions(self, rng: np.random.Generator, rows: int) -> np.ndarray:
         """``(rows, m)`` adversary positions: the fixed ones, or each drawn uniformly from its set ``D_j``."""
@@ -192,8 +211,9 @@ class RouteEnv(gym.Env[np.ndarray, Any]):
     ## Starting State
 
     Robots at the scenario's ``start`` (all 0 by default). Each adversary's position is drawn uniformly from its
-    set ``D_j`` with ``self.np_random`` at every reset, unless fixed by ``positions=`` (all episodes) or
-    ``reset(options={"positions": [z1, …]})`` (that episode).
+    set ``D_j`` with ``self.np_random`` at every reset, unless fixed by ``adversary_positions=`` (all episodes)
+    or ``reset(options={"adversary_positions": [z1, …]})`` (that episode). A position need not be in ``D_j``;
+    it must be finite and its zone must lie inside the route.
 
     ## Episode End
 
@@ -204,13 +224,13 @@ class RouteEnv(gym.Env[np.ndarray, Any]):
 
     ```python
     gymnasium.make("covermove/Route-v0", scenario="M2", n_robots=3, action_mode="hybrid",
-                   encoding="weighted_hot", positions=None, render_mode=None)
+                   encoding="weighted_hot", adversary_positions=None, render_mode=None)
     ```
 
     - ``scenario``: a preset name (``"M1"``, ``"M2"``, ``"M3"``), a TOML file or a ``Scenario``.
     - ``n_robots``: team size (default: the scenario's).
     - ``action_mode``: ``"hybrid"`` or ``"discrete"``; ``encoding``: ``"weighted_hot"`` or ``"scalar"``.
-    - ``positions``: fix the adversary positions for every episode.
+    - ``adversary_positions``: fix the adversary positions for every episode.
     - ``render_mode``: ``None`` or ``"rgb_array"`` (the route, shaded zones and robots, coloured by guard).
 
     ``info`` (reset and step) holds ``robot_positions`` ``(n,)`` and ``adversary_positions`` ``(m,)``; a step's
@@ -231,10 +251,10 @@ class RouteEnv(gym.Env[np.ndarray, Any]):
         n_robots: int | None = None,
         action_mode: str = "hybrid",
         encoding: str = "weighted_hot",
-        positions: Sequence[float] | None = None,
+        adversary_positions: Sequence[float] | None = None,
         render_mode: str | None = None,
     ) -> None:
-        self.core = RouteCore(scenario, n_robots, action_mode, encoding, positions, render_mode)
+        self.core = RouteCore(scenario, n_robots, action_mode, encoding, adversary_positions, render_mode)
         self.scenario = self.core.scenario
         self.render_mode = render_mode
         self.observation_space = self.core.observation_space
@@ -249,11 +269,11 @@ class RouteEnv(gym.Env[np.ndarray, Any]):
     # ------------------------------------------------------------------ API
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
-        """Start an episode; ``options={"positions": [z1, …]}`` fixes the adversaries for this episode."""
+        """Start an episode; ``options={"adversary_positions": [z1, …]}`` fixes the adversaries for this episode."""
         super().reset(seed=seed)
         options = options or {}
-        if options.get("positions") is not None:
-            self._adversaries = self.core.check_positions(options["positions"])
+        if options.get("adversary_positions") is not None:
+            self._adversaries = self.core.check_positions(options["adversary_positions"])
         else:
             self._adversaries = self.core.draw_positions(self.np_random, 1)[0]
         self._positions = self.core.start.copy()
@@ -265,7 +285,7 @@ class RouteEnv(gym.Env[np.ndarray, Any]):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
         speeds, guards = self.core.decode(action)
         z = self._adversaries[None]
-        out = cost.step(self.scenario, self._positions[None], speeds[None], z, guards[None])
+        out = self.core.transition(self._positions[None], speeds[None], guards[None], z)
         self._positions = out.next_positions[0]
         self._guards = out.guards[0]  # the guards that counted, -1 elsewhere
         self._steps += 1
@@ -321,10 +341,13 @@ class RouteVectorEnv(gym.vector.VectorEnv):
     as :class:`RouteEnv`; there is no Python loop over sub-environments. Autoreset follows Gymnasium's
     ``AutoresetMode.NEXT_STEP``: a sub-environment that ended on the previous step is reset on this step (its
     action is ignored, its reward is 0 and it is neither terminated nor truncated). Adversary positions are drawn
-    per sub-environment from ``self.np_random`` at every reset and autoreset (unless fixed by ``positions=``).
+    per sub-environment from ``self.np_random`` at every reset and autoreset (unless fixed by
+    ``adversary_positions=``). A finished robot's action is ignored, as in every environment (docs/model.md §2).
 
     ``info`` is a dict of arrays: ``robot_positions`` ``(B, n)``, ``adversary_positions`` ``(B, m)`` and, after a
-    step, ``risk`` and ``time_penalty`` ``(B,)``. ``reset(options=...)`` accepts ``positions`` (``(m,)`` or
+    step, ``risk`` and ``time_penalty`` ``(B,)`` and ``reset_only`` ``(B,)`` (the rows that step only reset;
+    :attr:`autoreset_mask` tells the same before the step). ``reset(options=...)`` accepts
+    ``adversary_positions`` (``(m,)`` or
     ``(B, m)``) and Gymnasium's ``reset_mask`` ``(B,)``; :meth:`move_adversaries` moves adversaries mid-episode.
     ``max_episode_steps`` (passed by ``make_vec`` when the spec has one) shortens the horizon.
     """
@@ -342,7 +365,7 @@ class RouteVectorEnv(gym.vector.VectorEnv):
         n_robots: int | None = None,
         action_mode: str = "hybrid",
         encoding: str = "weighted_hot",
-        positions: Sequence[float] | None = None,
+        adversary_positions: Sequence[float] | None = None,
         render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
@@ -350,9 +373,9 @@ class RouteVectorEnv(gym.vector.VectorEnv):
         if kwargs:
             raise TypeError(f"RouteVectorEnv got unexpected keyword argument(s): {', '.join(sorted(kwargs))}")
         if int(num_envs) < 1:
-            raise ValueError(f"num_envs must be at least 1, got {num_envs}")
+            raise CovermoveError(f"num_envs must be at least 1, got {num_envs}")
         self.num_envs = int(num_envs)
-        self.core = RouteCore(scenario, n_robots, action_mode, encoding, positions, render_mode)
+        self.core = RouteCore(scenario, n_robots, action_mode, encoding, adversary_positions, render_mode)
         self.scenario = self.core.scenario
         self.render_mode = render_mode
         self.max_steps = self.scenario.max_steps
@@ -382,9 +405,9 @@ class RouteVectorEnv(gym.vector.VectorEnv):
         mask = options.get("reset_mask")
         rows = np.arange(self.num_envs) if mask is None else np.flatnonzero(np.asarray(mask, dtype=bool))
         if mask is not None and np.shape(mask) != self._batch:
-            raise ValueError(f"reset_mask must have shape ({self.num_envs},), got {np.shape(mask)}")
-        if options.get("positions") is not None:
-            z = self.core.check_batch_positions(options["positions"], self.num_envs)[rows]
+            raise CovermoveError(f"reset_mask must have shape ({self.num_envs},), got {np.shape(mask)}")
+        if options.get("adversary_positions") is not None:
+            z = self.core.check_batch_positions(options["adversary_positions"], self.num_envs)[rows]
         else:
             z = self.core.draw_positions(self.np_random, len(rows))
         self._reset_rows(rows, z)
@@ -393,12 +416,12 @@ class RouteVectorEnv(gym.vector.VectorEnv):
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         speeds, guards = self.core.decode(actions, self._batch)
         reset_rows = np.flatnonzero(self._autoreset)
-        if reset_rows.size and self.core.action_mode == "hybrid":  # ignored actions: make them harmless (NaN)
+        if reset_rows.size:  # these rows only reset: their actions are ignored, so make them harmless
             speeds = speeds.astype(np.float64)
             guards = guards.copy()
             speeds[reset_rows] = 0.0
             guards[reset_rows] = cost.NO_GUARD
-        out = cost.step(self.scenario, self._positions, speeds, self._adversaries, guards)
+        out = self.core.transition(self._positions, speeds, guards, self._adversaries)
         np.copyto(self._positions, out.next_positions)
         risk, time_penalty = out.risk, out.time_penalty
         rewards = -(risk + time_penalty)
@@ -410,13 +433,24 @@ class RouteVectorEnv(gym.vector.VectorEnv):
         self._episode_cost -= rewards
         terminated = self._all_finished()
         truncated = (self._steps >= self.max_steps) & ~terminated
+        reset_only = self._autoreset if reset_rows.size else np.zeros(self.num_envs, dtype=bool)
         self._autoreset = terminated | truncated
         if self.render_mode is not None:
             self._guards = out.guards.copy()
             self._guards[reset_rows] = cost.NO_GUARD
         info = self._info()
         info["risk"], info["time_penalty"] = risk, time_penalty
+        info["reset_only"] = reset_only
         return self.core.encode(self._positions, self._adversaries), rewards, terminated, truncated, info
+
+    @property
+    def autoreset_mask(self) -> np.ndarray:
+        """``(B,)``: the sub-environments whose next :meth:`step` only resets them (a copy).
+
+        Their episode ended on the last step; on the next step their action is ignored and their reward is 0. A
+        learner drops those transitions (read this before the step, or ``info["reset_only"]`` after it).
+        """
+        return self._autoreset.copy()
 
     def move_adversaries(self, positions: Any, mask: Any = None) -> None:
         """Move adversaries to ``positions`` (``(m,)`` or ``(B, m)``, validated) in every sub-environment or in

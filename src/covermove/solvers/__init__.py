@@ -1,13 +1,13 @@
-"""Methods that plan a crossing. Each is one module with a ``plan(scenario, positions, **options)`` function.
+"""Methods that plan a crossing. Each is one module with a ``plan(scenario, adversary_positions, **options)``
+function, declared in the method registry (:mod:`covermove.solvers.registry`).
 
 A plan is speeds and guards per step; :func:`solve` replays it through the cost model and reports the replayed
-cost, so every method is scored by the one cost function of SPEC §1. Adding a method is adding one entry to
-:data:`METHODS` and one module.
+cost, so every method is scored by the one cost function of docs/model.md §1.
 """
 
 from __future__ import annotations
 
-import importlib
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -17,17 +17,11 @@ import numpy as np
 
 from covermove.errors import CovermoveError
 from covermove.scenario import Scenario, load_scenario
+from covermove.solvers.registry import METHODS, Method, Option, get_method, register
 from covermove.solvers.result import SolveResult
 from covermove.trajectory import replay
 
-METHODS: dict[str, str] = {
-    "exact": "covermove.solvers.exact",
-    "baseline": "covermove.solvers.baseline",
-    "full-speed": "covermove.solvers.full_speed",
-}
-"""Method name → module that defines ``plan``."""
-
-__all__ = ["METHODS", "Plan", "SolveResult", "solve"]
+__all__ = ["METHODS", "Method", "Option", "Plan", "SolveResult", "check_crossable", "get_method", "register", "solve"]
 
 
 @dataclass(frozen=True)
@@ -41,22 +35,43 @@ class Plan:
     details: dict[str, Any] = field(default_factory=dict)
 
 
+def crossing_steps(scenario: Scenario) -> float:
+    """The fewest steps in which every robot can reach ``L`` (at full speed), as a float (it may be huge)."""
+    reach = scenario.max_speed * scenario.dt
+    remaining = scenario.route_length - min(scenario.start)
+    return math.ceil(remaining / reach - 1e-9) if remaining / reach < 1e15 else remaining / reach
+
+
+def check_crossable(scenario: Scenario) -> None:
+    """Refuse at once a scenario in which no crossing exists: the route is too long for ``max_steps``."""
+    need = crossing_steps(scenario)
+    if need > scenario.max_steps:
+        raise CovermoveError(
+            f"max_steps: no crossing exists: at full speed the robots need {need:,.0f} steps to reach L = "
+            f"{scenario.route_length:g}, but max_steps = {scenario.max_steps} (docs/model.md §2.7)"
+        )
+
+
 def solve(
     scenario: Scenario | str,
     method: str = "exact",
-    positions: Sequence[float] | None = None,
+    adversary_positions: Sequence[float] | None = None,
     **options: Any,
 ) -> SolveResult:
     """Plan with ``method`` for one adversary placement (default: the reference) and replay the plan.
 
-    ``options`` go to the method (``speed_levels=`` for ``exact`` and ``baseline``).
+    ``options`` go to the method (its registry entry lists them, e.g. ``speed_levels=`` for ``exact``); an
+    option the method does not take is an error.
     """
-    if method not in METHODS:
-        raise CovermoveError(f"unknown method {method!r} (known: {', '.join(METHODS)})")
+    entry, argument = get_method(method)
+    options = entry.check_options({**options, **argument})
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
-    z = scenario.check_positions(scenario.reference_positions if positions is None else positions)
-    module = importlib.import_module(METHODS[method])
+    z = scenario.check_adversary_positions(
+        scenario.reference_positions if adversary_positions is None else adversary_positions
+    )
+    check_crossable(scenario)
+    module = entry.load()
     start = time.perf_counter()
     plan: Plan = module.plan(scenario, z, **options)
     seconds = time.perf_counter() - start
@@ -68,7 +83,7 @@ def solve(
     return SolveResult(
         method=method,
         scenario=scenario,
-        positions=z,
+        adversary_positions=z,
         trajectory=trajectory,
         solve_seconds=seconds,
         lower_bound=plan.lower_bound,

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from covermove import cost
-from covermove.errors import CovermoveError
+from covermove.errors import CovermoveError, ProblemTooLarge
 from covermove.scenario import Scenario
 from covermove.solvers import Plan
 from covermove.solvers.lattice import check_levels
@@ -25,11 +25,33 @@ def greedy_guards(raw: np.ndarray, in_zone: np.ndarray) -> np.ndarray:
     return np.where(in_zone.any(axis=-1), masked.argmax(axis=-1), cost.NO_GUARD)
 
 
-def plan(scenario: Scenario, positions: Sequence[float], speed_levels: int | None = None) -> Plan:
+MEMORY_LIMIT_BYTES = 2 * 2**30
+"""The baseline refuses problems whose tables would exceed this."""
+
+
+def problem_bytes(scenario: Scenario, levels: int) -> float:
+    """Estimated peak memory of :func:`plan`: the costed (displacement, speed) pairs and the time layers."""
+    step = scenario.max_speed * scenario.dt / levels
+    displacements = (scenario.route_length - min(scenario.start)) / step + 2
+    n, m = scenario.n_robots, scenario.n_adversaries
+    horizon = min(scenario.max_steps, displacements)
+    return displacements * (levels + 1) * (n * (3 * m + 8) * 8 + 64) + (horizon + 1) * displacements * 16
+
+
+def plan(
+    scenario: Scenario, adversary_positions: Sequence[float], speed_levels: int | None = None
+) -> Plan:
     """The best common-speed plan with greedy guards."""
     levels = check_levels(scenario, speed_levels)
     if scenario.allow_reverse:
         raise CovermoveError("the baseline plans forward speeds only: set allow_reverse = false")
+    need = problem_bytes(scenario, levels)
+    if need > MEMORY_LIMIT_BYTES:
+        raise ProblemTooLarge(
+            f"baseline refused {scenario.name} with K = {levels} speed levels: its tables need about "
+            f"{need / 2**30:.3g} GiB (limit {MEMORY_LIMIT_BYTES / 2**30:.0f} GiB); use fewer speed levels"
+        )
+    positions = adversary_positions
     n, length = scenario.n_robots, scenario.route_length
     step = scenario.max_speed * scenario.dt / levels
     start = scenario.start_positions
@@ -73,5 +95,5 @@ def plan(scenario: Scenario, positions: Sequence[float], speed_levels: int | Non
         speeds=speeds[np.array(levels_used, dtype=np.int64)][:, None].repeat(n, axis=1).reshape(-1, n),
         guards=np.array(guard_rows, dtype=np.int64).reshape(-1, n),
         objective=float(value[horizon, 0]),
-        details={"speed_levels": levels + 1},
+        details={"speed_levels": levels},
     )

@@ -13,6 +13,7 @@ kept, so the solution is also a closed-loop feedback policy (:class:`ExactPolicy
 from __future__ import annotations
 
 import itertools
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -30,29 +31,56 @@ MAX_TRANSITIONS = 2_000_000_000
 """Default refusal threshold: joint states × joint speeds evaluated by one sweep."""
 MEMORY_LIMIT_BYTES = 8 * 2**30
 """Default refusal threshold for the estimated peak memory."""
+_LAYER_COST = 0.1
+"""A time layer over stored transitions (gather, add, argmin) costs about a tenth of a costed transition."""
 _CHUNK_ROWS = 1 << 18
 """Transitions evaluated per vectorised batch (bounds the working memory)."""
 
 
 @dataclass(frozen=True)
 class ProblemSize:
-    """How big the dynamic programme is, known before any work is done."""
+    """How big the dynamic programme is, known before any work is done.
 
-    grid_points: int
-    states: int
-    joint_speeds: int
-    transitions: int
-    memory_bytes: int
+    Counts are floats (estimates, exact while below 2**53); astronomically large ones are ``inf``, with their
+    decimal logarithm kept in ``log10_transitions``.
+    """
+
+    grid_points: float
+    states: float
+    joint_speeds: float
+    transitions: float
+    memory_bytes: float
+    log10_transitions: float
 
     def describe(self) -> str:
+        seconds = self.log10_transitions + math.log10(_SECONDS_PER_TRANSITION)
         return (
-            f"{self.states:,} joint states × {self.joint_speeds:,} joint speeds = {self.transitions:.3g} transitions "
-            f"(roughly {_duration(self.transitions * _SECONDS_PER_TRANSITION)}), "
-            f"about {self.memory_bytes / 2**30:.2f} GiB"
+            f"{_count(self.states)} joint states × {_count(self.joint_speeds)} joint speeds = "
+            f"{_scientific(self.log10_transitions)} transitions (roughly {_duration(seconds)}), "
+            f"about {_scientific(math.log10(max(self.memory_bytes, 1)) - math.log10(2**30), 2)} GiB"
         )
 
 
-def _duration(seconds: float) -> str:
+def _exp10(log10_value: float) -> float:
+    return 10.0**log10_value if log10_value < 300 else math.inf
+
+
+def _scientific(log10_value: float, digits: int = 3) -> str:
+    """``10**log10_value`` printed without overflow (``3.4e+1200`` for huge values)."""
+    if log10_value < 15:
+        return f"{10.0**log10_value:.{digits}g}"
+    exponent = math.floor(log10_value)
+    return f"{10.0 ** (log10_value - exponent):.{digits}g}e+{exponent}"
+
+
+def _count(value: float) -> str:
+    return f"{value:,.0f}" if value < 1e15 else _scientific(math.log10(value)) if math.isfinite(value) else "> 1e300"
+
+
+def _duration(log10_seconds: float) -> str:
+    if log10_seconds > 12:
+        return f"{_scientific(log10_seconds - math.log10(365 * 86400), 2)} years"
+    seconds = 10.0**log10_seconds
     for unit, size in (("years", 365 * 86400), ("days", 86400), ("h", 3600), ("min", 60)):
         if seconds >= 2 * size:
             return f"{seconds / size:,.0f} {unit}"
@@ -63,18 +91,28 @@ _SECONDS_PER_TRANSITION = 2e-7
 """Measured order of magnitude on the project's machine (M2, 4 robots: 2.9e8 transitions in about 55 s)."""
 
 
+def _log10_comb(top: float, k: int) -> float:
+    """``log10 C(top, k)`` for a possibly huge ``top`` (``lgamma``, no big integers)."""
+    return (math.lgamma(top + 1) - math.lgamma(k + 1) - math.lgamma(top - k + 1)) / math.log(10)
+
+
 def problem_size(scenario: Scenario, levels: int) -> ProblemSize:
-    """Estimate states, transitions and peak memory of the exact solver (cheap: no grid search)."""
-    n = scenario.n_robots
+    """Estimate states, transitions and peak memory of the exact solver (cheap: no grid, no big integers)."""
+    n, m = scenario.n_robots, scenario.n_adversaries
     step = scenario.max_speed * scenario.dt / levels
-    points = sum(int(np.ceil((scenario.route_length - s0) / step - 1e-9)) for s0 in set(scenario.start)) + 1
-    states = comb(points + n - 1, n)
-    joint = (levels + 1) ** n
-    m = scenario.n_adversaries
+    points = sum(max(0.0, math.ceil((scenario.route_length - s0) / step - 1e-9)) for s0 in set(scenario.start)) + 1.0
+    log_states = _log10_comb(points + n - 1, n)
+    log_joint = n * math.log10(levels + 1)
+    log_transitions = log_states + log_joint
+    states, joint = _exp10(log_states), _exp10(log_joint)
+    if log_states < 15:
+        states = float(comb(int(points) + n - 1, n))
+    if log_joint < 15:
+        joint = float((levels + 1) ** n)
     per_state = 8 + 8 + 2 * n + 8  # value, policy, grid indices, sweep order
     per_row = 2 * (n * (8 * 5 + 2 * m * 9) + 8 * 8)  # one transition's working arrays and their temporaries
-    memory = states * per_state + _CHUNK_ROWS * per_row + (m**n) * 8 * 4096
-    return ProblemSize(points, states, joint, states * joint, memory)
+    memory = states * per_state + _CHUNK_ROWS * per_row
+    return ProblemSize(points, states, joint, states * joint, memory, log_transitions)
 
 
 def _multisets(points: int, n: int) -> np.ndarray:
@@ -109,7 +147,7 @@ class ExactSolution:
     """Value function and optimal joint speeds over every joint state, for one adversary placement."""
 
     scenario: Scenario
-    positions: tuple[float, ...]
+    adversary_positions: tuple[float, ...]
     grid: PositionGrid
     value: np.ndarray  # (S,) optimal cost-to-go by state rank
     best_joint: np.ndarray  # (S,) index into joint_speeds of the optimal move, -1 at the goal
@@ -257,28 +295,28 @@ class _JointModel:
                 yield ranks, next_rank, step_cost
 
 
-def _checked_size(scenario: Scenario, levels: int, max_transitions: int, memory_limit: int) -> ProblemSize:
+def _checked_size(scenario: Scenario, levels: int, max_transitions: float, memory_limit: float) -> ProblemSize:
     size = problem_size(scenario, levels)
     if size.transitions > max_transitions or size.memory_bytes > memory_limit:
         raise ProblemTooLarge(
-            f"exact solver refused {scenario.name} with {scenario.n_robots} robots and {levels + 1} speed levels: "
-            f"{size.describe()} (limits {max_transitions:.3g} transitions, {memory_limit / 2**30:.1f} GiB); "
-            "use fewer robots or speed levels"
+            f"exact solver refused {scenario.name} with {scenario.n_robots} robots and K = {levels} speed levels "
+            f"({levels + 1} speeds): {size.describe()} (limits {max_transitions:.3g} transitions, "
+            f"{memory_limit / 2**30:.1f} GiB); use fewer robots or speed levels, or raise --max-transitions"
         )
     return size
 
 
 def solve_lattice(
     scenario: Scenario,
-    positions: Sequence[float],
+    adversary_positions: Sequence[float],
     levels: int | None = None,
-    max_transitions: int = MAX_TRANSITIONS,
+    max_transitions: float = MAX_TRANSITIONS,
     memory_limit: int = MEMORY_LIMIT_BYTES,
 ) -> ExactSolution:
     """Optimal cost-to-go over all joint states for one adversary placement (ignores ``max_steps``)."""
     t0 = time.perf_counter()
     levels = check_levels(scenario, levels)
-    z = scenario.check_positions(positions)
+    z = scenario.check_adversary_positions(adversary_positions)
     size = _checked_size(scenario, levels, max_transitions, memory_limit)
     model = _JointModel(scenario, z, levels)
     value = np.full(len(model.states), np.inf)
@@ -295,9 +333,9 @@ def solve_lattice(
 
 def solve_horizon(
     scenario: Scenario,
-    positions: Sequence[float],
+    adversary_positions: Sequence[float],
     levels: int | None = None,
-    max_transitions: int = MAX_TRANSITIONS,
+    max_transitions: float = MAX_TRANSITIONS,
     memory_limit: int = MEMORY_LIMIT_BYTES,
 ) -> tuple[np.ndarray, float]:
     """The optimal plan that brings every robot to ``L`` within ``max_steps`` steps, and its cost.
@@ -306,8 +344,15 @@ def solve_horizon(
     within ``t`` steps. Used when the unconstrained optimum needs more than ``max_steps`` steps.
     """
     levels = check_levels(scenario, levels)
-    z = scenario.check_positions(positions)
+    z = scenario.check_adversary_positions(adversary_positions)
     size = _checked_size(scenario, levels, max_transitions, memory_limit)
+    layer_work = size.transitions * scenario.max_steps * _LAYER_COST
+    if layer_work > max_transitions:
+        raise ProblemTooLarge(
+            f"the optimum within max_steps = {scenario.max_steps} needs {scenario.max_steps} sweeps over "
+            f"{size.transitions:.3g} transitions (like {layer_work:.3g} transitions, limit {max_transitions:.3g}); "
+            "raise max_steps, use fewer robots or speed levels, or raise --max-transitions"
+        )
     stored = size.transitions * 16 + size.states * scenario.max_steps * 12
     if stored + size.memory_bytes > memory_limit:
         raise ProblemTooLarge(
@@ -340,50 +385,55 @@ def solve_horizon(
     return speeds, optimum
 
 
-def truncation_bound(scenario: Scenario) -> float:
-    """A lower bound on the cost of any episode that ends by truncation (some robot never reaches ``L``).
+def unfinished_bound(scenario: Scenario) -> float:
+    """A lower bound on the cost accumulated by an episode cut at ``max_steps`` before every robot arrives.
 
     The unfinished robot pays ``p·dt`` in each of the ``max_steps`` steps; every other robot pays at least
-    ``p·dt`` for each step before its earliest possible arrival.
+    ``p·dt`` for each step before its earliest possible arrival. Such an episode is not a crossing and is never
+    ranked (docs/model.md §2.7); where this bound is below the optimum, a learner on the plain reward can do
+    "better" by halting, which is what the reshaped reward prevents.
     """
     reach = scenario.max_speed * scenario.dt
-    earliest = sorted(max(0, int(np.ceil((scenario.route_length - s0) / reach - 1e-9)) - 1) for s0 in scenario.start)
+    earliest = sorted(max(0, math.ceil((scenario.route_length - s0) / reach - 1e-9) - 1) for s0 in scenario.start)
     return scenario.dt * scenario.time_penalty * (scenario.max_steps + sum(earliest[:-1]))
 
 
 def plan(
     scenario: Scenario,
-    positions: Sequence[float],
+    adversary_positions: Sequence[float],
     speed_levels: int | None = None,
-    max_transitions: int = MAX_TRANSITIONS,
+    max_transitions: float = MAX_TRANSITIONS,
     memory_limit: int = MEMORY_LIMIT_BYTES,
 ) -> Plan:
-    """The optimal plan over the speed lattice; the replayed cost must equal the value function at the start.
+    """The optimal crossing over the speed lattice: every robot reaches ``L`` within ``max_steps``.
 
-    The plan is optimal among episodes that bring every robot to ``L`` within ``max_steps``. ``lower_bound`` bounds
-    every episode on the lattice, truncated ones included (SPEC §1 gives those a cost too): it is the optimum
-    when that beats :func:`truncation_bound`, else the bound.
+    ``lower_bound`` is the optimum itself (the value function at the start), so the gap is 0: the certificate is
+    the dynamic programme. The replayed cost must equal it.
     """
-    solution = solve_lattice(scenario, positions, speed_levels, max_transitions, memory_limit)
+    solution = solve_lattice(scenario, adversary_positions, speed_levels, max_transitions, memory_limit)
     speeds = solution.rollout()
     optimum = solution.start_value()
     horizon_bound = len(speeds) > scenario.max_steps
     if horizon_bound:  # the unconstrained optimum is too slow: solve over time layers
-        speeds, optimum = solve_horizon(scenario, positions, speed_levels, max_transitions, memory_limit)
-    bound = truncation_bound(scenario)
+        speeds, optimum = solve_horizon(scenario, adversary_positions, speed_levels, max_transitions, memory_limit)
+    levels = check_levels(scenario, speed_levels)
     details = {
-        "speed_levels": int(check_levels(scenario, speed_levels)) + 1,
+        "speed_levels": levels,
         "speeds": [float(v) for v in solution.grid.speeds],
-        "grid_points": solution.size.grid_points,
-        "joint_states": solution.size.states,
-        "transitions": solution.size.transitions,
+        "grid_points": int(solution.size.grid_points),
+        "joint_states": int(solution.size.states),
+        "transitions": int(solution.size.transitions),
         "horizon_binding": horizon_bound,
-        "finishing_optimum": optimum,
-        "truncation_bound": bound,
-        "optimal_over_truncated_episodes": bool(optimum <= bound),
+        "unfinished_bound": unfinished_bound(scenario),
     }
-    # Every episode on the lattice either finishes (cost ≥ optimum) or is truncated (cost ≥ bound).
-    return Plan(speeds=speeds, guards=None, lower_bound=min(optimum, bound), objective=optimum, details=details)
+    return Plan(speeds=speeds, guards=None, lower_bound=optimum, objective=optimum, details=details)
+
+
+def policy(
+    scenario: Scenario, speed_levels: int | None = None, max_transitions: float = MAX_TRANSITIONS
+) -> ExactPolicy:
+    """The closed-loop optimum (the method registry's feedback policy for ``exact``)."""
+    return ExactPolicy(scenario, speed_levels, max_transitions)
 
 
 class ExactPolicy:
@@ -403,8 +453,8 @@ class ExactPolicy:
         self.max_transitions = max_transitions
         self._solutions: dict[tuple[float, ...], ExactSolution] = {}
 
-    def solution(self, positions: Sequence[float]) -> ExactSolution:
-        key = tuple(float(z) for z in positions)
+    def solution(self, adversary_positions: Sequence[float]) -> ExactSolution:
+        key = self.scenario.check_adversary_positions(adversary_positions)
         if key not in self._solutions:
             self._solutions[key] = solve_lattice(self.scenario, key, self.speed_levels, self.max_transitions)
         return self._solutions[key]

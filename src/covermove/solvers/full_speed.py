@@ -7,12 +7,11 @@ from collections.abc import Sequence
 import numpy as np
 
 from covermove.scenario import Scenario
-from covermove.solvers import Plan
+from covermove.solvers import Plan, check_crossable, crossing_steps
 
 
-def plan(scenario: Scenario, positions: Sequence[float]) -> Plan:
+def plan(scenario: Scenario, adversary_positions: Sequence[float]) -> Plan:
     """Full speed for every robot until all are at ``L``."""
-    reach = scenario.max_speed * scenario.dt
-    remaining = scenario.route_length - scenario.start_positions
-    steps = int(np.ceil(remaining.max() / reach - 1e-12)) if remaining.max() > 0 else 0
+    check_crossable(scenario)
+    steps = int(crossing_steps(scenario))
     return Plan(speeds=np.full((steps, scenario.n_robots), scenario.max_speed))

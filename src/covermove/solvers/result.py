@@ -13,15 +13,16 @@ from covermove.trajectory import Trajectory
 
 @dataclass(frozen=True)
 class SolveResult:
-    """A method's plan for one adversary placement; ``cost`` is the replayed team cost (SPEC §1).
+    """A method's plan for one adversary placement; ``cost`` is the replayed team cost (docs/model.md §1).
 
-    ``lower_bound`` is set by solvers that bound the optimum over their search space; ``details`` holds
-    method-specific facts (lattice, state counts, certificates, …).
+    ``lower_bound`` is set by solvers that bound the optimum over crossings in their search space; ``details``
+    holds method-specific facts (lattice, state counts, certificates, …). An unfinished episode (some robot did
+    not reach ``L``) is not a crossing: its JSON has no cost and no gap (docs/model.md §2.7).
     """
 
     method: str
     scenario: Scenario
-    positions: tuple[float, ...]
+    adversary_positions: tuple[float, ...]
     trajectory: Trajectory
     solve_seconds: float
     lower_bound: float | None = None
@@ -29,7 +30,13 @@ class SolveResult:
 
     @property
     def cost(self) -> float:
+        """The team cost J (for an unfinished episode, the cost accumulated before it was cut)."""
         return self.trajectory.cost
+
+    @property
+    def finished(self) -> bool:
+        """Whether every robot reached ``L``: only then is the episode a crossing with a cost."""
+        return self.trajectory.finished
 
     @property
     def risk(self) -> float:
@@ -45,18 +52,22 @@ class SolveResult:
 
     @property
     def gap(self) -> float | None:
-        """Relative distance of ``cost`` above ``lower_bound``, ``(cost − lb)/|cost|``."""
-        if self.lower_bound is None:
+        """Relative distance of ``cost`` above ``lower_bound``, ``(cost − lb)/|cost|`` (crossings only)."""
+        if self.lower_bound is None or not self.finished:
             return None
-        return max(0.0, self.cost - self.lower_bound) / max(abs(self.cost), 1e-12)
+        above = self.cost - self.lower_bound
+        if above <= 1e-9 * max(1.0, abs(self.cost)):  # floating-point noise of the replay: the bound is met
+            return 0.0
+        return above / max(abs(self.cost), 1e-12)
 
     def to_json(self) -> dict[str, Any]:
-        """The JSON object of SPEC §6."""
+        """The JSON object of docs/model.md §8 (strict JSON: no NaN or infinity)."""
+        finished = self.finished
         out: dict[str, Any] = {
             "method": self.method,
             "scenario": self.scenario.name,
-            "positions": [float(z) for z in self.positions],
-            "cost": self.cost,
+            "positions": [float(z) for z in self.adversary_positions],
+            "cost": self.cost if finished else None,
             "risk": self.risk,
             "time_penalty": self.time_penalty,
             "steps": self.steps,
@@ -66,7 +77,10 @@ class SolveResult:
             out["lower_bound"] = self.lower_bound
             out["gap"] = self.gap
         out["n_robots"] = self.scenario.n_robots
-        out["finished"] = self.trajectory.finished
+        out["finished"] = finished
+        if not finished:
+            out["accumulated_cost"] = self.cost
+            out["robot_final_positions"] = [float(s) for s in self.trajectory.final_robot_positions]
         if self.details:
             out["details"] = self.details
         placements = self.trajectory.adversary_positions

@@ -1,0 +1,216 @@
+"""The method registry: what every planning method declares, so the CLI, reports and experiments need not know it.
+
+A method is one module with ``plan(scenario, adversary_positions, **options) -> Plan``; a closed-loop method also
+has ``policy(scenario, **options) -> Policy``. Its :class:`Method` entry declares its options (the CLI builds its
+flags and their validation from them), whether it is closed-loop, whether its cost certifies the optimum (the ruler
+that reports measure gaps against) and the optional packages it needs. Adding a method is adding a module and a
+:func:`register` call; nothing else changes.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import numbers
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from types import ModuleType
+from typing import Any
+
+from covermove.errors import CovermoveError
+
+
+@dataclass(frozen=True)
+class Option:
+    """One option a method takes: a Python keyword, a CLI flag, a parser for command-line text and a check."""
+
+    name: str  # the keyword, e.g. "speed_levels"; the flag is --speed-levels
+    parse: Callable[[str], Any]  # command-line text -> value (raises CovermoveError)
+    check: Callable[[Any], Any]  # a Python value -> the validated value (raises CovermoveError)
+    help: str
+    metavar: str = "VALUE"
+
+    @property
+    def flag(self) -> str:
+        return "--" + self.name.replace("_", "-")
+
+    def from_text(self, text: str) -> Any:
+        return self.check(self.parse(text))
+
+
+@dataclass(frozen=True)
+class Method:
+    """A planning method and what it declares about itself."""
+
+    name: str
+    module: str  # defines plan(scenario, adversary_positions, **options) -> Plan
+    summary: str
+    options: tuple[Option, ...] = ()
+    closed_loop: bool = False  # the module also defines policy(scenario, **options) -> Policy
+    certifies_optimum: bool = False  # its plan is optimal (over its lattice): gaps are measured against it
+    requires: tuple[tuple[str, str], ...] = ()  # optional packages: (import name, pip extra)
+    argument: str | None = None  # "name:ARG" passes ARG as this option (e.g. "run_dir" for policy:RUN_DIR)
+
+    @property
+    def option_names(self) -> tuple[str, ...]:
+        return tuple(o.name for o in self.options)
+
+    def check_options(self, options: Mapping[str, Any]) -> dict[str, Any]:
+        """Validated options; one this method does not take is an error that names what it takes."""
+        by_name = {o.name: o for o in self.options}
+        checked: dict[str, Any] = {}
+        for key, value in options.items():
+            if key == self.argument:
+                checked[key] = value
+                continue
+            if key not in by_name:
+                takes = ", ".join(by_name) or "no options"
+                raise CovermoveError(f"method {self.name!r} does not take {key!r} (it takes: {takes})")
+            checked[key] = by_name[key].check(value)
+        return checked
+
+    def load(self) -> ModuleType:
+        """The method's module, once its optional packages are importable."""
+        for package, extra in self.requires:
+            try:
+                importlib.import_module(package)
+            except ImportError:
+                raise CovermoveError(
+                    f"method {self.name!r} needs the package {package}: pip install 'covermove[{extra}]'"
+                ) from None
+        return importlib.import_module(self.module)
+
+    def plan(self, scenario: Any, adversary_positions: tuple[float, ...], **options: Any) -> Any:
+        return self.load().plan(scenario, adversary_positions, **self.check_options(options))
+
+    def policy(self, scenario: Any, **options: Any) -> Any:
+        """The closed-loop policy (a :data:`covermove.trajectory.Policy`) of a closed-loop method."""
+        if not self.closed_loop:
+            raise CovermoveError(f"method {self.name!r} is open-loop: it has no feedback policy")
+        return self.load().policy(scenario, **self.check_options(options))
+
+
+METHODS: dict[str, Method] = {}
+"""Method name → its declaration, in registration order."""
+
+
+def register(method: Method) -> Method:
+    """Add a method to the registry (its name must be new)."""
+    if method.name in METHODS:
+        raise ValueError(f"method {method.name!r} is already registered")
+    METHODS[method.name] = method
+    return method
+
+
+def get_method(spec: str) -> tuple[Method, dict[str, Any]]:
+    """The method named by ``spec`` (``"exact"``, or ``"policy:RUN_DIR"`` for a method that takes an argument)
+    and the options the argument sets."""
+    if not isinstance(spec, str):
+        raise CovermoveError(f"a method name is a string, got {type(spec).__name__}")
+    name, colon, argument = spec.partition(":")
+    method = METHODS.get(name)
+    if method is None:
+        raise CovermoveError(f"unknown method {spec!r} (known: {', '.join(method_specs())})")
+    if method.argument is None and colon:
+        raise CovermoveError(f"method {name!r} takes no ':' argument")
+    if method.argument is not None:
+        if not argument:
+            raise CovermoveError(f"method {name!r} needs an argument: {name}:{method.argument.upper()}")
+        return method, {method.argument: argument}
+    return method, {}
+
+
+def method_specs() -> list[str]:
+    """How each method is named on the command line (``policy:RUN_DIR`` for one with an argument)."""
+    return [m.name + (f":{m.argument.upper()}" if m.argument else "") for m in METHODS.values()]
+
+
+def all_options(methods: Iterable[Method] | None = None) -> dict[str, Option]:
+    """Every option of the given methods (default: all), by name, first declaration wins."""
+    out: dict[str, Option] = {}
+    for method in METHODS.values() if methods is None else methods:
+        for option in method.options:
+            out.setdefault(option.name, option)
+    return out
+
+
+# --------------------------------------------------------------------------- option checks
+
+
+def positive_int(what: str) -> Callable[[Any], int]:
+    def check(value: Any) -> int:
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+            raise CovermoveError(f"{what} must be a positive integer, got {value!r}")
+        return int(value)
+
+    return check
+
+
+def positive_number(what: str) -> Callable[[Any], float]:
+    def check(value: Any) -> float:
+        if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (math.isfinite(value) and value > 0):
+            raise CovermoveError(f"{what} must be a positive finite number, got {value!r}")
+        return float(value)
+
+    return check
+
+
+def parse_int(what: str) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        stripped = text.strip()
+        if not (stripped.isascii() and stripped.lstrip("+-").isdigit()):
+            raise CovermoveError(f"{what}: expected an integer, got {text!r}")
+        return int(stripped)
+
+    return parse
+
+
+def parse_float(what: str) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            if not text.isascii():
+                raise ValueError
+            return float(text)
+        except ValueError:
+            raise CovermoveError(f"{what}: expected a number, got {text!r}") from None
+
+    return parse
+
+
+SPEED_LEVELS = Option(
+    "speed_levels",
+    parse_int("--speed-levels"),
+    positive_int("speed levels K"),
+    "speed lattice {0, vmax/K, …, vmax}: K intervals, K+1 speeds (default K = vmax)",
+    "K",
+)
+MAX_TRANSITIONS = Option(
+    "max_transitions",
+    parse_float("--max-transitions"),
+    positive_number("max_transitions"),
+    "refuse problems above T transitions (default 2e9)",
+    "T",
+)
+
+DEFAULT_METHOD = "exact"
+COMPARED_BY_DEFAULT = ("exact", "baseline", "full-speed")
+
+register(
+    Method(
+        "exact",
+        "covermove.solvers.exact",
+        "the certified optimum over the speed lattice (dynamic programming); closed-loop",
+        options=(SPEED_LEVELS, MAX_TRANSITIONS),
+        closed_loop=True,
+        certifies_optimum=True,
+    )
+)
+register(
+    Method(
+        "baseline",
+        "covermove.solvers.baseline",
+        "the paper's naive baseline: one common speed per step, greedy guards",
+        options=(SPEED_LEVELS,),
+    )
+)
+register(Method("full-speed", "covermove.solvers.full_speed", "every robot at full speed, best guards per step"))
