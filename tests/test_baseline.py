@@ -1,8 +1,8 @@
-"""The paper's naive baseline (SPEC §5) and the full-speed reference, against independent expectations.
+"""The paper's naive baseline (docs/model.md §6) and the full-speed reference, against independent expectations.
 
 Independent references: hand arithmetic, and a brute force over every common-speed sequence written here in
-plain Python, with the greedy guard rule re-implemented from SPEC §5 on the plain parameter dictionary and the
-step cost from ``conftest.spec_step`` (the SPEC §1 formula, independent of ``covermove.cost``).
+plain Python, with the greedy guard rule re-implemented from docs/model.md §6 on the plain parameter dictionary and the
+step cost from ``conftest.spec_step`` (the docs/model.md §1 formula, independent of ``covermove.cost``).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ def zone(adversary: dict[str, Any]) -> tuple[float, float]:
 
 
 def greedy(spec: Any, adversaries: list[dict[str, Any]], s: float) -> int:
-    """SPEC §5: the in-zone adversary with the highest risk at ``s`` (ties: lowest index), -1 outside all."""
+    """docs/model.md §6: the in-zone adversary with the highest risk at ``s`` (ties: lowest index), -1 outside all."""
     best, best_risk = -1, -math.inf
     for j, adversary in enumerate(adversaries):
         lo, hi = zone(adversary)
@@ -245,7 +245,7 @@ def test_full_speed_steps(make_scenario, spec, top, steps):
     assert result.steps == steps
     assert np.all(result.trajectory.speeds == vmax)
     assert result.trajectory.finished
-    # Cost by the SPEC formula with the best guards of each step.
+    # Cost by the model formula of docs/model.md §1 with the best guards of each step.
     n = top["n_robots"]
     state, total = [float(s) for s in top.get("start", [0.0] * n)], 0.0
     for _ in range(steps):

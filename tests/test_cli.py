@@ -1,4 +1,4 @@
-"""The ``covermove`` command line (SPEC §6), run as a subprocess: outputs, files and error handling."""
+"""The ``covermove`` command line (docs/model.md §8), run as a subprocess: outputs, files and error handling."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The batched cost model (SPEC §1, §2) against hand-computed values and a brute-force oracle.
+"""The batched cost model (docs/model.md §1) against hand-computed values and a brute-force oracle.
 
 Unless a test says otherwise: L = 50, vmax = 3, β = 0.6, p = 1, dt = 1, η = 1, so the guard factor is
 α(v) = 1 − 0.6·(3 − |v|)/3:  α(0) = 0.4, α(1) = 0.6, α(1.5) = 0.7, α(2) = 0.8, α(3) = 1.

@@ -1,4 +1,4 @@
-"""Observation encodings (SPEC §5): weighted-hot, multi-weighted-hot and the scalar ablation."""
+"""Observation encodings (docs/model.md §6): weighted-hot, multi-weighted-hot and the scalar ablation."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from covermove.encoding import multi_weighted_hot, scalar, weighted_hot
 @pytest.mark.parametrize(
     ("x", "expected"),
     [
-        (3.2, [0, 0, 0, 0.8, 0.2]),  # SPEC §5: h[3] = 1 − 0.2, h[4] = 0.2
+        (3.2, [0, 0, 0, 0.8, 0.2]),  # docs/model.md §6: h[3] = 1 − 0.2, h[4] = 0.2
         (0.7, [0.3, 0.7, 0, 0, 0]),
         (0.0, [1, 0, 0, 0, 0]),
         (2.0, [0, 0, 1, 0, 0]),  # integers are one-hot

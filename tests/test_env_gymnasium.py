@@ -152,7 +152,7 @@ def test_hand_computed_rewards_m1():
 
 
 def test_reward_is_minus_the_spec_cost(spec):
-    """A random rollout against the SPEC §1 oracle of the test suite (independent of covermove.cost)."""
+    """A random rollout against the docs/model.md §1 oracle of the test suite (independent of covermove.cost)."""
     params = {
         "route_length": 70,
         "max_speed": 3.0,

@@ -3,7 +3,7 @@
 The reference for tiny instances is a brute force written here in plain Python: it explores every sequence of
 joint speeds on the lattice ``{0, vmax/K, …, vmax}`` (memoised on the sorted joint position, which is sound
 because the robots are homogeneous), and finds the best guards of every step by enumerating all ``(m+1)^n``
-guard assignments with the SPEC §1 formula of ``conftest.spec_step`` (which reads the plain parameter
+guard assignments with the docs/model.md §1 formula of ``conftest.spec_step`` (which reads the plain parameter
 dictionary, never covermove's parsed scenario or cost model).
 """
 
@@ -157,7 +157,7 @@ def test_exact_with_distinct_starts_equals_brute_force(make_scenario, spec):
     assert result.trajectory.finished
 
 
-# --------------------------------------------------------------------------- presets and the SPEC worked check
+# --------------------------------------------------------------------------- presets and the worked check (model §2.9)
 
 
 def test_spec_worked_check_m1_two_robots():

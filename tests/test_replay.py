@@ -1,4 +1,4 @@
-"""Replaying plans and simulating policies through the cost model (SPEC §1, §6).
+"""Replaying plans and simulating policies through the cost model (docs/model.md §1, §7–§8).
 
 M1 at its reference: one adversary at z = 25, zone [13, 37], f(s) = 12 − |s − 25|; L = 50, vmax = 3,
 β = 0.6, p = 1: α(0) = 0.4, α(1) = 0.6, α(3) = 1.
@@ -16,7 +16,7 @@ from covermove.errors import CovermoveError, PlanError
 from covermove.scenario import load_scenario
 from covermove.trajectory import replay, simulate
 
-# The SPEC §1 worked check: an optimal bounding overwatch for M1 with 2 robots, found by an exact dynamic
+# The docs/model.md §1 worked check: an optimal bounding overwatch for M1 with 2 robots, found by an exact dynamic
 # programme over integer positions and speeds written independently of covermove. Rows: (speeds, guards).
 # Step costs by hand (time penalty 2 while both robots are short of 50):
 OVERWATCH_86 = [
@@ -46,7 +46,7 @@ OVERWATCH_86 = [
     ((3, 3), (-1, -1)),  # t24 → (50, 50)   both finished: 0
 ]
 # Risk 1.2 + 2.0 + 3.2 + 4.4 + 4.0 + 2.8 + 1.6 + 1.2 + 2.4 + 2.8 + 4.0 + 4.4 + 3.2 + 2.0 + 0.8 = 40;
-# time penalty 23·2 = 46;  J = 86.0 in 24 steps, the SPEC optimum.
+# time penalty 23·2 = 46;  J = 86.0 in 24 steps, the optimum of docs/model.md §2.9.
 OVERWATCH_86_STEP_COSTS = [2, 2, 2, 2, 3.2, 4.0, 5.2, 6.4, 6.0, 4.8, 3.6, 3.2, 4.4]
 OVERWATCH_86_STEP_COSTS += [4.8, 6.0, 6.4, 5.2, 4.0, 2.8, 2, 2, 2, 2, 0]
 

@@ -1,4 +1,4 @@
-"""Scenarios (SPEC §2–§4): presets, TOML round trips, overrides and validation messages."""
+"""Scenarios (docs/model.md §1.2, §4–§5): presets, TOML round trips, overrides and validation messages."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ COMMON = {
     "allow_reverse": False,
     "start": (0.0, 0.0, 0.0),
 }
-# SPEC §3: L, then per adversary (name, z-set, left, right, peak), then the reference placement.
+# docs/model.md §4: L, then per adversary (name, z-set, left, right, peak), then the reference placement.
 PRESET_TABLE = {
     "M1": (50, [("red", range(20, 31), 12, 12, 12)], (25,)),
     "M2": (70, [("red", range(20, 26), 15, 15, 15), ("blue", range(45, 51), 15, 15, 15)], (25, 45)),

@@ -1,4 +1,4 @@
-"""The cost model of SPEC §1 — the only implementation in covermove, batched over B worlds.
+"""The cost model of docs/model.md §1 — the only implementation in covermove, batched over B worlds.
 
 Every array carries a leading batch axis: robot positions and speeds are ``(B, n)``, adversary positions
 ``(B, m)``. One step, post-move convention::
@@ -14,13 +14,12 @@ Replays and solvers call :func:`step` (or its parts below); the environments cal
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
 from covermove.errors import PlanError
+from covermove.guard_search import best_guard_risk_rm
 from covermove.scenario import Scenario
 
 NO_GUARD = -1
@@ -119,88 +118,6 @@ def robot_risk_rm(raw: np.ndarray, factor: np.ndarray, guards: np.ndarray) -> np
     for j in range(1, raw.shape[1]):
         risk += raw[:, j] * products[j]
     return risk
-
-
-@lru_cache(maxsize=32)
-def _assignments(n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """All m^n guard assignments in lexicographic order and, per adversary, the bitmask of its guards."""
-    table = np.array(list(itertools.product(range(m), repeat=n)), dtype=np.int64).reshape(-1, n)
-    weights = 1 << np.arange(n)
-    masks = np.stack([((table == j) * weights).sum(axis=1) for j in range(m)])  # (m, m^n)
-    return table, masks
-
-
-def _enumerate(total: np.ndarray, factor: np.ndarray, want_argmin: bool) -> tuple[np.ndarray, np.ndarray | None]:
-    """Exact ``min_g Σ_j total_j·Π_{k: g_k=j} factor_kj`` over all m^n assignments (lowest lexicographic tie).
-
-    ``total`` is ``(m, R)``, ``factor`` ``(n, m, R)``; returns the minimum ``(R,)`` and, if asked, the minimiser
-    ``(n, R)``. Products over robot subsets are built once per adversary and shared by all assignments.
-    """
-    n, m, rows = factor.shape
-    table, masks = _assignments(n, m)
-    best_value = np.empty(rows)
-    best = np.empty((n, rows), dtype=np.int64) if want_argmin else None
-    chunk = max(1, 4_000_000 // (len(table) + (1 << n)))
-    subset = np.empty((m, 1 << n, min(chunk, rows)))
-    for lo in range(0, rows, chunk):
-        hi = min(rows, lo + chunk)
-        width = hi - lo
-        for j in range(m):
-            subset[j, 0, :width] = total[j, lo:hi]  # total_j × Π of factor[k, j] over the subset's robots
-            for mask in range(1, 1 << n):
-                low = (mask & -mask).bit_length() - 1
-                np.multiply(subset[j, mask & (mask - 1), :width], factor[low, j, lo:hi], out=subset[j, mask, :width])
-        value = subset[0, masks[0], :width]
-        for j in range(1, m):
-            value += subset[j, masks[j], :width]
-        if want_argmin:
-            choice = value.argmin(axis=0)
-            best_value[lo:hi] = value[choice, np.arange(width)]
-            best[:, lo:hi] = table[choice].T
-        else:
-            best_value[lo:hi] = value.min(axis=0)
-    return best_value, best
-
-
-def best_guard_risk_rm(
-    raw: np.ndarray, factor: np.ndarray, want_guards: bool = True
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """Least team risk ``Σ_i Σ_j G_j·η·f_j(s'_i)`` over guard assignments, ``(B,)``, and its guards ``(n, B)``.
-
-    A guard on ``j`` helps only where ``factor_kj < 1`` and adversary ``j`` puts risk on the team. A robot with
-    one such target takes it; rows where some robot has several ("contested") are solved by enumeration. Robots
-    with no useful target get ``-1`` here (the labelled version is :func:`best_guards`).
-    """
-    n, m = raw.shape[:2]
-    total = raw[0].copy()  # (m, B): unguarded risk of each adversary over the team
-    for i in range(1, n):
-        total += raw[i]
-    useful = (factor < 1.0) & (total > 0)  # (n, m, B)
-    risk = np.zeros(raw.shape[2:])
-    for j in range(m):  # every robot guards its (at most one) useful target: G_j = Π_k factor_kj
-        product = factor[0, j].copy()
-        for k in range(1, n):
-            product *= factor[k, j]
-        risk += total[j] * product
-    guards = None
-    if want_guards:
-        guards = np.full((n,) + raw.shape[2:], NO_GUARD, dtype=np.int64)
-        for j in reversed(range(m)):
-            guards[useful[:, j]] = j
-    if m > 1:
-        options = useful[:, 0].astype(np.int8)
-        for j in range(1, m):
-            options += useful[:, j]
-        contested = options[0] >= 2
-        for k in range(1, n):
-            contested |= options[k] >= 2
-        rows = np.flatnonzero(contested)
-        if rows.size:
-            value, chosen = _enumerate(total[:, rows], factor[:, :, rows], want_guards)
-            risk[rows] = value
-            if want_guards:
-                guards[:, rows] = np.where(options[:, rows] > 0, chosen, NO_GUARD)
-    return risk, guards
 
 
 def _robot_major(a: np.ndarray, trailing: int) -> np.ndarray:

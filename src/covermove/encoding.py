@@ -1,4 +1,4 @@
-"""Observation encodings (SPEC §5): the multi-weighted-hot vector of the paper and the scalar ablation."""
+"""Observation encodings (docs/model.md §6): the multi-weighted-hot vector of the paper and the scalar ablation."""
 
 from __future__ import annotations
 

@@ -8,7 +8,7 @@ class CovermoveError(ValueError):
 
 
 class ScenarioError(CovermoveError):
-    """A scenario that breaks a rule of SPEC §2–§4; the message names the file, the key and the rule."""
+    """A scenario that breaks a rule of docs/model.md §1.2, §4–§5; the message names the file, the key and the rule."""
 
     def __init__(self, source: str, key: str, rule: str) -> None:
         self.source, self.key, self.rule = source, key, rule

@@ -1,4 +1,4 @@
-"""Scenarios (SPEC §2–§4): immutable typed objects, TOML load and save, presets and overrides."""
+"""Scenarios (docs/model.md §1.2, §4–§5): immutable typed objects, TOML load and save, presets and overrides."""
 
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ MAX_ROBOTS = 10_000
 
 @dataclass(frozen=True)
 class RiskProfile:
-    """An adversary's risk profile relative to its position ``z`` (SPEC §2).
+    """An adversary's risk profile relative to its position ``z`` (docs/model.md §1.2).
 
     ``kind == "triangle"``: ``peak·(1 − |s − z|/half)^power`` with ``half = left`` or ``right`` by side.
     ``kind == "table"``: piecewise-linear through ``points`` (offsets from ``z``, increasing).
@@ -86,7 +86,7 @@ class Adversary:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A route, a team of homogeneous robots and heterogeneous adversaries (SPEC §1, §4)."""
+    """A route, a team of homogeneous robots and heterogeneous adversaries (docs/model.md §1, §5)."""
 
     name: str
     route_length: float
@@ -352,7 +352,7 @@ def _adversary(source: str, index: int, raw: Any, route_length: float) -> Advers
 
 
 def from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
-    """Build and validate a scenario from the TOML table structure of SPEC §4."""
+    """Build and validate a scenario from the TOML table structure of docs/model.md §5."""
     if not isinstance(data, Mapping):
         raise ScenarioError(source, "<top>", "must be a table")
     unknown = sorted(set(data) - set(_TOP_KEYS))
@@ -452,7 +452,7 @@ def _toml_value(value: Any) -> str:
 
 
 def dumps(scenario: Scenario) -> str:
-    """The scenario as TOML text in the format of SPEC §4."""
+    """The scenario as TOML text in the format of docs/model.md §5."""
     data = to_dict(scenario)
     lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if k != "adversaries"]
     for adv in data["adversaries"]:

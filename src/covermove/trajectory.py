@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -14,13 +16,13 @@ from covermove.scenario import Scenario
 
 @dataclass(frozen=True)
 class Trajectory:
-    """One episode: ``steps + 1`` rows of positions (start included), ``steps`` rows of actions and costs.
+    """One episode: ``steps + 1`` rows of robot positions (start included), ``steps`` rows of actions and costs.
 
     ``adversary_positions`` has one row per step (the placement during that step), so an adversary that moves
-    mid-episode is recorded.
+    mid-episode is recorded. An episode is a *crossing* only if it is :attr:`finished` (docs/model.md §2.7).
     """
 
-    positions: np.ndarray  # (T+1, n)
+    robot_positions: np.ndarray  # (T+1, n)
     speeds: np.ndarray  # (T, n)
     guards: np.ndarray  # (T, n), -1 = no guard
     adversary_positions: np.ndarray  # (T, m)
@@ -38,7 +40,7 @@ class Trajectory:
 
     @property
     def cost(self) -> float:
-        """Team cost ``J = Σ_t cost_t``."""
+        """Team cost ``J = Σ_t cost_t`` (for an unfinished episode, the cost accumulated so far)."""
         return float(self.step_cost.sum())
 
     @property
@@ -52,12 +54,17 @@ class Trajectory:
     @property
     def finished(self) -> bool:
         """Whether every robot reached the end of the route."""
-        return bool(np.all(self.positions[-1] >= self.route_length))
+        return bool(np.all(self.robot_positions[-1] >= self.route_length))
+
+    @property
+    def final_robot_positions(self) -> np.ndarray:
+        """How far each robot got, ``(n,)``."""
+        return self.robot_positions[-1].copy()
 
     def to_dict(self) -> dict[str, list]:
-        """The ``trajectory`` object of SPEC §6 (numbers as plain Python values)."""
+        """The ``trajectory`` object of the JSON output (docs/model.md §8), numbers as plain Python values."""
         return {
-            "positions": _plain(self.positions),
+            "positions": _plain(self.robot_positions),
             "speeds": _plain(self.speeds),
             "guards": self.guards.astype(int).tolist(),
         }
@@ -68,29 +75,27 @@ def _plain(array: np.ndarray) -> list:
     return [[int(x) if float(x).is_integer() else float(x) for x in row] for row in np.asarray(array)]
 
 
-def _placements(scenario: Scenario, positions: Sequence[float] | np.ndarray | None, steps: int) -> np.ndarray:
-    """Adversary positions per step ``(steps, m)`` from one placement ``(m,)`` or a schedule ``(steps, m)``."""
-    if positions is None:
-        positions = scenario.reference_positions
-    z = np.asarray(positions, dtype=np.float64)
-    if z.ndim == 1:
-        z = np.broadcast_to(scenario.check_positions(z), (steps, scenario.n_adversaries))
-    elif z.shape != (steps, scenario.n_adversaries):
-        raise PlanError(
-            f"adversary positions must have shape ({scenario.n_adversaries},) or ({steps}, "
-            f"{scenario.n_adversaries}), got {z.shape}"
-        )
-    return np.array(z)
+def _check_steps(scenario: Scenario, max_steps: Any) -> int:
+    """A horizon for a roll-out: an integer in ``0..scenario.max_steps`` (``None`` = the scenario's)."""
+    if max_steps is None:
+        return scenario.max_steps
+    if isinstance(max_steps, bool) or not isinstance(max_steps, numbers.Integral) or max_steps < 0:
+        raise PlanError(f"max_steps must be a non-negative integer, got {max_steps!r}")
+    return min(int(max_steps), scenario.max_steps)
 
 
 def _rows(values: Sequence[Sequence[float]] | np.ndarray, n: int, what: str, dtype: type | None) -> np.ndarray:
     """A plan's rows as a ``(T, n)`` array, one value per robot in every row."""
     try:
-        array = np.asarray(values, dtype=dtype)
-    except (TypeError, ValueError):
+        array = np.asarray(values)
+    except (TypeError, ValueError, RecursionError):
         raise PlanError(f"{what}: expected one row of {n} numbers per step") from None
     if array.size == 0:
-        return np.zeros((0, n), dtype=array.dtype)
+        return np.zeros((0, n), dtype=dtype or np.int64)
+    if array.dtype.kind not in "iuf":
+        raise PlanError(f"{what}: expected one row of {n} numbers per step")
+    if dtype is not None:
+        array = array.astype(dtype)
     if array.ndim != 2 or array.shape[1] != n:
         raise PlanError(f"{what}: expected rows of {n} values (one per robot), got shape {array.shape}")
     return array
@@ -98,15 +103,16 @@ def _rows(values: Sequence[Sequence[float]] | np.ndarray, n: int, what: str, dty
 
 def replay(
     scenario: Scenario,
-    positions: Sequence[float] | np.ndarray | None,
+    adversary_positions: Sequence[float] | np.ndarray | None,
     speeds: Sequence[Sequence[float]] | np.ndarray,
     guards: Sequence[Sequence[int]] | np.ndarray | None = None,
 ) -> Trajectory:
     """Replay a plan through the cost model and return its trajectory and cost.
 
-    ``positions`` are the adversary positions (one placement, or one row per step; ``None`` = reference).
-    ``speeds`` and ``guards`` have one row per step; ``guards=None`` takes the best guards of each step.
-    The plan may stop before the robots finish, but not go on after they all have, nor past ``max_steps``.
+    ``adversary_positions``: one placement, or one row per step (a shorter schedule holds its last row;
+    ``None`` = the reference). ``speeds`` and ``guards`` have one row per step; ``guards=None`` takes the best
+    guards of each step. The plan is applied as given (docs/model.md §2.5). It may stop before the robots finish
+    (the trajectory is then unfinished), but not go on after they all have, nor past ``max_steps``.
     """
     n = scenario.n_robots
     speeds = _rows(speeds, n, "speeds", np.float64)
@@ -117,7 +123,8 @@ def replay(
         guards = _rows(guards, n, "guards", None)
         if len(guards) != steps:
             raise PlanError(f"the plan has {steps} rows of speeds but {len(guards)} rows of guards")
-    z = _placements(scenario, positions, steps)
+        guards = cost.check_guards(scenario, guards)
+    z = scenario.adversary_schedule(adversary_positions, steps)
     path = np.empty((steps + 1, n))
     path[0] = scenario.start_positions
     used = np.empty((steps, n), dtype=np.int64)
@@ -141,23 +148,17 @@ Policy = Callable[[np.ndarray, np.ndarray, int], tuple[np.ndarray, np.ndarray | 
 def simulate(
     scenario: Scenario,
     policy: Policy,
-    positions: Sequence[float] | np.ndarray | None = None,
+    adversary_positions: Sequence[float] | np.ndarray | None = None,
     max_steps: int | None = None,
 ) -> Trajectory:
     """Roll a closed-loop policy out until every robot finishes or the horizon is reached.
 
-    ``positions`` is one adversary placement or a schedule with one row per step of the horizon (an adversary
-    may move mid-episode); the policy sees the placement of the current step.
+    ``adversary_positions`` is one placement or a schedule with one row per step (an adversary may move
+    mid-episode; a shorter schedule holds its last row); the policy sees the placement of the current step.
+    The policy's actions are applied as given; an episode cut by the horizon is unfinished.
     """
-    horizon = scenario.max_steps if max_steps is None else min(max_steps, scenario.max_steps)
-    z = _placements(scenario, positions, horizon) if positions is None or np.ndim(positions) == 1 else None
-    if z is None:
-        z = np.asarray(positions, dtype=np.float64)
-        if z.ndim != 2 or z.shape[1] != scenario.n_adversaries or len(z) < 1:
-            raise PlanError("an adversary schedule needs one row of positions per step")
-        for row in z:
-            scenario.check_positions(row)
-        z = np.concatenate([z, np.repeat(z[-1:], max(0, horizon - len(z)), axis=0)])[:horizon]
+    horizon = _check_steps(scenario, max_steps)
+    z = scenario.adversary_schedule(adversary_positions, horizon)
     speeds, guards = [], []
     s = scenario.start_positions
     for t in range(horizon):

@@ -76,7 +76,7 @@ class RouteCore:
     # ------------------------------------------------------------------ spaces
 
     def team_action_space(self) -> spaces.Space:
-        """The action space of the whole team (SPEC §1): a speed and a guard target per robot."""
+        """The action space of the whole team (docs/model.md §1): a speed and a guard target per robot."""
         n, m, sc = self.n, self.m, self.scenario
         if self.action_mode == "hybrid":
             speed = spaces.Box(sc.min_speed, sc.max_speed, (n,), dtype=np.float32)
@@ -168,7 +168,7 @@ class RouteCore:
 
 
 class RouteEnv(gym.Env[np.ndarray, Any]):
-    """A team of robots crossing a route that adversaries make risky (SPEC §1: "cover and move").
+    """A team of robots crossing a route that adversaries make risky (docs/model.md §1: "cover and move").
 
     ## Description
 
@@ -205,8 +205,8 @@ class RouteEnv(gym.Env[np.ndarray, Any]):
 
     ## Rewards
 
-    ``−cost`` of the step (SPEC §1), no shaping: ``−dt·Σ_i [p·1(s'_i < L) + Σ_j G_j·η·f_j(s'_i)]``. The episode's
-    return is minus the team cost ``J``.
+    ``−cost`` of the step (docs/model.md §1), no shaping: ``−dt·Σ_i [p·1(s'_i < L) + Σ_j G_j·η·f_j(s'_i)]``.
+    The episode's return is minus the team cost ``J``.
 
     ## Starting State
 
@@ -415,7 +415,8 @@ class RouteVectorEnv(gym.vector.VectorEnv):
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         speeds, guards = self.core.decode(actions, self._batch)
-        reset_rows = np.flatnonzero(self._autoreset)
+        reset_only = self._autoreset.copy()
+        reset_rows = np.flatnonzero(reset_only)
         if reset_rows.size:  # these rows only reset: their actions are ignored, so make them harmless
             speeds = speeds.astype(np.float64)
             guards = guards.copy()
@@ -433,7 +434,6 @@ class RouteVectorEnv(gym.vector.VectorEnv):
         self._episode_cost -= rewards
         terminated = self._all_finished()
         truncated = (self._steps >= self.max_steps) & ~terminated
-        reset_only = self._autoreset if reset_rows.size else np.zeros(self.num_envs, dtype=bool)
         self._autoreset = terminated | truncated
         if self.render_mode is not None:
             self._guards = out.guards.copy()

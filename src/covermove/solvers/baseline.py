@@ -1,4 +1,4 @@
-"""The paper's naive baseline (SPEC §5): one common speed per step, greedy guards, exact 1-D search.
+"""The paper's naive baseline (docs/model.md §6): one common speed per step, greedy guards, exact 1-D search.
 
 All robots move together at one common speed per step (each still clipped at ``L``); each robot guards the
 adversary with the highest risk at its position after the move (ties: lowest index; ``-1`` outside every zone).
