@@ -1,8 +1,8 @@
 """Shared test settings and helpers.
 
 * A deterministic, fast hypothesis profile.
-* ``make_scenario``: builds a scenario from TOML text rendered from plain Python values (SPEC §4 format).
-* ``spec_step``: SPEC §1 written out once more in plain Python loops, as an independent oracle for the one
+* ``make_scenario``: builds a scenario from TOML text rendered from plain Python values (docs/model.md §5 format).
+* ``spec_step``: docs/model.md §1 written out once more in plain Python loops, as an independent oracle for the one
   batched cost model in ``covermove.cost``. It reads the scenario parameters from the same plain dictionary
   the TOML was rendered from, never from the parsed ``Scenario``.
 * ``instances``: a hypothesis strategy of small random instances (scenario parameters + a batch of worlds).
@@ -62,7 +62,7 @@ def make_scenario():
     return build
 
 
-# --------------------------------------------------------------------------- the SPEC §1 oracle
+# --------------------------------------------------------------------------- the docs/model.md §1 oracle
 
 
 def spec_zone(adversary: dict[str, Any], z: float) -> tuple[float, float]:
@@ -72,7 +72,7 @@ def spec_zone(adversary: dict[str, Any], z: float) -> tuple[float, float]:
 
 
 def spec_profile(adversary: dict[str, Any], z: float, s: float) -> float:
-    """``f_j(s)`` by SPEC §2 (before ``η``); 0 outside the closed zone."""
+    """``f_j(s)`` by docs/model.md §1.2 (before ``η``); 0 outside the closed zone."""
     lo, hi = spec_zone(adversary, z)
     if not lo <= s <= hi:
         return 0.0
@@ -88,7 +88,7 @@ def spec_profile(adversary: dict[str, Any], z: float, s: float) -> float:
 def spec_step(
     params: dict[str, Any], start: list[float], speeds: list[float], z: list[float], guards: list[int]
 ) -> tuple[list[float], float, float]:
-    """One step of SPEC §1 for one world: ``(next positions, risk, time penalty)``."""
+    """One step of docs/model.md §1 for one world: ``(next positions, risk, time penalty)``."""
     top = {**BASE, **params}
     length, vmax, dt = float(top["route_length"]), float(top["max_speed"]), float(top.get("dt", 1.0))
     beta, p, eta = top["guard_strength"], top["time_penalty"], top.get("risk_scale", 1.0)
