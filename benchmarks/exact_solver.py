@@ -85,7 +85,7 @@ def main() -> None:
     for name, n, k in cases:
         row = run_case(name, n, k, args.timeout)
         print(name, n, k, row, flush=True)
-        states = f"{row['states']:,}" if "states" in row else ""
+        states = f"{row['states']:,.0f}" if "states" in row else ""
         transitions = f"{row['transitions']:.3g}" if "transitions" in row else ""
         if "refused" in row:
             cells = ["refused at once (over the 2e9-transition limit)", f"{row['peak_rss_mib']:.0f}", "", ""]

@@ -57,7 +57,7 @@ def bench_native(scenario: str, num_envs: int, seconds: float, rounds: int = 5) 
 
 
 def breakdown(scenario: str, num_envs: int, steps: int = 300) -> tuple[float, float, float]:
-    """Microseconds per native step: the whole ``step``, its ``cost.step`` call and its observation encoding,
+    """Microseconds per native step: the whole ``step``, its ``cost.transition`` call and its observation encoding,
     timed on the same states and actions (best of 3 rounds)."""
     envs = RouteVectorEnv(num_envs, scenario=scenario, action_mode="discrete", encoding="weighted_hot")
     envs.reset(seed=0)
@@ -79,7 +79,7 @@ def breakdown(scenario: str, num_envs: int, steps: int = 300) -> tuple[float, fl
 
     envs.reset(seed=0)
     whole = timed(lambda s, z, a: envs.step(a))
-    model = timed(lambda s, z, a: cost.step(sc, s, a[:, :n], z, a[:, n:]))
+    model = timed(lambda s, z, a: cost.transition(sc, s, a[:, :n], z, a[:, n:]))
     encode = timed(lambda s, z, a: core.encode(s, z))
     return whole, model, encode
 
@@ -151,7 +151,7 @@ def main() -> None:
         "Where a native step's time goes (µs per step of all the environments; best of 3 rounds over the same states;"
         " the parts are timed alone, so they need not add up exactly):",
         "",
-        "| scenario | `RouteVectorEnv.step` | `cost.step` | `encoding.multi_weighted_hot` | the rest |",
+        "| scenario | `RouteVectorEnv.step` | `cost.transition` | `encoding.multi_weighted_hot` | the rest |",
         "|---|---:|---:|---:|---:|",
     ]
     lines += [

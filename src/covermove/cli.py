@@ -206,7 +206,7 @@ def _load_plan(path: str) -> dict[str, Any]:
         raise CovermoveError(f"{path}: malformed plan: JSON nested too deeply") from None
     if isinstance(data, dict) and isinstance(data.get("trajectory"), dict):  # the output of solve --json
         data = {**data["trajectory"], "positions": data.get("adversary_schedule", data.get("positions"))}
-    if not isinstance(data, dict) or "speeds" not in data:
+    if not isinstance(data, dict) or not isinstance(data.get("speeds"), list):
         raise CovermoveError(f"{path}: a plan needs 'speeds' (and optionally 'guards', 'positions')")
     for key in ("speeds", "guards"):
         rows = data.get(key)
@@ -381,6 +381,10 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version, or a usage error already printed as one line
         return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
+    malformed = _malformed_values(args)
+    if malformed:  # argparse turns a lone "--" value into a list
+        print(f"covermove: error: argument --{malformed.replace('_', '-')}: expected one value", file=sys.stderr)
+        return EXIT_BAD_INPUT
     from covermove.errors import CovermoveError
 
     try:
@@ -397,6 +401,17 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("covermove: interrupted", file=sys.stderr)
         return 130
+
+
+def _malformed_values(args: argparse.Namespace) -> str | None:
+    """The name of an argument whose value is not what its action makes (argparse and a lone ``--``)."""
+    for key, value in vars(args).items():
+        if key in ("move", "scenarios"):
+            if value is not None and not all(isinstance(v, str) and v for v in value):
+                return key
+        elif isinstance(value, list):
+            return key
+    return None
 
 
 def _one_line(text: str) -> str:

@@ -160,14 +160,13 @@ def check_guards(scenario: Scenario, guards: np.ndarray) -> np.ndarray:
     if guards.dtype.kind not in "iuf":
         raise PlanError("guards must be integers (-1 = no guard)")
     if guards.dtype.kind == "f":
-        if np.isnan(guards).any():
-            raise PlanError("guards contain NaN")
+        if not np.isfinite(guards).all():
+            raise PlanError("guards must be finite integers (-1 = no guard)")
         if not np.all(guards == np.round(guards)):
             raise PlanError("guards must be integers")
-    guards = guards.astype(np.int64)
     if guards.size and (guards.min() < NO_GUARD or guards.max() >= scenario.n_adversaries):
         raise PlanError(f"guards must lie in -1..{scenario.n_adversaries - 1}")
-    return guards
+    return guards.astype(np.int64)
 
 
 def best_guards_given(

@@ -151,6 +151,8 @@ class Scenario:
         if not _is_rows(positions):
             placement = np.array(self.check_adversary_positions(positions, source))
             return np.broadcast_to(placement, (steps, self.n_adversaries)).copy()
+        if not all(isinstance(row, list | tuple | np.ndarray) for row in positions):
+            raise ScenarioError(source, "adversary_positions", "a schedule has one list of positions per step")
         rows = [self.check_adversary_positions(row, source) for row in positions]
         if not rows:
             raise ScenarioError(source, "adversary_positions", "an adversary schedule needs at least one row")
@@ -475,6 +477,8 @@ def loads(text: str, source: str = "<string>") -> Scenario:
         raise ScenarioError(source, "<toml>", f"malformed TOML: {_one_line(str(exc))}") from None
     except RecursionError:
         raise ScenarioError(source, "<toml>", "malformed TOML: arrays or tables nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer with more digits than Python converts
+        raise ScenarioError(source, "<toml>", f"malformed TOML: {_one_line(str(exc))}") from None
     return from_dict(data, source=source)
 
 

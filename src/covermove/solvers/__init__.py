@@ -42,12 +42,16 @@ def crossing_steps(scenario: Scenario) -> float:
     return math.ceil(remaining / reach - 1e-9) if remaining / reach < 1e15 else remaining / reach
 
 
+def _steps(count: float) -> str:
+    return f"{count:,.0f}" if count < 1e12 else f"{count:.3g}"
+
+
 def check_crossable(scenario: Scenario) -> None:
     """Refuse at once a scenario in which no crossing exists: the route is too long for ``max_steps``."""
     need = crossing_steps(scenario)
     if need > scenario.max_steps:
         raise CovermoveError(
-            f"max_steps: no crossing exists: at full speed the robots need {need:,.0f} steps to reach L = "
+            f"max_steps: no crossing exists: at full speed the robots need {_steps(need)} steps to reach L = "
             f"{scenario.route_length:g}, but max_steps = {scenario.max_steps} (docs/model.md §2.7)"
         )
 

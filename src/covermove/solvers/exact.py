@@ -50,14 +50,25 @@ class ProblemSize:
     joint_speeds: float
     transitions: float
     memory_bytes: float
-    log10_transitions: float
+    log10_states: float
+    log10_joint_speeds: float
+
+    @property
+    def _log10_memory(self) -> float:
+        per_state = math.log10(self.memory_bytes / self.states) if math.isfinite(self.memory_bytes) else 1.5
+        return self.log10_states + per_state
+
+    @property
+    def log10_transitions(self) -> float:
+        return self.log10_states + self.log10_joint_speeds
 
     def describe(self) -> str:
         seconds = self.log10_transitions + math.log10(_SECONDS_PER_TRANSITION)
         return (
-            f"{_count(self.states)} joint states × {_count(self.joint_speeds)} joint speeds = "
+            f"{_count(self.states, self.log10_states)} joint states × "
+            f"{_count(self.joint_speeds, self.log10_joint_speeds)} joint speeds = "
             f"{_scientific(self.log10_transitions)} transitions (roughly {_duration(seconds)}), "
-            f"about {_scientific(math.log10(max(self.memory_bytes, 1)) - math.log10(2**30), 2)} GiB"
+            f"about {_scientific(self._log10_memory - math.log10(2**30), 3)} GiB"
         )
 
 
@@ -73,8 +84,8 @@ def _scientific(log10_value: float, digits: int = 3) -> str:
     return f"{10.0 ** (log10_value - exponent):.{digits}g}e+{exponent}"
 
 
-def _count(value: float) -> str:
-    return f"{value:,.0f}" if value < 1e15 else _scientific(math.log10(value)) if math.isfinite(value) else "> 1e300"
+def _count(value: float, log10_value: float) -> str:
+    return f"{value:,.0f}" if value < 1e15 else _scientific(log10_value)
 
 
 def _duration(log10_seconds: float) -> str:
@@ -103,7 +114,6 @@ def problem_size(scenario: Scenario, levels: int) -> ProblemSize:
     points = sum(max(0.0, math.ceil((scenario.route_length - s0) / step - 1e-9)) for s0 in set(scenario.start)) + 1.0
     log_states = _log10_comb(points + n - 1, n)
     log_joint = n * math.log10(levels + 1)
-    log_transitions = log_states + log_joint
     states, joint = _exp10(log_states), _exp10(log_joint)
     if log_states < 15:
         states = float(comb(int(points) + n - 1, n))
@@ -112,7 +122,7 @@ def problem_size(scenario: Scenario, levels: int) -> ProblemSize:
     per_state = 8 + 8 + 2 * n + 8  # value, policy, grid indices, sweep order
     per_row = 2 * (n * (8 * 5 + 2 * m * 9) + 8 * 8)  # one transition's working arrays and their temporaries
     memory = states * per_state + _CHUNK_ROWS * per_row
-    return ProblemSize(points, states, joint, states * joint, memory, log_transitions)
+    return ProblemSize(points, states, joint, states * joint, memory, log_states, log_joint)
 
 
 def _multisets(points: int, n: int) -> np.ndarray:
