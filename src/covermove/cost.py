@@ -169,19 +169,37 @@ def check_guards(scenario: Scenario, guards: np.ndarray) -> np.ndarray:
     return guards.astype(np.int64)
 
 
-def best_guards_given(
-    raw: np.ndarray, in_zone: np.ndarray, alpha: np.ndarray, guards: np.ndarray, choose: np.ndarray
+def finished_guards(
+    scenario: Scenario,
+    raw: np.ndarray,
+    in_zone: np.ndarray,
+    alpha: np.ndarray,
+    guards: np.ndarray,
+    finished: np.ndarray,
 ) -> np.ndarray:
-    """Guards ``(B, n)``: the robots in ``choose`` take the joint best guards given the others' ``guards``.
+    """Guards ``(R, n)`` with the finished robots' replaced by their joint best given the other robots' guards.
 
-    The other robots' guards are kept as given; a chosen robot with no useful target gets ``-1``.
+    Finished robots stand at ``L`` at speed 0 (factor ``a = 1 − β``), so they are interchangeable and only how many
+    guard each adversary whose zone holds ``L`` matters: the risk ``Σ_j W_j·a^{c_j}`` (``W_j`` the adversary's team
+    risk under the other guards) is separable and convex in the counts ``c_j``, so giving each finished robot in
+    turn to the adversary with the largest remaining ``W_j·a^{c_j}`` is exact. Ties go to the lower adversary.
     """
-    factor = guard_factors(in_zone, np.broadcast_to(alpha, raw.shape[:-1]))
-    targets = np.arange(raw.shape[-1])
-    fixed = ~choose[..., None] & (targets != guards[..., None])
-    factor = np.where(fixed, 1.0, factor)  # a robot whose guard is given affects only the adversary it guards
-    _, chosen = best_guard_risk_rm(_robot_major(raw, 2), _robot_major(factor, 2))
-    return np.where(choose, _batch_major(chosen, raw.shape[:-2]), guards)
+    m = raw.shape[-1]
+    weight = raw.sum(axis=1)  # (R, m)
+    for k in range(raw.shape[1]):  # the other robots' guards that count
+        guarding = ~finished[:, k, None] & (guards[:, k, None] == np.arange(m)) & in_zone[:, k]
+        weight = np.where(guarding, weight * alpha[:, k, None], weight)
+    holds_end = (in_zone & finished[..., None]).any(axis=1)  # (R, m): the zones that hold L
+    gain = np.where(holds_end, weight, -1.0)
+    strongest = 1.0 - scenario.guard_strength
+    out = guards.copy()
+    rows = np.arange(len(guards))
+    for k in range(raw.shape[1]):
+        target = gain.argmax(axis=1)
+        mine = finished[:, k]
+        out[mine, k] = target[mine]
+        gain[rows[mine], target[mine]] *= strongest
+    return out
 
 
 def step(
@@ -190,12 +208,13 @@ def step(
     speeds: np.ndarray,
     adversary_positions: np.ndarray,
     guards: np.ndarray | None = None,
-    choose: np.ndarray | None = None,
+    finished: np.ndarray | None = None,
 ) -> StepResult:
     """Step B worlds at once with the given speeds and guards.
 
-    ``guards=None`` picks the best guard assignment of every robot (:func:`best_guards`); ``choose`` ``(B, n)``
-    marks robots whose given guard is replaced by the best one given the other robots' guards.
+    ``guards=None`` picks the best guard assignment of every robot (:func:`best_guards`). ``finished`` ``(B, n)``
+    marks robots standing at ``L`` at speed 0 whose guards are replaced by their joint best given the other
+    robots' guards (:func:`finished_guards`; used by :func:`transition`).
     """
     positions = np.asarray(positions, dtype=np.float64)
     speeds = clip_speeds(scenario, speeds)
@@ -206,19 +225,20 @@ def step(
         guards = best_guards(raw, in_zone, alpha)
     else:
         guards = np.broadcast_to(check_guards(scenario, guards), next_positions.shape)
-        if choose is not None:
-            rows = np.flatnonzero(np.any(choose, axis=-1).reshape(-1))
-            if rows.size:  # search only the worlds where some robot's guard is to be chosen
-                n, m = scenario.n_robots, scenario.n_adversaries
-                flat = guards.reshape(-1, n).copy()
-                flat[rows] = best_guards_given(
-                    raw.reshape(-1, n, m)[rows],
-                    in_zone.reshape(-1, n, m)[rows],
-                    np.broadcast_to(alpha, next_positions.shape).reshape(-1, n)[rows],
-                    flat[rows],
-                    np.broadcast_to(choose, next_positions.shape).reshape(-1, n)[rows],
-                )
-                guards = flat.reshape(next_positions.shape)
+        if finished is not None:
+            n, m = scenario.n_robots, scenario.n_adversaries
+            finished = np.broadcast_to(finished, next_positions.shape).reshape(-1, n)
+            rows = np.flatnonzero(finished.any(axis=1))  # only the worlds with a finished robot to place
+            flat = guards.reshape(-1, n).copy()
+            flat[rows] = finished_guards(
+                scenario,
+                raw.reshape(-1, n, m)[rows],
+                in_zone.reshape(-1, n, m)[rows],
+                np.broadcast_to(alpha, next_positions.shape).reshape(-1, n)[rows],
+                flat[rows],
+                finished[rows],
+            )
+            guards = flat.reshape(next_positions.shape)
     per_robot = scenario.dt * robot_risk(raw, in_zone, alpha, guards)
     counts = np.take_along_axis(in_zone, np.maximum(guards, 0)[..., None], axis=-1)[..., 0]
     guards = np.where(counts & (guards >= 0), guards, NO_GUARD)  # report only guards that count
@@ -254,4 +274,16 @@ def transition(
         guards = np.where(finished, NO_GUARD, np.asarray(guards))
     except (TypeError, ValueError):
         raise PlanError(f"an action needs {scenario.n_robots} speeds and {scenario.n_robots} guards") from None
-    return step(scenario, positions, speeds, adversary_positions, guards, choose=finished)
+    # Only where L lies in some zone can a finished robot's guard count.
+    finished = finished & _holds_end(scenario, np.asarray(adversary_positions, dtype=np.float64))[..., None]
+    return step(scenario, positions, speeds, adversary_positions, guards, finished if finished.any() else None)
+
+
+def _holds_end(scenario: Scenario, adversary_positions: np.ndarray) -> np.ndarray:
+    """Whether some adversary's zone contains ``L``, per world ``(B,)``."""
+    offset = scenario.route_length - adversary_positions
+    holds = np.zeros(adversary_positions.shape[:-1], dtype=bool)
+    for j, adversary in enumerate(scenario.adversaries):
+        lo, hi = adversary.profile.zone_offsets
+        holds |= (offset[..., j] >= lo) & (offset[..., j] <= hi)
+    return holds

@@ -417,7 +417,7 @@ class RouteVectorEnv(gym.vector.VectorEnv):
         speeds, guards = self.core.decode(actions, self._batch)
         reset_only = self._autoreset.copy()
         reset_rows = np.flatnonzero(reset_only)
-        if reset_rows.size:  # these rows only reset: their actions are ignored, so make them harmless
+        if reset_rows.size and self.core.action_mode == "hybrid":  # rows that only reset: make their actions harmless
             speeds = speeds.astype(np.float64)
             guards = guards.copy()
             speeds[reset_rows] = 0.0
