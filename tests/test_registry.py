@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-import covermove.solvers.registry as registry
+import covermove.methods as registry
 from covermove.cli import main
 from covermove.errors import CovermoveError
 from covermove.solvers import METHODS, Method, Option, get_method, register, solve

@@ -1,6 +1,6 @@
 """The ``covermove`` command line (docs/model.md §7–§9). Heavy modules are imported inside the commands.
 
-Methods and their options come from the method registry (:mod:`covermove.solvers.registry`): the flags of
+Methods and their options come from the method registry (:mod:`covermove.methods`): the flags of
 ``solve`` and ``compare`` are built from what the methods declare.
 """
 
@@ -155,7 +155,7 @@ def _check_plot_path(args: argparse.Namespace) -> None:
 def _method_options(args: argparse.Namespace, spec: str) -> dict[str, Any]:
     """The method options given on the command line; one the method does not take is an error naming the flag."""
     from covermove.errors import CovermoveError
-    from covermove.solvers.registry import all_options, get_method
+    from covermove.methods import all_options, get_method
 
     entry, _ = get_method(spec)
     given = {name: getattr(args, name) for name in all_options() if getattr(args, name, None) is not None}
@@ -273,8 +273,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    from covermove.methods import all_options
     from covermove.report import compare
-    from covermove.solvers.registry import all_options
 
     methods = [m for m in args.methods.split(",") if m]
     options = {name: getattr(args, name) for name in all_options() if getattr(args, name, None) is not None}
@@ -308,7 +308,7 @@ def _robots(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from covermove.solvers.registry import COMPARED_BY_DEFAULT, DEFAULT_METHOD, all_options, method_specs
+    from covermove.methods import COMPARED_BY_DEFAULT, DEFAULT_METHOD, all_options, method_specs
 
     parser = _Parser(
         prog="covermove",

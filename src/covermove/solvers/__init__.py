@@ -1,5 +1,5 @@
 """Methods that plan a crossing. Each is one module with a ``plan(scenario, adversary_positions, **options)``
-function, declared in the method registry (:mod:`covermove.solvers.registry`).
+function, declared in the method registry (:mod:`covermove.methods`).
 
 A plan is speeds and guards per step; :func:`solve` replays it through the cost model and reports the replayed
 cost, so every method is scored by the one cost function of docs/model.md §1.
@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 
 from covermove.errors import CovermoveError
+from covermove.methods import METHODS, Method, Option, get_method, register
 from covermove.scenario import Scenario, load_scenario
-from covermove.solvers.registry import METHODS, Method, Option, get_method, register
 from covermove.solvers.result import SolveResult
 from covermove.trajectory import replay
 
