@@ -272,6 +272,79 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    from covermove.learning import require_torch
+
+    require_torch()
+    from covermove.learning.config import TrainConfig
+    from covermove.learning.trainer import Trainer
+
+    algo = args.algo or "hppo"
+    out = Path(args.out or f"runs/{Path(args.scenario).stem}-{algo}-seed{args.seed}")
+    settings: dict[str, Any] = {"scenario": args.scenario, "algo": algo, "seed": args.seed, "device": args.device}
+    if args.steps is not None:
+        settings["total_steps"] = args.steps
+    elif args.minutes is not None:
+        settings["total_steps"] = 10**12
+    settings["minutes"] = args.minutes
+    for key, value in (("num_envs", args.envs), ("n_robots", args.robots), ("encoding", args.encoding)):
+        if value is not None:
+            settings[key] = value
+    if args.no_shaping:
+        settings["shaping"] = False
+    if args.checkpoint_seconds is not None:
+        settings["checkpoint_seconds"] = args.checkpoint_seconds
+    config = TrainConfig(**settings)
+    trainer = Trainer(config, out, resume=args.resume)
+    print(f"training {trainer.config.algo} on {trainer.scenario.name} into {out}", file=sys.stderr)
+    summary = trainer.train(progress_bar=not args.quiet)
+    print(_evaluation_line(summary))
+    return 0
+
+
+def _evaluation_line(summary: dict[str, Any]) -> str:
+    head = f"evaluation at {summary['placements']} placement(s): {summary['finished']} finished"
+    if summary.get("mean_gap") is not None:
+        return f"{head}, mean gap {100 * summary['mean_gap']:.2f} %, worst {100 * summary['worst_gap']:.2f} %"
+    return head + " (unfinished episodes have no cost)"
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from covermove.learning import require_torch
+
+    require_torch()
+    import numpy as np
+    import torch
+
+    from covermove.learning import evaluation
+    from covermove.learning.runs import load_agent
+
+    agent, team, config = load_agent(args.run_dir, args.device)
+    scenario = team.scenario
+    if args.all_positions:
+        rows = evaluation.placements(scenario, args.max_placements, seed=0)
+    else:
+        rows = np.array([scenario.reference_positions], dtype=np.float64)
+    references = evaluation.reference_costs(scenario, rows)
+    result = evaluation.roll_out(agent, team, rows, torch.device(args.device))
+    summary = evaluation.summarise(result, references)
+    summary.update(run_dir=str(args.run_dir), algo=config.algo, scenario=scenario.name, n_robots=scenario.n_robots)
+    if args.json:
+        print(json.dumps(summary, allow_nan=False))
+        return 0
+    print(f"{config.algo} from {args.run_dir} on {scenario.name} ({scenario.n_robots} robots)")
+    print("| adversaries | cost J | optimum | gap | steps | finished |")
+    print("|---|---|---|---|---|---|")
+    for row in summary["rows"]:
+        where = ", ".join(f"{z:g}" for z in row["adversary_positions"])
+        cost_text = f"{row['cost']:.2f}" if row["finished"] else "unfinished"
+        gap = f"{100 * row['gap']:+.2f} %" if row["gap"] is not None else ""
+        print(f"| {where} | {cost_text} | {row['optimum']:.2f} ({row['reference']}) | {gap} | {row['steps']} | "
+              f"{'yes' if row['finished'] else 'no'} |")  # fmt: skip
+    print(_evaluation_line(summary))
+    return 0
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     from covermove.methods import all_options
     from covermove.report import compare
@@ -298,6 +371,30 @@ def _option_type(option: Any):
 
     convert.__name__ = option.name
     return convert
+
+
+def _count(text: str) -> int:
+    stripped = text.strip().replace("_", "")
+    if not (stripped.isascii() and stripped.isdigit()) or int(stripped) < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {_quote(text)}")
+    return int(stripped)
+
+
+def _count0(text: str) -> int:
+    stripped = text.strip()
+    if not (stripped.isascii() and stripped.isdigit()):
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {_quote(text)}")
+    return int(stripped)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text) if text.isascii() else float("nan")
+    except ValueError:
+        value = float("nan")
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {_quote(text)}")
+    return value
 
 
 def _robots(text: str) -> int:
@@ -372,6 +469,32 @@ def build_parser() -> argparse.ArgumentParser:
     method_option_args(p)
     p.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("train", help="train a D-PPO or H-PPO team over every adversary placement (needs torch)")
+    p.add_argument("scenario", help="a preset (M1, M2, M3) or a TOML file")
+    p.add_argument("--algo", choices=("hppo", "dppo"), help="hppo: continuous speeds (default); dppo: integer speeds")
+    budget = p.add_mutually_exclusive_group()
+    budget.add_argument("--steps", type=_count, metavar="N", help="budget in environment steps (default 3,000,000)")
+    budget.add_argument("--minutes", type=_positive_float, metavar="M", help="budget in minutes of training")
+    p.add_argument("--seed", type=_count0, default=0, metavar="S", help="random seed (default 0)")
+    p.add_argument("--envs", type=_count, metavar="B", help="worlds stepped together (default 256)")
+    p.add_argument("--robots", type=_robots, metavar="N", help="number of robots (overrides the scenario)")
+    p.add_argument("--encoding", choices=("weighted-hot", "scalar"), help="observation encoding (ablation: scalar)")
+    p.add_argument("--no-shaping", action="store_true", help="train on the plain reward −cost (ablation)")
+    p.add_argument("--out", metavar="DIR", help="run folder (default runs/SCENARIO-ALGO-seedS)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="torch device (default cpu)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--checkpoint-seconds", type=_positive_float, metavar="S", help="checkpoint interval (default 60)")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("evaluate", help="roll a trained team out and measure it against the certified optimum")
+    p.add_argument("run_dir", help="a run folder written by covermove train")
+    p.add_argument("--all-positions", action="store_true", help="every placement of D (a seeded sample if large)")
+    p.add_argument("--max-placements", type=_count, default=256, metavar="P", help="sample size where D is larger")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="torch device (default cpu)")
+    p.set_defaults(func=cmd_evaluate)
     return parser
 
 

@@ -214,3 +214,13 @@ register(
     )
 )
 register(Method("full-speed", "covermove.solvers.full_speed", "every robot at full speed, best guards per step"))
+register(
+    Method(
+        "policy",
+        "covermove.learning.policy",
+        "a team trained by covermove train (deterministic actions); closed-loop",
+        closed_loop=True,
+        requires=(("torch", "rl"),),
+        argument="run_dir",
+    )
+)

@@ -1,0 +1,129 @@
+"""Deterministic roll-outs of a trained team at every placement of ``D``, measured against the certified optimum.
+
+All placements are rolled out at once in one native vector environment (one row per placement). An episode in
+which some robot does not reach ``L`` is reported as unfinished, never by its cost (docs/model.md §2.7).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from covermove.envs.route import RouteVectorEnv
+from covermove.errors import CovermoveError
+from covermove.learning.agent import Agent
+from covermove.learning.team import TeamInterface
+from covermove.scenario import Scenario
+
+
+def placements(scenario: Scenario, limit: int, seed: int = 0) -> np.ndarray:
+    """Every placement of ``D = D_1 × … × D_m`` ``(P, m)``, or a seeded sample of ``limit`` where ``D`` is larger."""
+    sizes = [len(a.positions) for a in scenario.adversaries]
+    total = math.prod(sizes)
+    if total <= limit:
+        return np.array(list(itertools.product(*scenario.position_sets())), dtype=np.float64).reshape(total, -1)
+    rng = np.random.default_rng(seed)
+    picks = rng.choice(total, size=limit, replace=False)
+    picks.sort()
+    indices = np.array(np.unravel_index(picks, sizes)).T
+    sets = scenario.position_sets()
+    return np.array([[sets[j][i] for j, i in enumerate(row)] for row in indices], dtype=np.float64)
+
+
+def reference_costs(scenario: Scenario, rows: np.ndarray) -> list[dict[str, Any]]:
+    """The certified optimum at each placement (the registry's optimum-certifying method), or the baseline where
+    that method refuses the size: ``{"method", "cost"}`` per row."""
+    from covermove.solvers import METHODS, solve
+
+    ruler = next(name for name, method in METHODS.items() if method.certifies_optimum)
+    out = []
+    for z in rows:
+        try:
+            result = solve(scenario, ruler, adversary_positions=z)
+            out.append({"method": ruler, "cost": result.cost})
+        except CovermoveError:
+            result = solve(scenario, "baseline", adversary_positions=z)
+            out.append({"method": "baseline", "cost": result.cost})
+    return out
+
+
+@dataclass
+class Rollouts:
+    """Deterministic episodes, one per placement."""
+
+    placements: np.ndarray  # (P, m)
+    cost: np.ndarray  # (P,) accumulated team cost (a crossing's J where finished)
+    finished: np.ndarray  # (P,) every robot reached L
+    steps: np.ndarray  # (P,)
+    final_positions: np.ndarray  # (P, n)
+
+
+@torch.no_grad()
+def roll_out(agent: Agent, team: TeamInterface, rows: np.ndarray, device: torch.device) -> Rollouts:
+    """Run the deterministic policy once at every placement of ``rows``, all at once."""
+    scenario = team.scenario
+    envs = RouteVectorEnv(
+        len(rows), scenario, action_mode="hybrid" if team.continuous else "discrete", encoding="scalar"
+    )
+    envs.reset(seed=0, options={"adversary_positions": rows})
+    cost = np.zeros(len(rows))
+    steps = np.zeros(len(rows), dtype=np.int64)
+    done = np.zeros(len(rows), dtype=bool)
+    finished = np.zeros(len(rows), dtype=bool)
+    final = np.zeros((len(rows), scenario.n_robots))
+    for _ in range(scenario.max_steps):
+        robots, adversaries = envs.robot_positions, envs.adversary_positions
+        order = team.order(robots)
+        action = agent.act(team.tensor(team.observe(robots, adversaries, order), device))
+        _, reward, terminated, truncated, info = envs.step(team.env_action(action, order))
+        live = ~done
+        cost[live] -= reward[live]
+        steps[live] += 1
+        ended = live & (terminated | truncated)
+        finished[ended] = terminated[ended]
+        final[ended] = info["robot_positions"][ended]
+        done |= ended
+        if done.all():
+            break
+    envs.close()
+    return Rollouts(rows, cost, finished, steps, final)
+
+
+def summarise(rollouts: Rollouts, references: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per placement: cost (``None`` if unfinished), the reference optimum and the gap; and mean / worst gap.
+
+    ``mean_gap`` and ``worst_gap`` are over all placements and only defined when every episode finished.
+    """
+    rows = []
+    for k, z in enumerate(rollouts.placements):
+        best = references[k]["cost"]
+        done = bool(rollouts.finished[k])
+        cost = float(rollouts.cost[k]) if done else None
+        rows.append(
+            {
+                "adversary_positions": [float(v) for v in z],
+                "finished": done,
+                "cost": cost,
+                "accumulated_cost": float(rollouts.cost[k]),
+                "steps": int(rollouts.steps[k]),
+                "robot_final_positions": [float(s) for s in rollouts.final_positions[k]],
+                "reference": references[k]["method"],
+                "optimum": best,
+                "gap": (cost - best) / abs(best) if done and best else None,
+            }
+        )
+    gaps = [r["gap"] for r in rows if r["gap"] is not None]
+    all_done = all(r["finished"] for r in rows)
+    return {
+        "placements": len(rows),
+        "finished": sum(r["finished"] for r in rows),
+        "mean_gap": float(np.mean(gaps)) if all_done and gaps else None,
+        "worst_gap": float(np.max(gaps)) if all_done and gaps else None,
+        "mean_gap_finished": float(np.mean(gaps)) if gaps else None,
+        "rows": rows,
+    }

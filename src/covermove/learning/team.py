@@ -1,0 +1,71 @@
+"""Between the environment and the network: observations built from positions, actions mapped back to robots.
+
+Robots are interchangeable, so with ``sort_robots`` the network sees them sorted by position and its slot ``k``
+acts for the robot at rank ``k``: one policy then serves every ordering of the team. Observations use the
+project's encodings (:mod:`covermove.encoding`), the same the environments use.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from covermove import encoding
+from covermove.learning.distributions import TeamAction
+from covermove.scenario import Scenario
+
+
+class TeamInterface:
+    """Encodes team states for the network and decodes its actions for the vector environment."""
+
+    def __init__(self, scenario: Scenario, continuous: bool, encoding_name: str, sort_robots: bool) -> None:
+        self.scenario = scenario
+        self.continuous = continuous
+        self.weighted_hot = encoding_name == "weighted-hot"
+        self.sort_robots = sort_robots
+        self.n, self.m = scenario.n_robots, scenario.n_adversaries
+        self.max_speed = scenario.max_speed
+        length = int(np.ceil(scenario.route_length)) + 1
+        self.obs_dim = (self.n + self.m) * length if self.weighted_hot else self.n + self.m
+
+    @property
+    def speed_levels(self) -> int:
+        """Categories of D-PPO's speed head: the integer speeds ``0..vmax``."""
+        return int(self.max_speed) + 1
+
+    def order(self, robots: np.ndarray) -> np.ndarray:
+        """``(B, n)``: the robot in each slot (sorted by position when ``sort_robots``)."""
+        if not self.sort_robots:
+            return np.broadcast_to(np.arange(self.n), robots.shape).copy()
+        return np.argsort(robots, axis=-1, kind="stable")
+
+    def observe(self, robots: np.ndarray, adversaries: np.ndarray, order: np.ndarray) -> np.ndarray:
+        """The network's input ``(B, obs_dim)`` float32 for robot positions ``(B, n)`` seen in ``order``."""
+        seen = np.take_along_axis(robots, order, axis=-1)
+        if self.weighted_hot:
+            return encoding.multi_weighted_hot(seen, adversaries, self.scenario.route_length)
+        return encoding.scalar(seen, adversaries, self.scenario.route_length)
+
+    def env_action(self, action: TeamAction, order: np.ndarray) -> Any:
+        """The vector environment's action for the network's ``action`` (slots mapped back to robots)."""
+        speed = action.speed.detach().cpu().numpy()
+        guard = action.guard.detach().cpu().numpy()
+        robot_speed, robot_guard = np.empty_like(speed), np.empty_like(guard)
+        np.put_along_axis(robot_speed, order, speed, axis=-1)
+        np.put_along_axis(robot_guard, order, guard, axis=-1)
+        if self.continuous:
+            return {"speed": robot_speed.astype(np.float64) * self.max_speed, "guard": robot_guard}
+        return np.concatenate([robot_speed, robot_guard], axis=-1).astype(np.int64)
+
+    def speeds_and_guards(self, action: TeamAction, order: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-robot speeds and guards ``(B, n)`` of the network's ``action``."""
+        env = self.env_action(action, order)
+        if self.continuous:
+            return env["speed"], env["guard"]
+        return env[:, : self.n].astype(np.float64), env[:, self.n :]
+
+    @staticmethod
+    def tensor(array: np.ndarray, device: torch.device) -> torch.Tensor:
+        return torch.from_numpy(np.ascontiguousarray(array, dtype=np.float32)).to(device)
