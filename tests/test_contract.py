@@ -237,9 +237,12 @@ def check_result_json(data: Any, where: str) -> None:
     cost = data["cost"]
     if data["finished"]:
         assert _is_number(cost) and math.isfinite(cost), f"a finished run needs a finite cost: {where}"
-    else:  # an unfinished episode is no crossing: cost null (docs/model.md §8), or a number
-        assert cost is None or _is_number(cost), f"cost must be a number or null: {where}"
-        cost = data.get("accumulated_cost", cost)
+    else:  # an unfinished episode is no crossing: no cost, no gap (docs/model.md §2.7, §8)
+        assert cost is None and data.get("gap") is None, f"an unfinished run must not have a cost: {where}"
+        final = data.get("robot_final_positions")
+        assert isinstance(final, list) and len(final) == n, f"an unfinished run says where the robots got: {where}"
+        assert final == trajectory["positions"][-1], f"robot_final_positions is the last row: {where}"
+        cost = data.get("accumulated_cost")
     if cost is not None:
         assert _is_number(cost), f"the accumulated cost is not a number: {where}"
         assert cost == pytest.approx(data["risk"] + data["time_penalty"], rel=1e-9, abs=1e-9), where
@@ -1034,7 +1037,7 @@ class Deep:
     leaf: str = "0"
 
 
-EDGE_INTS = [0, 1, -1, 2**63 - 1, -(2**63), 10**30, 10**12]
+EDGE_INTS = [0, 1, -1, 2**63 - 1, -(2**63), 10**30, 10**12, 10**400]
 EDGE_FLOATS = [NAN, INF, -INF, 0.0, -0.0, 1e300, -1e300, 5e-324, 1.7976931348623157e308, 1e-12, 1e12, 0.6]
 DEPTHS = [3, 40, 5000]
 

@@ -129,10 +129,10 @@ def _report(result: Any, args: argparse.Namespace) -> None:
                 f"{result.steps} steps, {result.solve_seconds:.3f} s"
             )
         else:
-            reached = ", ".join(f"{s:g}" for s in result.trajectory.final_robot_positions)
+            reached = ", ".join(f"{s:g}" for s in result.trajectory.robot_final_positions)
             print(
                 f"{head}: unfinished after {result.steps} steps: robots at {reached} of L = "
-                f"{result.scenario.route_length:g}; not a crossing (accumulated cost {result.cost:.4f}, "
+                f"{result.scenario.route_length:g}; not a crossing (accumulated cost {result.accumulated_cost:.4f}, "
                 "docs/model.md §2.7)"
             )
         if result.lower_bound is not None and result.finished:
@@ -479,7 +479,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_count0, default=0, metavar="S", help="random seed (default 0)")
     p.add_argument("--envs", type=_count, metavar="B", help="worlds stepped together (default 256)")
     p.add_argument("--robots", type=_robots, metavar="N", help="number of robots (overrides the scenario)")
-    p.add_argument("--encoding", choices=("weighted-hot", "scalar"), help="observation encoding (ablation: scalar)")
+    p.add_argument(
+        "--encoding",
+        choices=("weighted-hot", "scalar", "relative"),
+        help="observation: weighted-hot (the paper's, default), scalar (ablation), relative (+ offsets to adversaries)",
+    )
     p.add_argument("--no-shaping", action="store_true", help="train on the plain reward −cost (ablation)")
     p.add_argument("--out", metavar="DIR", help="run folder (default runs/SCENARIO-ALGO-seedS)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")

@@ -104,6 +104,9 @@ def guard_factors(in_zone: np.ndarray, alpha: np.ndarray) -> np.ndarray:
 def guard_products_rm(factor: np.ndarray, guards: np.ndarray) -> np.ndarray:
     """``G_j = Π_k α_kj``, ``(m, B)``, from robot-major ``factor (n, m, B)`` and ``guards (n, B)``."""
     n, m = factor.shape[:2]
+    if n > 8:  # large teams: one vectorised product over the robots instead of a Python loop
+        targets = np.arange(m).reshape((1, m) + (1,) * (factor.ndim - 2))
+        return np.where(guards[:, None] == targets, factor, 1.0).prod(axis=0)
     products = np.ones((m,) + factor.shape[2:])
     for j in range(m):
         for k in range(n):

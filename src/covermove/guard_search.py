@@ -70,15 +70,20 @@ def best_guard_risk_rm(
     raw = raw.reshape(n, m, -1)
     factor = factor.reshape(n, m, -1)
     rows_total = raw.shape[2]
-    total = raw.sum(axis=0) if n == 0 else raw[0].copy()  # (m, R): unguarded risk of each adversary over the team
-    for i in range(1, n):
+    large = n == 0 or n > 8  # large teams: reductions over the robot axis instead of Python loops
+    total = raw.sum(axis=0) if large else raw[0].copy()  # (m, R): unguarded risk of each adversary over the team
+    for i in range(1, 0 if large else n):
         total += raw[i]
     useful = (factor < 1.0) & (total > 0)  # (n, m, R)
     risk = np.zeros(rows_total)
+    products = factor.prod(axis=0) if large else None
     for j in range(m):  # every robot guards its (at most one) useful target: G_j = Π_k factor_kj
-        product = factor[0, j].copy() if n else np.ones(rows_total)
-        for k in range(1, n):
-            product *= factor[k, j]
+        if products is not None:
+            product = products[j]
+        else:
+            product = factor[0, j].copy()
+            for k in range(1, n):
+                product *= factor[k, j]
         risk += total[j] * product
     guards = None
     if want_guards:

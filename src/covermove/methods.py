@@ -80,9 +80,6 @@ class Method:
                 ) from None
         return importlib.import_module(self.module)
 
-    def plan(self, scenario: Any, adversary_positions: tuple[float, ...], **options: Any) -> Any:
-        return self.load().plan(scenario, adversary_positions, **self.check_options(options))
-
     def policy(self, scenario: Any, **options: Any) -> Any:
         """The closed-loop policy (a :data:`covermove.trajectory.Policy`) of a closed-loop method."""
         if not self.closed_loop:
@@ -137,10 +134,10 @@ def all_options(methods: Iterable[Method] | None = None) -> dict[str, Option]:
 # --------------------------------------------------------------------------- option checks
 
 
-def positive_int(what: str) -> Callable[[Any], int]:
+def positive_int(what: str, maximum: int = 10**9) -> Callable[[Any], int]:
     def check(value: Any) -> int:
-        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-            raise CovermoveError(f"{what} must be a positive integer, got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not 1 <= value <= maximum:
+            raise CovermoveError(f"{what} must be an integer in 1..{maximum:,}, got {_shown(value)}")
         return int(value)
 
     return check
@@ -148,11 +145,20 @@ def positive_int(what: str) -> Callable[[Any], int]:
 
 def positive_number(what: str) -> Callable[[Any], float]:
     def check(value: Any) -> float:
-        if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (math.isfinite(value) and value > 0):
-            raise CovermoveError(f"{what} must be a positive finite number, got {value!r}")
-        return float(value)
+        try:
+            number = float(value) if isinstance(value, numbers.Real) and not isinstance(value, bool) else math.nan
+        except OverflowError:
+            number = math.inf
+        if not (math.isfinite(number) and number > 0):
+            raise CovermoveError(f"{what} must be a positive finite number, got {_shown(value)}")
+        return number
 
     return check
+
+
+def _shown(value: Any) -> str:
+    text = repr(value) if not isinstance(value, list | tuple | dict) else f"a {type(value).__name__}"
+    return text if len(text) <= 40 else text[:39] + "…"
 
 
 def parse_int(what: str) -> Callable[[str], int]:
@@ -180,7 +186,7 @@ def parse_float(what: str) -> Callable[[str], float]:
 SPEED_LEVELS = Option(
     "speed_levels",
     parse_int("--speed-levels"),
-    positive_int("speed levels K"),
+    positive_int("speed levels K", maximum=10**6),
     "speed lattice {0, vmax/K, …, vmax}: K intervals, K+1 speeds (default K = vmax)",
     "K",
 )

@@ -32,6 +32,9 @@ def compare(
 
     if not methods:
         raise CovermoveError("compare needs at least one method")
+    repeated = sorted({m for m in methods if list(methods).count(m) > 1})
+    if repeated:
+        raise CovermoveError(f"method {repeated[0]!r} is listed twice")
     entries = {spec: get_method(spec)[0] for spec in methods}
     for key in options:
         if not any(key in e.option_names for e in entries.values()):

@@ -21,6 +21,8 @@ from covermove.errors import ScenarioError
 PRESETS = ("M1", "M2", "M3")
 MAX_STEPS_LIMIT = 1_000_000
 """Horizons beyond this are surely typos; rejecting them keeps solvers from allocating per-step tables."""
+MAX_COST = 1e250
+"""Scenarios whose worst team cost could exceed this are refused: their sums would overflow to infinity."""
 MAX_ROBOTS = 10_000
 """Teams beyond this are surely typos (the per-robot tables of every method grow with the team)."""
 
@@ -124,12 +126,14 @@ class Scenario:
         return [a.positions for a in self.adversaries]
 
     def check_adversary_positions(
-        self, positions: Any, source: str = "adversary_positions"
+        self, positions: Any, source: str | None = None
     ) -> tuple[float, ...]:
         """Validate one adversary placement: one finite position per adversary, each zone inside the route.
 
         A position need not be one of the candidates ``D_j`` (an adversary may move anywhere its zone fits).
+        ``source`` names where the positions came from in errors (default: the scenario's name).
         """
+        source = self.name if source is None else source
         values = _number_row(source, positions)
         if len(values) != self.n_adversaries:
             raise ScenarioError(
@@ -140,14 +144,21 @@ class Scenario:
             _check_zone(source, f"adversary_positions ({adversary.name})", adversary, z, self.route_length)
         return values
 
-    def adversary_schedule(self, positions: Any, steps: int, source: str = "adversary_positions") -> np.ndarray:
+    def adversary_schedule(self, positions: Any, steps: int, source: str | None = None) -> np.ndarray:
         """Adversary positions per step ``(steps, m)`` from one placement ``(m,)`` or a schedule of rows.
 
         ``None`` is the reference placement. A schedule shorter than ``steps`` holds its last row; longer ones are
         cut. Every row is validated as a placement.
         """
+        source = self.name if source is None else source
         if positions is None:
             positions = self.reference_positions
+        if isinstance(positions, np.ndarray):
+            empty = positions.size == 0
+        else:
+            empty = isinstance(positions, list) and not positions
+        if steps == 0 and empty:  # an empty schedule for an empty plan
+            return np.zeros((0, self.n_adversaries))
         if not _is_rows(positions):
             placement = np.array(self.check_adversary_positions(positions, source))
             return np.broadcast_to(placement, (steps, self.n_adversaries)).copy()
@@ -207,12 +218,22 @@ _REQUIRED = ("route_length", "n_robots", "max_speed", "time_penalty", "guard_str
 _ADV_KEYS = {"name", "position", "positions", "reference", "left", "right", "peak", "power", "profile"}
 
 
+def _finite(value: Any) -> float | None:
+    """``value`` as a finite float, or ``None`` (NaN, infinity, or an integer beyond the float range)."""
+    try:
+        number = float(value)
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) else None
+
+
 def _number(source: str, key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ScenarioError(source, key, f"must be a number, got {_short(value)}")
-    if not math.isfinite(value):
-        raise ScenarioError(source, key, f"must be finite, got {value!r}")
-    return float(value)
+    number = _finite(value)
+    if number is None:
+        raise ScenarioError(source, key, f"must be finite, got {_short(value)}")
+    return number
 
 
 def _integer(source: str, key: str, value: Any) -> int:
@@ -250,10 +271,11 @@ def _number_row(source: str, values: Any) -> tuple[float, ...]:
     for v in items:
         if isinstance(v, bool) or not isinstance(v, numbers.Real):
             raise ScenarioError(source, key, f"expected numbers, got {_short(v)}")
-    floats = tuple(float(v) for v in items)
-    if not all(math.isfinite(v) for v in floats):
-        raise ScenarioError(source, key, f"positions must be finite, got {list(floats)}")
-    return floats
+    floats = tuple(_finite(v) for v in items)
+    if any(v is None for v in floats):
+        shown = ", ".join(_short(v, 20) for v in items[:6])
+        raise ScenarioError(source, key, f"positions must be finite numbers, got [{shown}]")
+    return floats  # type: ignore[return-value]
 
 
 def _is_rows(values: Any) -> bool:
@@ -398,6 +420,11 @@ def from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
     names = [a.name for a in adversaries]
     if len(set(names)) != len(names):
         raise ScenarioError(source, "adversaries.name", "adversary names must be distinct")
+    worst = n_robots * max_steps * dt * (time_penalty + risk_scale * sum(a.profile.max_value() for a in adversaries))
+    if not math.isfinite(worst) or worst > MAX_COST or max_speed * dt > MAX_COST:
+        raise ScenarioError(
+            source, "<scenario>", f"numbers too large: a team cost could reach {worst:.3g}, beyond what floats hold"
+        )
     return Scenario(
         name=name,
         route_length=route_length,
@@ -482,6 +509,17 @@ def loads(text: str, source: str = "<string>") -> Scenario:
     return from_dict(data, source=source)
 
 
+def _revalidated(scenario: Scenario) -> Scenario:
+    """A ``Scenario`` built in code (``dataclasses.replace``, …) checked by the same rules as a file."""
+    try:
+        data = to_dict(scenario)
+    except (AttributeError, TypeError, ValueError):
+        name = str(getattr(scenario, "name", "<scenario>"))
+        raise ScenarioError(name, "<scenario>", "not a valid Scenario") from None
+    source = scenario.name if isinstance(scenario.name, str) and scenario.name else "<scenario>"
+    return from_dict(data, source=source)
+
+
 def load_scenario(name_or_path: str | Path | Scenario, **overrides: Any) -> Scenario:
     """Load a preset (``"M1"``, ``"M2"``, ``"M3"``) or a TOML file, then apply overrides.
 
@@ -490,7 +528,10 @@ def load_scenario(name_or_path: str | Path | Scenario, **overrides: Any) -> Scen
     """
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if isinstance(name_or_path, Scenario):
-        scenario = name_or_path
+        scenario = _revalidated(name_or_path)
+    elif not isinstance(name_or_path, str | Path):
+        raise ScenarioError("<scenario>", "<scenario>", f"expected a preset name, a TOML path or a Scenario, got "
+                            f"{type(name_or_path).__name__}")  # fmt: skip
     elif str(name_or_path) in PRESETS:
         text = resources.files("covermove.presets").joinpath(f"{name_or_path}.toml").read_text()
         scenario = loads(text, source=str(name_or_path))

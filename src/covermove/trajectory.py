@@ -57,7 +57,7 @@ class Trajectory:
         return bool(np.all(self.robot_positions[-1] >= self.route_length))
 
     @property
-    def final_robot_positions(self) -> np.ndarray:
+    def robot_final_positions(self) -> np.ndarray:
         """How far each robot got, ``(n,)``."""
         return self.robot_positions[-1].copy()
 
@@ -171,5 +171,5 @@ def simulate(
         speeds.append(v[0])
         guards.append(out.guards[0])
         s = out.next_positions[0]
-    steps = len(speeds)
-    return replay(scenario, z[:steps], np.array(speeds).reshape(steps, -1), np.array(guards).reshape(steps, -1))
+    steps, n = len(speeds), scenario.n_robots
+    return replay(scenario, z[:steps], np.array(speeds).reshape(steps, n), np.array(guards).reshape(steps, n))

@@ -12,7 +12,7 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from covermove import cost
-from covermove.envs.route import RENDER_FPS, RENDER_MODES, RouteCore, ScenarioLike
+from covermove.envs.route import RENDER_FPS, RENDER_MODES, RouteCore, ScenarioLike, check_options
 from covermove.errors import CovermoveError
 
 
@@ -89,7 +89,7 @@ class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
     ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
         if seed is not None:
             self._np_random, _ = seeding.np_random(seed)
-        options = options or {}
+        options = check_options(options, ("adversary_positions",))
         if options.get("adversary_positions") is not None:
             self._adversaries = self.core.check_positions(options["adversary_positions"])
         else:
@@ -184,8 +184,10 @@ class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
         if not np.isfinite(speed_value):
             raise CovermoveError(f"speed must be finite, got {speed_value}")
         guard_value = float(guard[0])
-        if not guard_value.is_integer():
-            raise CovermoveError(f"guard must be an integer, got {guard_value:g}")
+        if not guard_value.is_integer() or not -1 <= guard_value < self.core.m:
+            raise CovermoveError(f"guard must be an integer in -1..{self.core.m - 1}, got {guard_value:g}")
+        if self.core.action_mode == "discrete" and not float(speed[0]).is_integer():
+            raise CovermoveError(f"a discrete speed is an integer index, got {speed_value:g}")
         return speed_value, int(guard_value)
 
     def _info(self, **extra: Any) -> dict[str, Any]:

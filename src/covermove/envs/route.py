@@ -6,6 +6,7 @@ finished robots (§2) that the PettingZoo environment shares; the reward is ``�
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar
@@ -26,6 +27,27 @@ RENDER_MODES = ("rgb_array",)
 RENDER_FPS = 4
 
 ScenarioLike = str | Path | Scenario
+MAX_ENVS = 10_000_000
+MAX_OBSERVATION = 10_000_000
+"""Observations longer than this (a weighted-hot code of a very long route) are refused: use ``encoding="scalar"``."""
+
+
+def check_options(options: Any, known: tuple[str, ...]) -> dict[str, Any]:
+    """``reset``'s options: a mapping. Other keys are ignored, as Gymnasium's and PettingZoo's API checkers expect,
+    except ``positions``, the old name of ``adversary_positions``, which would otherwise be dropped silently."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise CovermoveError(f"reset options must be a dict, got {type(options).__name__}")
+    if "positions" in options and "positions" not in known:
+        raise CovermoveError("reset option 'positions' is called 'adversary_positions'")
+    return dict(options)
+
+
+def _count(what: str, value: Any, maximum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not 1 <= value <= maximum:
+        raise CovermoveError(f"{what} must be an integer in 1..{maximum:,}, got {value!r}")
+    return int(value)
 
 
 class RouteCore:
@@ -69,6 +91,11 @@ class RouteCore:
 
         if encoding == "weighted_hot":
             size = (self.n + self.m) * (int(np.ceil(self.length)) + 1)
+            if size > MAX_OBSERVATION:
+                raise CovermoveError(
+                    f"the weighted-hot observation of {sc.name} would have {size:,} values (route length "
+                    f"{self.length:g}); use encoding='scalar'"
+                )
         else:
             size = self.n + self.m
         self.observation_space = spaces.Box(0.0, 1.0, (size,), dtype=np.float32)
@@ -81,8 +108,8 @@ class RouteCore:
         if self.action_mode == "hybrid":
             speed = spaces.Box(sc.min_speed, sc.max_speed, (n,), dtype=np.float32)
             return spaces.Dict({"speed": speed, "guard": spaces.MultiDiscrete([m] * n)})
-        levels = int(sc.max_speed) - self.speed_offset + 1
-        return spaces.MultiDiscrete([levels] * n + [m] * n)
+        speeds = int(sc.max_speed) - self.speed_offset + 1
+        return spaces.MultiDiscrete([speeds] * n + [m] * n)
 
     def robot_action_space(self) -> spaces.Space:
         """The action space of one robot (PettingZoo agent)."""
@@ -113,8 +140,8 @@ class RouteCore:
             action = np.asarray(action)
         except (TypeError, ValueError):
             raise CovermoveError(f"a discrete action is {2 * n} integers") from None
-        if action.dtype.kind not in "iuf":
-            raise CovermoveError(f"a discrete action is {2 * n} integers, got dtype {action.dtype}")
+        if action.dtype.kind not in "iuf" or (action.dtype.kind == "f" and not np.all(action == np.round(action))):
+            raise CovermoveError(f"a discrete action is {2 * n} integers (speed indices, then guards)")
         if action.shape[-1:] != (2 * n,) or action.size != 2 * np.prod(shape):
             raise CovermoveError(f"a discrete action has shape {(*batch, 2 * n)}: {n} speed indices, then {n} guards")
         action = action.reshape((*batch, 2 * n))
@@ -184,7 +211,7 @@ class RouteEnv(gym.Env[np.ndarray, Any]):
     (``Box(−vmax, vmax)`` when the scenario allows reversing).
 
     ``action_mode="discrete"`` (D-PPO, Stable-Baselines3-compatible): ``MultiDiscrete([vmax+1]*n + [m]*n)``: ``n``
-    integer speeds ``0..vmax`` (with reversing ``2·vmax+1`` levels, index ``k`` meaning speed ``k − vmax``),
+    integer speeds ``0..vmax`` (with reversing ``2·vmax+1`` speeds, index ``k`` meaning speed ``k − vmax``),
     then ``n`` guard targets. Needs an integer ``vmax``.
 
     A guard only counts while the robot is inside its target's zone. Speeds outside ``[0, vmax]`` are clipped
@@ -271,7 +298,7 @@ class RouteEnv(gym.Env[np.ndarray, Any]):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         """Start an episode; ``options={"adversary_positions": [z1, …]}`` fixes the adversaries for this episode."""
         super().reset(seed=seed)
-        options = options or {}
+        options = check_options(options, ("adversary_positions",))
         if options.get("adversary_positions") is not None:
             self._adversaries = self.core.check_positions(options["adversary_positions"])
         else:
@@ -372,15 +399,13 @@ class RouteVectorEnv(gym.vector.VectorEnv):
         max_episode_steps = kwargs.pop("max_episode_steps", None)
         if kwargs:
             raise TypeError(f"RouteVectorEnv got unexpected keyword argument(s): {', '.join(sorted(kwargs))}")
-        if int(num_envs) < 1:
-            raise CovermoveError(f"num_envs must be at least 1, got {num_envs}")
-        self.num_envs = int(num_envs)
+        self.num_envs = _count("num_envs", num_envs, MAX_ENVS)
         self.core = RouteCore(scenario, n_robots, action_mode, encoding, adversary_positions, render_mode)
         self.scenario = self.core.scenario
         self.render_mode = render_mode
         self.max_steps = self.scenario.max_steps
         if max_episode_steps is not None:
-            self.max_steps = min(self.max_steps, int(max_episode_steps))
+            self.max_steps = min(self.max_steps, _count("max_episode_steps", max_episode_steps, 10**9))
         self.single_observation_space = self.core.observation_space
         self.single_action_space = self.core.team_action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -401,11 +426,9 @@ class RouteVectorEnv(gym.vector.VectorEnv):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset every sub-environment (or those in ``options["reset_mask"]``)."""
         super().reset(seed=seed)
-        options = options or {}
+        options = check_options(options, ("adversary_positions", "reset_mask"))
         mask = options.get("reset_mask")
-        rows = np.arange(self.num_envs) if mask is None else np.flatnonzero(np.asarray(mask, dtype=bool))
-        if mask is not None and np.shape(mask) != self._batch:
-            raise CovermoveError(f"reset_mask must have shape ({self.num_envs},), got {np.shape(mask)}")
+        rows = np.arange(self.num_envs) if mask is None else np.flatnonzero(self._mask(mask, "reset_mask"))
         if options.get("adversary_positions") is not None:
             z = self.core.check_batch_positions(options["adversary_positions"], self.num_envs)[rows]
         else:
@@ -417,7 +440,7 @@ class RouteVectorEnv(gym.vector.VectorEnv):
         speeds, guards = self.core.decode(actions, self._batch)
         reset_only = self._autoreset.copy()
         reset_rows = np.flatnonzero(reset_only)
-        if reset_rows.size and self.core.action_mode == "hybrid":  # rows that only reset: make their actions harmless
+        if reset_rows.size:  # rows that only reset: their actions are ignored, so make them harmless
             speeds = speeds.astype(np.float64)
             guards = guards.copy()
             speeds[reset_rows] = 0.0
@@ -456,7 +479,7 @@ class RouteVectorEnv(gym.vector.VectorEnv):
         """Move adversaries to ``positions`` (``(m,)`` or ``(B, m)``, validated) in every sub-environment or in
         those selected by the boolean ``mask`` ``(B,)``; the next step uses them."""
         z = self.core.check_batch_positions(positions, self.num_envs)
-        rows = slice(None) if mask is None else np.asarray(mask, dtype=bool)
+        rows = slice(None) if mask is None else self._mask(mask, "mask")
         self._adversaries[rows] = z[rows]
 
     def render(self) -> tuple[np.ndarray, ...] | None:
@@ -486,6 +509,13 @@ class RouteVectorEnv(gym.vector.VectorEnv):
     def robot_positions(self) -> np.ndarray:
         """The current robot positions ``(B, n)`` (a copy)."""
         return self._positions.copy()
+
+    def _mask(self, mask: Any, what: str) -> np.ndarray:
+        """A boolean row mask ``(B,)``; anything else is an error."""
+        array = np.asarray(mask) if isinstance(mask, np.ndarray | list | tuple) else None
+        if array is None or array.dtype != bool or array.shape != self._batch:
+            raise CovermoveError(f"{what} must be a boolean array of shape ({self.num_envs},)")
+        return array
 
     def _reset_rows(self, rows: np.ndarray, adversaries: np.ndarray) -> None:
         self._positions[rows] = self.core.start

@@ -13,7 +13,7 @@ from typing import Any
 from covermove.errors import CovermoveError
 
 ALGOS = ("hppo", "dppo")
-ENCODINGS = ("weighted-hot", "scalar")
+ENCODINGS = ("weighted-hot", "scalar", "relative")
 
 
 @dataclass(frozen=True)
@@ -67,7 +67,8 @@ class TrainConfig:
     layers: int = 2
     """Hidden layers of the actor and of the critic."""
     encoding: str = "weighted-hot"
-    """``weighted-hot`` (the paper's multi-weighted-hot) or ``scalar`` (the ablation: positions / L)."""
+    """``weighted-hot`` (the paper's multi-weighted-hot), ``scalar`` (the ablation: positions / L) or ``relative``
+    (weighted-hot plus each robot's offset from each adversary, weighted-hot)."""
     shaping: bool = True
     """The paper's reshaped reward R̃ = −cost + Q + F; ``False`` trains on the plain reward −cost (the ablation)."""
     terminal_reward: float = 10.0

@@ -23,12 +23,17 @@ class TeamInterface:
     def __init__(self, scenario: Scenario, continuous: bool, encoding_name: str, sort_robots: bool) -> None:
         self.scenario = scenario
         self.continuous = continuous
-        self.weighted_hot = encoding_name == "weighted-hot"
+        self.encoding = encoding_name
         self.sort_robots = sort_robots
         self.n, self.m = scenario.n_robots, scenario.n_adversaries
         self.max_speed = scenario.max_speed
         length = int(np.ceil(scenario.route_length)) + 1
-        self.obs_dim = (self.n + self.m) * length if self.weighted_hot else self.n + self.m
+        dims = {
+            "weighted-hot": (self.n + self.m) * length,
+            "scalar": self.n + self.m,
+            "relative": (self.n + self.m) * length + self.n * self.m * (2 * length - 1),
+        }
+        self.obs_dim = dims[encoding_name]
 
     @property
     def speed_levels(self) -> int:
@@ -44,9 +49,17 @@ class TeamInterface:
     def observe(self, robots: np.ndarray, adversaries: np.ndarray, order: np.ndarray) -> np.ndarray:
         """The network's input ``(B, obs_dim)`` float32 for robot positions ``(B, n)`` seen in ``order``."""
         seen = np.take_along_axis(robots, order, axis=-1)
-        if self.weighted_hot:
-            return encoding.multi_weighted_hot(seen, adversaries, self.scenario.route_length)
-        return encoding.scalar(seen, adversaries, self.scenario.route_length)
+        length = self.scenario.route_length
+        if self.encoding == "scalar":
+            return encoding.scalar(seen, adversaries, length)
+        absolute = encoding.multi_weighted_hot(seen, adversaries, length)
+        if self.encoding == "weighted-hot":
+            return absolute
+        # Each robot's offset from each adversary, s_i − z_j + L ∈ [0, 2L], weighted-hot: the zone is then in the
+        # same cells at every placement, so what is learnt at one placement carries over to the others.
+        offsets = (seen[..., :, None] - adversaries[..., None, :] + np.ceil(length)).reshape(*seen.shape[:-1], -1)
+        relative = encoding.weighted_hot(offsets, 2 * np.ceil(length)).reshape(*seen.shape[:-1], -1)
+        return np.concatenate([absolute, relative], axis=-1)
 
     def env_action(self, action: TeamAction, order: np.ndarray) -> Any:
         """The vector environment's action for the network's ``action`` (slots mapped back to robots)."""

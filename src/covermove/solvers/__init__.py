@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from covermove.errors import CovermoveError
+from covermove.errors import CovermoveError, ProblemTooLarge
 from covermove.methods import METHODS, Method, Option, get_method, register
 from covermove.scenario import Scenario, load_scenario
 from covermove.solvers.result import SolveResult
@@ -46,13 +46,25 @@ def _steps(count: float) -> str:
     return f"{count:,.0f}" if count < 1e12 else f"{count:.3g}"
 
 
+REPLAY_LIMIT = 5e8
+"""Robot × adversary × step evaluations a replay may take (a few minutes at most); larger plans are refused."""
+
+
 def check_crossable(scenario: Scenario) -> None:
-    """Refuse at once a scenario in which no crossing exists: the route is too long for ``max_steps``."""
+    """Refuse at once a scenario in which no crossing exists (the route is too long for ``max_steps``), or whose
+    shortest crossing is already too long to replay."""
     need = crossing_steps(scenario)
     if need > scenario.max_steps:
         raise CovermoveError(
             f"max_steps: no crossing exists: at full speed the robots need {_steps(need)} steps to reach L = "
             f"{scenario.route_length:g}, but max_steps = {scenario.max_steps} (docs/model.md §2.7)"
+        )
+    work = need * scenario.n_robots * scenario.n_adversaries
+    if work > REPLAY_LIMIT:
+        raise ProblemTooLarge(
+            f"{scenario.name}: even the fastest crossing takes {_steps(need)} steps of {scenario.n_robots} robots and "
+            f"{scenario.n_adversaries} adversaries ({work:.3g} evaluations, limit {REPLAY_LIMIT:.0e}); "
+            "use fewer robots or a coarser dt"
         )
 
 
@@ -69,8 +81,7 @@ def solve(
     """
     entry, argument = get_method(method)
     options = entry.check_options({**options, **argument})
-    if not isinstance(scenario, Scenario):
-        scenario = load_scenario(scenario)
+    scenario = load_scenario(scenario)  # a Scenario built in code is validated like a file
     z = scenario.check_adversary_positions(
         scenario.reference_positions if adversary_positions is None else adversary_positions
     )

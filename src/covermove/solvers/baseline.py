@@ -29,6 +29,17 @@ MEMORY_LIMIT_BYTES = 2 * 2**30
 """The baseline refuses problems whose tables would exceed this."""
 
 
+WORK_LIMIT = 1e10
+"""The baseline refuses searches over more (time layer × displacement × speed) cells than this."""
+
+
+def problem_work(scenario: Scenario, levels: int) -> float:
+    """Cells of the backward search: time layers × displacements × speeds."""
+    step = scenario.max_speed * scenario.dt / levels
+    displacements = (scenario.route_length - min(scenario.start)) / step + 2
+    return min(scenario.max_steps, displacements) * displacements * (levels + 1)
+
+
 def problem_bytes(scenario: Scenario, levels: int) -> float:
     """Estimated peak memory of :func:`plan`: the costed (displacement, speed) pairs and the time layers."""
     step = scenario.max_speed * scenario.dt / levels
@@ -46,9 +57,15 @@ def plan(
     if scenario.allow_reverse:
         raise CovermoveError("the baseline plans forward speeds only: set allow_reverse = false")
     need = problem_bytes(scenario, levels)
+    work = problem_work(scenario, levels)
+    if work > WORK_LIMIT:
+        raise ProblemTooLarge(
+            f"baseline refused {scenario.name} with K = {levels} ({levels + 1} speeds): its search needs about "
+            f"{work:.3g} steps of work (limit {WORK_LIMIT:.0e}, under a minute); use fewer speed levels"
+        )
     if need > MEMORY_LIMIT_BYTES:
         raise ProblemTooLarge(
-            f"baseline refused {scenario.name} with K = {levels} speed levels: its tables need about "
+            f"baseline refused {scenario.name} with K = {levels} ({levels + 1} speeds): its tables need about "
             f"{need / 2**30:.3g} GiB (limit {MEMORY_LIMIT_BYTES / 2**30:.0f} GiB); use fewer speed levels"
         )
     positions = adversary_positions

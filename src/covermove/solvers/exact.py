@@ -29,6 +29,8 @@ from covermove.solvers.lattice import PositionGrid, check_levels
 
 MAX_TRANSITIONS = 2_000_000_000
 """Default refusal threshold: joint states × joint speeds evaluated by one sweep."""
+MAX_STAGES = 1e6
+"""The sweep visits states in stages of equal grid-index sum (about n·G of them); each costs Python overhead."""
 MEMORY_LIMIT_BYTES = 8 * 2**30
 """Default refusal threshold for the estimated peak memory."""
 _LAYER_COST = 0.1
@@ -103,8 +105,9 @@ _SECONDS_PER_TRANSITION = 2e-7
 
 
 def _log10_comb(top: float, k: int) -> float:
-    """``log10 C(top, k)`` for a possibly huge ``top`` (``lgamma``, no big integers)."""
-    return (math.lgamma(top + 1) - math.lgamma(k + 1) - math.lgamma(top - k + 1)) / math.log(10)
+    """``log10 C(top, k) = Σ_{i<k} log10(top − i) − log10 k!`` for a possibly huge ``top`` (no big integers, no
+    cancellation between huge ``lgamma`` values)."""
+    return sum(math.log10(top - i) for i in range(k)) - math.lgamma(k + 1) / math.log(10)
 
 
 def problem_size(scenario: Scenario, levels: int) -> ProblemSize:
@@ -307,9 +310,15 @@ class _JointModel:
 
 def _checked_size(scenario: Scenario, levels: int, max_transitions: float, memory_limit: float) -> ProblemSize:
     size = problem_size(scenario, levels)
+    stages = scenario.n_robots * size.grid_points
+    if stages > MAX_STAGES:
+        raise ProblemTooLarge(
+            f"exact solver refused {scenario.name} with {scenario.n_robots} robots and K = {levels}: the sweep has "
+            f"{stages:.3g} stages (limit {MAX_STAGES:.0e}); use fewer robots or speed levels"
+        )
     if size.transitions > max_transitions or size.memory_bytes > memory_limit:
         raise ProblemTooLarge(
-            f"exact solver refused {scenario.name} with {scenario.n_robots} robots and K = {levels} speed levels "
+            f"exact solver refused {scenario.name} with {scenario.n_robots} robots and K = {levels} "
             f"({levels + 1} speeds): {size.describe()} (limits {max_transitions:.3g} transitions, "
             f"{memory_limit / 2**30:.1f} GiB); use fewer robots or speed levels, or raise --max-transitions"
         )
@@ -442,8 +451,20 @@ def plan(
 def policy(
     scenario: Scenario, speed_levels: int | None = None, max_transitions: float = MAX_TRANSITIONS
 ) -> ExactPolicy:
-    """The closed-loop optimum (the method registry's feedback policy for ``exact``)."""
-    return ExactPolicy(scenario, speed_levels, max_transitions)
+    """The closed-loop optimum (the method registry's feedback policy for ``exact``).
+
+    It is the stationary optimum, which ignores ``max_steps``: where the horizon binds already at the reference
+    placement it is refused (the open-loop plan then solves over time layers). After an adversary moves, a
+    re-planned crossing that needs more steps than are left ends unfinished, and is reported so.
+    """
+    closed = ExactPolicy(scenario, speed_levels, max_transitions)
+    steps = len(closed.solution(scenario.reference_positions).rollout())
+    if steps > scenario.max_steps:
+        raise CovermoveError(
+            f"max_steps: the closed-loop optimum needs {steps} steps here, more than max_steps = {scenario.max_steps} "
+            "(it ignores the horizon); raise max_steps, or plan open-loop"
+        )
+    return closed
 
 
 class ExactPolicy:
@@ -458,9 +479,11 @@ class ExactPolicy:
     def __init__(
         self, scenario: Scenario, speed_levels: int | None = None, max_transitions: float = MAX_TRANSITIONS
     ) -> None:
+        from covermove.methods import MAX_TRANSITIONS as TRANSITIONS_OPTION
+
         self.scenario = scenario
-        self.speed_levels = speed_levels
-        self.max_transitions = max_transitions
+        self.speed_levels = check_levels(scenario, speed_levels)
+        self.max_transitions = TRANSITIONS_OPTION.check(max_transitions)
         self._solutions: dict[tuple[float, ...], ExactSolution] = {}
 
     def solution(self, adversary_positions: Sequence[float]) -> ExactSolution:

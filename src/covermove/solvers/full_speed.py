@@ -7,11 +7,11 @@ from collections.abc import Sequence
 import numpy as np
 
 from covermove.scenario import Scenario
-from covermove.solvers import Plan, check_crossable, crossing_steps
+from covermove.solvers import Plan, crossing_steps
 
 
 def plan(scenario: Scenario, adversary_positions: Sequence[float]) -> Plan:
-    """Full speed for every robot until all are at ``L``."""
-    check_crossable(scenario)
+    """Full speed for every robot until all are at ``L`` (:func:`covermove.solvers.solve` checks that this fits
+    within ``max_steps``)."""
     steps = int(crossing_steps(scenario))
     return Plan(speeds=np.full((steps, scenario.n_robots), scenario.max_speed))

@@ -22,9 +22,9 @@ def check_levels(scenario: Scenario, levels: int | None) -> int:
     """The number of speed intervals ``K`` (speeds ``k·vmax/K``, ``k = 0..K``), validated."""
     if levels is None:
         return default_levels(scenario)
-    if isinstance(levels, bool) or not isinstance(levels, int | np.integer) or levels < 1:
-        raise CovermoveError(f"speed levels must be a positive integer, got {levels!r}")
-    return int(levels)
+    from covermove.methods import SPEED_LEVELS
+
+    return SPEED_LEVELS.check(levels)
 
 
 @dataclass(frozen=True)

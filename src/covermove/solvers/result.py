@@ -29,8 +29,13 @@ class SolveResult:
     details: dict[str, Any] = field(default_factory=dict)
 
     @property
-    def cost(self) -> float:
-        """The team cost J (for an unfinished episode, the cost accumulated before it was cut)."""
+    def cost(self) -> float | None:
+        """The team cost J of the crossing; ``None`` for an unfinished episode, which has no cost."""
+        return self.trajectory.cost if self.finished else None
+
+    @property
+    def accumulated_cost(self) -> float:
+        """The cost the episode's steps accumulated (J itself for a crossing)."""
         return self.trajectory.cost
 
     @property
@@ -55,10 +60,11 @@ class SolveResult:
         """Relative distance of ``cost`` above ``lower_bound``, ``(cost − lb)/|cost|`` (crossings only)."""
         if self.lower_bound is None or not self.finished:
             return None
-        above = self.cost - self.lower_bound
-        if above <= 1e-9 * max(1.0, abs(self.cost)):  # floating-point noise of the replay: the bound is met
+        cost = self.accumulated_cost
+        above = cost - self.lower_bound
+        if above <= 1e-9 * max(1.0, abs(cost)):  # floating-point noise of the replay: the bound is met
             return 0.0
-        return above / max(abs(self.cost), 1e-12)
+        return above / max(abs(cost), 1e-12)
 
     def to_json(self) -> dict[str, Any]:
         """The JSON object of docs/model.md §8 (strict JSON: no NaN or infinity)."""
@@ -67,7 +73,7 @@ class SolveResult:
             "method": self.method,
             "scenario": self.scenario.name,
             "positions": [float(z) for z in self.adversary_positions],
-            "cost": self.cost if finished else None,
+            "cost": self.cost,
             "risk": self.risk,
             "time_penalty": self.time_penalty,
             "steps": self.steps,
@@ -79,8 +85,8 @@ class SolveResult:
         out["n_robots"] = self.scenario.n_robots
         out["finished"] = finished
         if not finished:
-            out["accumulated_cost"] = self.cost
-            out["robot_final_positions"] = [float(s) for s in self.trajectory.final_robot_positions]
+            out["accumulated_cost"] = self.accumulated_cost
+            out["robot_final_positions"] = [float(s) for s in self.trajectory.robot_final_positions]
         if self.details:
             out["details"] = self.details
         placements = self.trajectory.adversary_positions
