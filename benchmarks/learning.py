@@ -6,7 +6,10 @@ placement), and reads from its ``metrics.csv`` when the evaluation gap first fel
 ``benchmarks/results/learning.md`` and the training-curve figure ``benchmarks/results/learning_curves.png``.
 
     python benchmarks/learning.py                       # the issue's protocol (M1: 3 seeds × 10 min; M2, M3: 2 × 30)
-    python benchmarks/learning.py --jobs M1:hppo:1:3    # SCENARIO:ALGO:SEEDS:MINUTES[:ENCODING], comma-separated
+    python benchmarks/learning.py --jobs M1:hppo:1:3    # SCENARIO:ALGO:SEEDS:MINUTES[:ENCODING[:plain]], …
+
+``plain`` trains on the plain reward (the no-shaping ablation). The ablation figure
+``benchmarks/results/learning_ablation.png`` is drawn from the M1 runs.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results" / "learning.md"
 FIGURE = HERE / "results" / "learning_curves.png"
+ABLATION = HERE / "results" / "learning_ablation.png"
 PROTOCOL = "M1:hppo:3:10,M1:dppo:3:10,M2:hppo:2:30,M3:hppo:2:30"
 TARGETS = (0.02, 0.03, 0.05)
 
@@ -37,7 +41,7 @@ def run_job(job: dict) -> dict:
     out = Path(job["out"])
     config = TrainConfig(
         scenario=job["scenario"], algo=job["algo"], seed=job["seed"], minutes=job["minutes"],
-        total_steps=10**12, encoding=job["encoding"], torch_threads=1, device=job["device"],
+        total_steps=10**12, encoding=job["encoding"], torch_threads=1, device=job["device"], shaping=job["shaping"],
     )  # fmt: skip
     resume = (out / "checkpoint.pt").exists()
     start = time.perf_counter()
@@ -78,7 +82,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel training processes")
     parser.add_argument("--out", type=Path, default=HERE / "runs", help="where the run folders go")
     parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
-    parser.add_argument("--encoding", default="weighted-hot", help="default observation encoding")
+    parser.add_argument("--encoding", default="relative", help="default observation encoding")
     args = parser.parse_args()
 
     jobs = []
@@ -86,10 +90,11 @@ def main() -> None:
         parts = spec.split(":")
         scenario, algo, seeds, minutes = parts[0], parts[1], int(parts[2]), float(parts[3])
         encoding = parts[4] if len(parts) > 4 else args.encoding
+        shaping = not (len(parts) > 5 and parts[5] == "plain")
         for seed in range(seeds):
-            name = f"{scenario}-{algo}-{encoding}-seed{seed}-{minutes:g}min"
+            name = f"{scenario}-{algo}-{encoding}{'' if shaping else '-plain'}-seed{seed}-{minutes:g}min"
             jobs.append(dict(scenario=scenario, algo=algo, seed=seed, minutes=minutes, encoding=encoding,
-                             device=args.device, out=str(args.out / name), name=name))  # fmt: skip
+                             shaping=shaping, device=args.device, out=str(args.out / name), name=name))  # fmt: skip
     started = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         results = list(pool.map(run_job, jobs))
@@ -119,30 +124,35 @@ def main() -> None:
             f"| {_percent(at_reference)} | {_percent(s['mean_gap'])} "
             f"| {_percent(s['worst_gap'])} | {s['finished']}/{s['placements']} | {hits} |"
         )
-    lines += ["", "Mean over seeds:", "", "| scenario | algo | encoding | seeds | gap at reference | mean gap over D |",
-              "|---|---|---|---|---|---|"]  # fmt: skip
+    lines += ["", "Mean over seeds:", "",
+              "| scenario | algo | encoding | reward | seeds | gap at reference | mean gap over D |",
+              "|---|---|---|---|---|---|---|"]  # fmt: skip
     groups: dict[tuple, list[dict]] = {}
     for r in results:
-        groups.setdefault((r["scenario"], r["algo"], r["encoding"], r["minutes"]), []).append(r)
-    for (scenario, algo, encoding, _), rs in groups.items():
+        groups.setdefault((r["scenario"], r["algo"], r["encoding"], r["shaping"], r["minutes"]), []).append(r)
+    for (scenario, algo, encoding, shaping, _), rs in groups.items():
         ref = [r["reference"]["gap"] for r in rs if r["reference"]["finished"]]
         mean = [r["summary"]["mean_gap"] for r in rs if r["summary"]["mean_gap"] is not None]
         ref_text = f"{100 * np.mean(ref):+.2f} %" if len(ref) == len(rs) else f"{len(rs) - len(ref)} unfinished"
         mean_text = f"{100 * np.mean(mean):+.2f} %" if len(mean) == len(rs) else f"{len(rs) - len(mean)} unfinished"
-        lines.append(f"| {scenario} | {algo} | {encoding} | {len(rs)} | {ref_text} | {mean_text} |")
+        reward = "reshaped" if shaping else "plain"
+        lines.append(f"| {scenario} | {algo} | {encoding} | {reward} | {len(rs)} | {ref_text} | {mean_text} |")
     text = "\n".join(lines) + "\n"
     from covermove.io import write_text_atomic
 
     write_text_atomic(RESULTS, text)
     print(text)
     try:
-        from covermove.learning.figures import plot_training_curves
+        from covermove.learning.figures import plot_ablation, plot_training_curves, run_label
         from covermove.plots import save_figure
 
         by_group: dict[str, list[str]] = {}
         for r in results:
-            by_group.setdefault(f"{r['scenario']} {r['algo']} {r['encoding']}", []).append(r["out"])
+            by_group.setdefault(f"{r['scenario']} {run_label(r['out'])}", []).append(r["out"])
         save_figure(plot_training_curves(by_group, x="wall_seconds", targets=(2, 3, 5)), FIGURE)
+        m1 = {k: v for k, v in by_group.items() if k.startswith("M1 ")}
+        if len(m1) > 1:
+            save_figure(plot_ablation(m1, x="wall_seconds"), ABLATION)
     except Exception as exc:  # the table is the result; a figure problem must not lose it
         print(f"figure not written: {exc}")
 

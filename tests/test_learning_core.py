@@ -67,15 +67,15 @@ def test_hybrid_log_prob_is_the_sum_of_the_scaled_beta_and_the_categoricals():
     dist = _hybrid()
     torch.manual_seed(0)
     action = dist.sample()
-    scaled = TransformedDistribution(dist.speed, [AffineTransform(0.0, dist.max_speed)])
-    expected = scaled.log_prob(action.speed * dist.max_speed).sum(-1) + dist.guard.log_prob(action.guard).sum(-1)
+    scaled = TransformedDistribution(dist.speed, [AffineTransform(0.0, dist.speed_span)])
+    expected = scaled.log_prob(action.speed * dist.speed_span).sum(-1) + dist.guard.log_prob(action.guard).sum(-1)
     torch.testing.assert_close(dist.log_prob(action), expected)
     assert dist.log_prob(action).shape == (5,)
     # Each row's joint log-probability is its own: evaluating one row alone gives the same number.
     single = TeamDistribution(
         Beta(dist.speed.concentration1[2:3], dist.speed.concentration0[2:3]),
         Categorical(logits=dist.guard.logits[2:3]),
-        dist.max_speed,
+        dist.speed_span,
     )
     row = TeamAction(action.speed[2:3], action.guard[2:3])
     torch.testing.assert_close(single.log_prob(row), dist.log_prob(action)[2:3])
@@ -115,7 +115,7 @@ def test_samples_stay_inside_the_open_interval_and_mode_is_the_beta_mode():
 
 def test_discrete_heads_sum_log_probs_and_entropies():
     """D-PPO: categorical speeds and guards; the joint log-probability and entropy are sums over robots and heads."""
-    agent = Agent(obs_dim=8, n_robots=2, n_adversaries=3, continuous=False, speed_levels=4, max_speed=3.0)
+    agent = Agent(obs_dim=8, n_robots=2, n_adversaries=3, continuous=False, speed_levels=4, speed_span=3.0)
     obs = torch.rand(4, 8)
     action, log_prob, entropy, value, dist = agent.get_action_and_value(obs)
     assert action.speed.shape == (4, 2) and action.guard.shape == (4, 2) and value.shape == (4,)
@@ -167,3 +167,14 @@ def test_sorted_slots_map_back_to_their_robots():
     assert env_action[0].tolist() == [3, 1, 2, 0, 0, 0]
     assert env_action[1].tolist() == [0, 1, 2, 0, 0, 0]
     assert team.obs_dim == 4 * 51
+
+
+def test_hppo_speed_margin_reaches_standing_still_and_full_speed():
+    """With a margin the Beta's span is wider than [0, vmax] and the clipped ends are reachable exactly."""
+    scenario = load_scenario("M1")
+    team = TeamInterface(scenario, continuous=True, encoding_name="weighted-hot", sort_robots=False, speed_margin=0.1)
+    assert team.speed_span == pytest.approx(3.6)
+    order = team.order(np.zeros((1, 3)))
+    action = TeamAction(torch.tensor([[0.05, 0.5, 0.95]]), torch.zeros((1, 3), dtype=torch.long))
+    speeds = team.env_action(action, order)["speed"][0]
+    assert speeds.tolist() == pytest.approx([0.0, 1.5, 3.0])

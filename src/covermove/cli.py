@@ -345,6 +345,19 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_curves(args: argparse.Namespace) -> int:
+    from covermove.learning.figures import group_runs, plot_ablation, plot_training_curves
+
+    _check_plot_path(argparse.Namespace(plot=args.out))
+    groups = group_runs(args.run_dirs)
+    if args.ablation:
+        fig = plot_ablation(groups, x=args.x)
+    else:
+        fig = plot_training_curves(groups, x=args.x, targets=args.targets or ())
+    _save_plot(fig, args.out)
+    return 0
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     from covermove.methods import all_options
     from covermove.report import compare
@@ -482,7 +495,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--encoding",
         choices=("weighted-hot", "scalar", "relative"),
-        help="observation: weighted-hot (the paper's, default), scalar (ablation), relative (+ offsets to adversaries)",
+        help="observation: relative (default: the paper's code + offsets to adversaries), weighted-hot, scalar",
     )
     p.add_argument("--no-shaping", action="store_true", help="train on the plain reward −cost (ablation)")
     p.add_argument("--out", metavar="DIR", help="run folder (default runs/SCENARIO-ALGO-seedS)")
@@ -499,6 +512,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="torch device (default cpu)")
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("curves", help="draw training curves (or the ablation figure) of run folders")
+    p.add_argument("run_dirs", nargs="+", help="run folders; runs of the same setting are seeds of one curve")
+    p.add_argument("--out", "-o", required=True, metavar="FILE", help="the figure to write (png, pdf or svg)")
+    p.add_argument("--x", choices=("env_steps", "wall_seconds"), default="env_steps", help="the x axis")
+    p.add_argument("--ablation", action="store_true", help="the ablation figure: gap and finished episodes")
+    p.add_argument("--targets", type=_positive_float, action="append", metavar="PCT", help="a target gap line (%%)")
+    p.set_defaults(func=cmd_curves)
     return parser
 
 
@@ -533,7 +554,10 @@ def main(argv: list[str] | None = None) -> int:
 def _malformed_values(args: argparse.Namespace) -> str | None:
     """The name of an argument whose value is not what its action makes (argparse and a lone ``--``)."""
     for key, value in vars(args).items():
-        if key in ("move", "scenarios"):
+        if key == "targets":
+            if value is not None and not all(isinstance(v, float) for v in value):
+                return key
+        elif key in ("move", "scenarios", "run_dirs"):
             if value is not None and not all(isinstance(v, str) and v for v in value):
                 return key
         elif isinstance(value, list):

@@ -35,7 +35,8 @@ def _mlp(inputs: int, hidden: int, layers: int, outputs: int, out_gain: float) -
 class Agent(nn.Module):
     """Actor and critic MLPs over the team observation.
 
-    ``continuous``: H-PPO (Beta speed per robot) or D-PPO (``speed_levels`` categories per robot).
+    ``continuous``: H-PPO (Beta speed per robot, spanning ``speed_span`` speed units) or D-PPO (``speed_levels``
+    categories per robot).
     """
 
     def __init__(
@@ -45,14 +46,14 @@ class Agent(nn.Module):
         n_adversaries: int,
         continuous: bool,
         speed_levels: int,
-        max_speed: float,
+        speed_span: float,
         hidden: int = 256,
         layers: int = 2,
     ) -> None:
         super().__init__()
         self.n, self.m, self.continuous = n_robots, n_adversaries, continuous
         self.speed_outputs = 2 if continuous else speed_levels
-        self.max_speed = float(max_speed)
+        self.speed_span = float(speed_span)
         outputs = n_robots * (self.speed_outputs + n_adversaries)
         self.actor = _mlp(obs_dim, hidden, layers, outputs, out_gain=0.01)
         self.critic = _mlp(obs_dim, hidden, layers, 1, out_gain=1.0)
@@ -67,7 +68,7 @@ class Agent(nn.Module):
             head: Beta | Categorical = Beta(concentration[..., 0], concentration[..., 1])
         else:
             head = Categorical(logits=speed)
-        return TeamDistribution(head, guard, self.max_speed)
+        return TeamDistribution(head, guard, self.speed_span)
 
     def get_value(self, obs: torch.Tensor) -> torch.Tensor:
         return self.critic(obs).squeeze(-1)

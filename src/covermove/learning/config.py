@@ -66,9 +66,10 @@ class TrainConfig:
     """Width of the hidden layers of the actor and of the critic."""
     layers: int = 2
     """Hidden layers of the actor and of the critic."""
-    encoding: str = "weighted-hot"
-    """``weighted-hot`` (the paper's multi-weighted-hot), ``scalar`` (the ablation: positions / L) or ``relative``
-    (weighted-hot plus each robot's offset from each adversary, weighted-hot)."""
+    encoding: str = "relative"
+    """``relative`` (the paper's multi-weighted-hot plus each robot's offset from each adversary, weighted-hot: on
+    M1, D-PPO reached +0.3 % over D where the paper's code alone reached +16 % in the same 4 M steps),
+    ``weighted-hot`` (the paper's) or ``scalar`` (the paper's ablation: positions / L)."""
     shaping: bool = True
     """The paper's reshaped reward R̃ = −cost + Q + F; ``False`` trains on the plain reward −cost (the ablation)."""
     terminal_reward: float = 10.0
@@ -77,6 +78,10 @@ class TrainConfig:
     """c of the progress term F = c·Σ_i(γ·s'_i − s_i)."""
     reward_scale: float = 0.05
     """Every training reward is multiplied by this (the paper's 1/20)."""
+    speed_margin: float = 0.1
+    """H-PPO: the Beta spans speeds ``[−margin·vmax, (1 + margin)·vmax]`` and the environment gets them clipped to
+    ``[0, vmax]``, so that standing still and full speed are reachable exactly (a unimodal Beta never puts its mode
+    on an end of its interval). The log-probability is that of the stored, unclipped sample."""
     sort_robots: bool = False
     """Present the robots to the network sorted by position (they are interchangeable), actions mapped back.
     Measured on M1 (D-PPO, 4 M steps): sorting converged to a leapfrog at +32 % where robot order reached +16 %,
@@ -168,7 +173,8 @@ def _problems(c: TrainConfig) -> list[str]:
     for name in ("gamma", "gae_lambda"):
         if not (number(getattr(c, name)) and 0 < getattr(c, name) <= 1):
             out.append(f"{name} must lie in (0, 1], got {getattr(c, name)!r}")
-    for name in ("value_coef", "entropy_coef", "entropy_coef_final", "terminal_reward", "progress_coef"):
+    for name in ("value_coef", "entropy_coef", "entropy_coef_final", "terminal_reward", "progress_coef",
+                 "speed_margin"):
         if not (number(getattr(c, name)) and getattr(c, name) >= 0):
             out.append(f"{name} must be a non-negative number, got {getattr(c, name)!r}")
     for name in ("anneal_lr", "clip_value", "normalize_advantages", "shaping", "sort_robots"):

@@ -1,9 +1,11 @@
 """The team's action distribution: per robot a speed head and a guard head, one joint log-probability.
 
 D-PPO: a categorical over the speed lattice per robot. H-PPO: a Beta on ``u ∈ (0, 1)`` per robot, the speed being
-``v = vmax·u`` (so ``log p(v) = log p(u) − log vmax`` and ``H(v) = H(u) + log vmax``). Both add a categorical over
-guard targets per robot. The log-probability of a team action is the sum over robots and heads; the sample that is
-stored is exactly the one whose probability is evaluated (the Beta sample is kept inside ``[ε, 1 − ε]``).
+an affine map of ``u`` over a span ``w`` (``w = vmax``, or wider so that the clipped ends 0 and ``vmax`` are reachable;
+see :class:`covermove.learning.team.TeamInterface`): ``log p(v) = log p(u) − log w`` and ``H(v) = H(u) + log w``.
+Both add a categorical over guard targets per robot. The log-probability of a team action is the sum over robots
+and heads; the sample that is stored is exactly the one whose probability is evaluated (the Beta sample is kept
+inside ``[ε, 1 − ε]``).
 """
 
 from __future__ import annotations
@@ -30,8 +32,8 @@ class TeamAction:
 class TeamDistribution:
     """Independent per-robot heads; :meth:`log_prob` and :meth:`entropy` sum over robots and heads, ``(B,)``."""
 
-    def __init__(self, speed: Categorical | Beta, guard: Categorical, max_speed: float) -> None:
-        self.speed, self.guard, self.max_speed = speed, guard, max_speed
+    def __init__(self, speed: Categorical | Beta, guard: Categorical, speed_span: float) -> None:
+        self.speed, self.guard, self.speed_span = speed, guard, speed_span
         self.continuous = isinstance(speed, Beta)
 
     def sample(self) -> TeamAction:
@@ -56,7 +58,7 @@ class TeamDistribution:
         """Per-head log-probabilities summed over robots, ``(B,)`` each; the speed's is that of ``v = vmax·u``."""
         speed = self.speed.log_prob(action.speed)
         if self.continuous:
-            speed = speed - math.log(self.max_speed)
+            speed = speed - math.log(self.speed_span)
         return speed.sum(dim=-1), self.guard.log_prob(action.guard).sum(dim=-1)
 
     def log_prob(self, action: TeamAction) -> torch.Tensor:
@@ -66,7 +68,7 @@ class TeamDistribution:
     def head_entropies(self) -> tuple[torch.Tensor, torch.Tensor]:
         speed = self.speed.entropy()
         if self.continuous:
-            speed = speed + math.log(self.max_speed)
+            speed = speed + math.log(self.speed_span)
         return speed.sum(dim=-1), self.guard.entropy().sum(dim=-1)
 
     def entropy(self) -> torch.Tensor:

@@ -117,13 +117,14 @@ def read_config(run_dir: RunDir) -> TrainConfig:
 
 
 def run_label(run_dir: RunDir) -> str:
-    """A name for a run from its config: ``H-PPO`` or ``D-PPO``, plus ``no shaping`` / ``scalar encoding``."""
+    """A name for a run from its config: ``H-PPO`` or ``D-PPO``, plus ``no shaping`` and the encoding where it is not
+    the default (``scalar encoding``, ``weighted-hot encoding``)."""
     config = read_config(run_dir)
     parts = [ALGO_NAMES.get(config.algo, config.algo)]
     if not config.shaping:
         parts.append("no shaping")
-    if config.encoding == "scalar":
-        parts.append("scalar encoding")
+    if config.encoding != TrainConfig.encoding:  # name the encoding where it is not the default
+        parts.append(f"{config.encoding} encoding")
     return ", ".join(parts)
 
 

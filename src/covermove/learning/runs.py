@@ -39,14 +39,14 @@ def build(config: TrainConfig, scenario: Scenario) -> tuple[Agent, TeamInterface
         raise CovermoveError(f"dppo needs an integer max_speed (integer speeds), got {scenario.max_speed:g}")
     if scenario.allow_reverse:
         raise CovermoveError("training plans forward speeds only: set allow_reverse = false")
-    team = TeamInterface(scenario, continuous, config.encoding, config.sort_robots)
+    team = TeamInterface(scenario, continuous, config.encoding, config.sort_robots, config.speed_margin)
     agent = Agent(
         team.obs_dim,
         scenario.n_robots,
         scenario.n_adversaries,
         continuous,
         team.speed_levels,
-        scenario.max_speed,
+        team.speed_span,
         config.hidden,
         config.layers,
     )

@@ -20,13 +20,16 @@ from covermove.scenario import Scenario
 class TeamInterface:
     """Encodes team states for the network and decodes its actions for the vector environment."""
 
-    def __init__(self, scenario: Scenario, continuous: bool, encoding_name: str, sort_robots: bool) -> None:
+    def __init__(
+        self, scenario: Scenario, continuous: bool, encoding_name: str, sort_robots: bool, speed_margin: float = 0.0
+    ) -> None:
         self.scenario = scenario
         self.continuous = continuous
         self.encoding = encoding_name
         self.sort_robots = sort_robots
         self.n, self.m = scenario.n_robots, scenario.n_adversaries
         self.max_speed = scenario.max_speed
+        self.speed_margin = speed_margin if continuous else 0.0
         length = int(np.ceil(scenario.route_length)) + 1
         dims = {
             "weighted-hot": (self.n + self.m) * length,
@@ -34,6 +37,11 @@ class TeamInterface:
             "relative": (self.n + self.m) * length + self.n * self.m * (2 * length - 1),
         }
         self.obs_dim = dims[encoding_name]
+
+    @property
+    def speed_span(self) -> float:
+        """The width of H-PPO's Beta in speed units, ``(1 + 2·margin)·vmax`` (its log-density's Jacobian)."""
+        return (1.0 + 2.0 * self.speed_margin) * self.max_speed
 
     @property
     def speed_levels(self) -> int:
@@ -69,7 +77,8 @@ class TeamInterface:
         np.put_along_axis(robot_speed, order, speed, axis=-1)
         np.put_along_axis(robot_guard, order, guard, axis=-1)
         if self.continuous:
-            return {"speed": robot_speed.astype(np.float64) * self.max_speed, "guard": robot_guard}
+            span = (1.0 + 2.0 * self.speed_margin) * robot_speed.astype(np.float64) - self.speed_margin
+            return {"speed": np.clip(span, 0.0, 1.0) * self.max_speed, "guard": robot_guard}
         return np.concatenate([robot_speed, robot_guard], axis=-1).astype(np.int64)
 
     def speeds_and_guards(self, action: TeamAction, order: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
