@@ -230,18 +230,20 @@ def step(
         guards = np.broadcast_to(check_guards(scenario, guards), next_positions.shape)
         if finished is not None:
             n, m = scenario.n_robots, scenario.n_adversaries
-            finished = np.broadcast_to(finished, next_positions.shape).reshape(-1, n)
+            # Only a finished robot whose position L lies in some zone has a guard that can count.
+            finished = (np.broadcast_to(finished, next_positions.shape) & in_zone.any(axis=-1)).reshape(-1, n)
             rows = np.flatnonzero(finished.any(axis=1))  # only the worlds with a finished robot to place
-            flat = guards.reshape(-1, n).copy()
-            flat[rows] = finished_guards(
-                scenario,
-                raw.reshape(-1, n, m)[rows],
-                in_zone.reshape(-1, n, m)[rows],
-                np.broadcast_to(alpha, next_positions.shape).reshape(-1, n)[rows],
-                flat[rows],
-                finished[rows],
-            )
-            guards = flat.reshape(next_positions.shape)
+            if rows.size:
+                flat = guards.reshape(-1, n).copy()
+                flat[rows] = finished_guards(
+                    scenario,
+                    raw.reshape(-1, n, m)[rows],
+                    in_zone.reshape(-1, n, m)[rows],
+                    np.broadcast_to(alpha, next_positions.shape).reshape(-1, n)[rows],
+                    flat[rows],
+                    finished[rows],
+                )
+                guards = flat.reshape(next_positions.shape)
     per_robot = scenario.dt * robot_risk(raw, in_zone, alpha, guards)
     counts = np.take_along_axis(in_zone, np.maximum(guards, 0)[..., None], axis=-1)[..., 0]
     guards = np.where(counts & (guards >= 0), guards, NO_GUARD)  # report only guards that count
@@ -277,16 +279,4 @@ def transition(
         guards = np.where(finished, NO_GUARD, np.asarray(guards))
     except (TypeError, ValueError):
         raise PlanError(f"an action needs {scenario.n_robots} speeds and {scenario.n_robots} guards") from None
-    # Only where L lies in some zone can a finished robot's guard count.
-    finished = finished & _holds_end(scenario, np.asarray(adversary_positions, dtype=np.float64))[..., None]
-    return step(scenario, positions, speeds, adversary_positions, guards, finished if finished.any() else None)
-
-
-def _holds_end(scenario: Scenario, adversary_positions: np.ndarray) -> np.ndarray:
-    """Whether some adversary's zone contains ``L``, per world ``(B,)``."""
-    offset = scenario.route_length - adversary_positions
-    holds = np.zeros(adversary_positions.shape[:-1], dtype=bool)
-    for j, adversary in enumerate(scenario.adversaries):
-        lo, hi = adversary.profile.zone_offsets
-        holds |= (offset[..., j] >= lo) & (offset[..., j] <= hi)
-    return holds
+    return step(scenario, positions, speeds, adversary_positions, guards, finished)
