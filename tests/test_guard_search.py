@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from covermove import cost, guard_search
+from covermove import guard_search
 from covermove.errors import ProblemTooLarge
 
 DYADIC_FACTORS = np.array([0.25, 0.5, 0.75, 1.0])  # products and sums of these stay exact in floating point
@@ -88,10 +88,6 @@ def check_against_brute_force(raw: np.ndarray, factor: np.ndarray, exact: bool) 
     if exact:
         assert np.array_equal(risk, minimum)
         assert np.array_equal(guards, expected_guards(raw, factor, table, values))
-    if cost.best_guard_risk_rm is not guard_search.best_guard_risk_rm:
-        old_risk, old_guards = cost.best_guard_risk_rm(raw, factor)
-        np.testing.assert_allclose(risk, old_risk, rtol=1e-12, atol=0)
-        assert np.array_equal(guards, old_guards)
     return guards
 
 

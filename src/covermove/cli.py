@@ -10,6 +10,7 @@ import argparse
 import itertools
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -386,18 +387,22 @@ def _option_type(option: Any):
     return convert
 
 
-def _count(text: str) -> int:
-    stripped = text.strip().replace("_", "")
-    if not (stripped.isascii() and stripped.isdigit()) or int(stripped) < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {_quote(text)}")
-    return int(stripped)
+def _whole_number(minimum: int, separators: bool = False) -> Callable[[str], int]:
+    """An argparse ``type``: ASCII digits (``3_000_000`` too with ``separators``), at least ``minimum`` (0 or 1)."""
+    kind = "a positive integer" if minimum == 1 else "a non-negative integer"
+
+    def parse(text: str) -> int:
+        stripped = text.strip().replace("_", "") if separators else text.strip()
+        if not (stripped.isascii() and stripped.isdigit()) or int(stripped) < minimum:
+            raise argparse.ArgumentTypeError(f"expected {kind}, got {_quote(text)}")
+        return int(stripped)
+
+    return parse
 
 
-def _count0(text: str) -> int:
-    stripped = text.strip()
-    if not (stripped.isascii() and stripped.isdigit()):
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {_quote(text)}")
-    return int(stripped)
+_count = _whole_number(1, separators=True)
+_count0 = _whole_number(0)
+_robots = _whole_number(1)
 
 
 def _positive_float(text: str) -> float:
@@ -408,13 +413,6 @@ def _positive_float(text: str) -> float:
     if not (value > 0 and value != float("inf")):
         raise argparse.ArgumentTypeError(f"expected a positive number, got {_quote(text)}")
     return value
-
-
-def _robots(text: str) -> int:
-    stripped = text.strip()
-    if not (stripped.isascii() and stripped.isdigit()) or int(stripped) < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {_quote(text)}")
-    return int(stripped)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -159,7 +159,7 @@ class Scenario:
             empty = isinstance(positions, list) and not positions
         if steps == 0 and empty:  # an empty schedule for an empty plan
             return np.zeros((0, self.n_adversaries))
-        if not _is_rows(positions):
+        if not is_schedule(positions):
             placement = np.array(self.check_adversary_positions(positions, source))
             return np.broadcast_to(placement, (steps, self.n_adversaries)).copy()
         if not all(isinstance(row, list | tuple | np.ndarray) for row in positions):
@@ -278,7 +278,7 @@ def _number_row(source: str, values: Any) -> tuple[float, ...]:
     return floats  # type: ignore[return-value]
 
 
-def _is_rows(values: Any) -> bool:
+def is_schedule(values: Any) -> bool:
     """Whether ``values`` is a schedule (rows of placements) rather than one placement."""
     if isinstance(values, np.ndarray):
         return values.ndim == 2

@@ -6,7 +6,6 @@ finished robots (ยง2) that the PettingZoo environment shares; the reward is ``โ
 
 from __future__ import annotations
 
-import numbers
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar
@@ -19,7 +18,8 @@ from gymnasium.vector.utils import batch_space
 
 from covermove import cost, encoding
 from covermove.errors import CovermoveError
-from covermove.scenario import Scenario, load_scenario
+from covermove.methods import positive_int
+from covermove.scenario import Scenario, is_schedule, load_scenario
 
 ACTION_MODES = ("hybrid", "discrete")
 ENCODINGS = ("weighted_hot", "scalar")
@@ -44,10 +44,6 @@ def check_options(options: Any, known: tuple[str, ...]) -> dict[str, Any]:
     return dict(options)
 
 
-def _count(what: str, value: Any, maximum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not 1 <= value <= maximum:
-        raise CovermoveError(f"{what} must be an integer in 1..{maximum:,}, got {value!r}")
-    return int(value)
 
 
 class RouteCore:
@@ -164,9 +160,7 @@ class RouteCore:
 
     def check_batch_positions(self, positions: Any, rows: int) -> np.ndarray:
         """A placement ``(m,)`` for every row or one per row ``(rows, m)``, validated; returns ``(rows, m)``."""
-        if (isinstance(positions, np.ndarray) and positions.ndim == 2) or (
-            isinstance(positions, list | tuple) and positions and isinstance(positions[0], list | tuple | np.ndarray)
-        ):
+        if is_schedule(positions):
             if len(positions) != rows:
                 raise CovermoveError(
                     f"adversary_positions: expected one placement ({self.m} values) or {rows} rows of them, "
@@ -399,13 +393,13 @@ class RouteVectorEnv(gym.vector.VectorEnv):
         max_episode_steps = kwargs.pop("max_episode_steps", None)
         if kwargs:
             raise TypeError(f"RouteVectorEnv got unexpected keyword argument(s): {', '.join(sorted(kwargs))}")
-        self.num_envs = _count("num_envs", num_envs, MAX_ENVS)
+        self.num_envs = positive_int("num_envs", MAX_ENVS)(num_envs)
         self.core = RouteCore(scenario, n_robots, action_mode, encoding, adversary_positions, render_mode)
         self.scenario = self.core.scenario
         self.render_mode = render_mode
         self.max_steps = self.scenario.max_steps
         if max_episode_steps is not None:
-            self.max_steps = min(self.max_steps, _count("max_episode_steps", max_episode_steps, 10**9))
+            self.max_steps = min(self.max_steps, positive_int("max_episode_steps")(max_episode_steps))
         self.single_observation_space = self.core.observation_space
         self.single_action_space = self.core.team_action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
