@@ -77,9 +77,8 @@ def roll_out(agent: Agent, team: TeamInterface, rows: np.ndarray, device: torch.
     finished = np.zeros(len(rows), dtype=bool)
     final = np.zeros((len(rows), scenario.n_robots))
     for _ in range(scenario.max_steps):
-        robots, adversaries = envs.robot_positions, envs.adversary_positions
-        order = team.order(robots)
-        action = agent.act(team.tensor(team.observe(robots, adversaries, order), device))
+        obs, order = team.state(envs.robot_positions, envs.adversary_positions, device)
+        action = agent.act(obs)
         _, reward, terminated, truncated, info = envs.step(team.env_action(action, order))
         live = ~done
         cost[live] -= reward[live]

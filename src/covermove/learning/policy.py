@@ -50,8 +50,8 @@ class LearnedPolicy:
     ) -> tuple[np.ndarray, np.ndarray]:
         robots = np.asarray(robot_positions, dtype=np.float64)[None]
         adversaries = np.asarray(adversary_positions, dtype=np.float64)[None]
-        order = self.team.order(robots)
-        action = self.agent.act(self.team.tensor(self.team.observe(robots, adversaries, order), self.device))
+        obs, order = self.team.state(robots, adversaries, self.device)
+        action = self.agent.act(obs)
         speeds, guards = self.team.speeds_and_guards(action, order)
         out = cost.transition(self.scenario, robots, speeds, adversaries, guards)
         finished = robots >= self.scenario.route_length

@@ -69,6 +69,13 @@ class TeamInterface:
         relative = encoding.weighted_hot(offsets, 2 * np.ceil(length)).reshape(*seen.shape[:-1], -1)
         return np.concatenate([absolute, relative], axis=-1)
 
+    def state(
+        self, robots: np.ndarray, adversaries: np.ndarray, device: torch.device
+    ) -> tuple[torch.Tensor, np.ndarray]:
+        """The network's input as a tensor on ``device`` and the slot order it was built in."""
+        order = self.order(robots)
+        return self.tensor(self.observe(robots, adversaries, order), device), order
+
     def env_action(self, action: TeamAction, order: np.ndarray) -> Any:
         """The vector environment's action for the network's ``action`` (slots mapped back to robots)."""
         speed = action.speed.detach().cpu().numpy()

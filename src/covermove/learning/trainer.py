@@ -177,9 +177,8 @@ class Trainer:
         valid = np.zeros((steps, worlds), dtype=bool)
         episodes: list[tuple[float, bool]] = []
         for t in range(steps):
-            robots, adversaries = envs.robot_positions, envs.adversary_positions
-            order = team.order(robots)
-            obs[t] = team.tensor(team.observe(robots, adversaries, order), self.device)
+            robots = envs.robot_positions
+            obs[t], order = team.state(robots, envs.adversary_positions, self.device)
             valid[t] = ~envs.autoreset_mask
             with torch.no_grad():
                 action, log_prob_t, _, value_t, _ = agent.get_action_and_value(obs[t])
@@ -200,9 +199,8 @@ class Trainer:
                 episodes.append((float(self.episode_cost[k]), bool(term[k])))
                 self.episode_cost[k] = 0.0
         with torch.no_grad():
-            robots, adversaries = envs.robot_positions, envs.adversary_positions
-            order = team.order(robots)
-            next_value = agent.get_value(team.tensor(team.observe(robots, adversaries, order), self.device)).cpu()
+            next_obs, _ = team.state(envs.robot_positions, envs.adversary_positions, self.device)
+            next_value = agent.get_value(next_obs).cpu()
         advantages, returns = compute_gae(
             torch.as_tensor(rewards, dtype=torch.float32),
             value,
