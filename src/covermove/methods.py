@@ -230,3 +230,65 @@ register(
         argument="run_dir",
     )
 )
+
+TIME_LIMIT = Option(
+    "time_limit",
+    parse_float("--time-limit"),
+    positive_number("time_limit"),
+    "wall-clock limit of an optimiser in seconds (minlp default 600, the paper's protocol; surrogate 60)",
+    "SECONDS",
+)
+WARM_START = Option(
+    "warm_start",
+    str,
+    lambda value: _one_of("warm_start", value, ("none", "baseline", "exact")),
+    "start the MINLP from this method's plan: none, baseline or exact (default baseline)",
+    "METHOD",
+)
+HORIZON = Option(
+    "horizon",
+    parse_int("--horizon"),
+    positive_int("horizon T", maximum=10**5),
+    "steps the open-loop optimisers plan over (default: the baseline plan's length, at most max_steps)",
+    "T",
+)
+BUDGET = Option(
+    "budget",
+    parse_int("--budget"),
+    positive_int("budget", maximum=10**6),
+    "cost evaluations the surrogate optimiser may spend (default 200)",
+    "N",
+)
+SEED = Option("seed", parse_int("--seed"), lambda v: _seed(v), "random seed of a stochastic method (default 0)", "S")
+
+
+def _one_of(what: str, value: Any, choices: tuple[str, ...]) -> str:
+    if value not in choices:
+        raise CovermoveError(f"{what} must be one of {', '.join(choices)}, got {_shown(value)}")
+    return value
+
+
+def _seed(value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not 0 <= value < 2**32:
+        raise CovermoveError(f"seed must be an integer in 0..{2**32 - 1}, got {_shown(value)}")
+    return int(value)
+
+
+register(
+    Method(
+        "minlp",
+        "covermove.solvers.minlp",
+        "the open-loop MINLP over a horizon, solved by SCIP (global, with a dual bound); time-limited",
+        options=(TIME_LIMIT, WARM_START, HORIZON),
+        requires=(("pyscipopt", "minlp"),),
+    )
+)
+register(
+    Method(
+        "surrogate",
+        "covermove.solvers.surrogate",
+        "surrogate-model optimisation of the open-loop speeds (Optuna's Gaussian process), best guards per step",
+        options=(TIME_LIMIT, BUDGET, HORIZON, SEED),
+        requires=(("optuna", "surrogate"), ("scipy", "surrogate"), ("torch", "surrogate")),
+    )
+)
