@@ -303,6 +303,30 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from covermove.learning import require_torch
+
+    require_torch()
+    from covermove.reproduction import PROTOCOLS, reproduce
+
+    name = "full" if args.full else "quick"
+    changes = {
+        "scenarios": [s for s in args.scenarios.split(",") if s] if args.scenarios else None,
+        "n_robots": args.robots,
+        "seeds": args.seeds,
+        "train_minutes": args.train_minutes,
+    }
+    protocol = PROTOCOLS[name].with_changes(**{k: v for k, v in changes.items() if v is not None})
+    out = Path(args.out or f"reproduce-{name}")
+    print(f"reproducing Table I ({name}) into {out}; rerun the same command to resume", file=sys.stderr)
+    done = reproduce(out, protocol, workers=args.workers, ray=args.ray, progress=not args.quiet)
+    from covermove.reproduction.table import summary_table
+
+    print(summary_table(done.table, list(dict.fromkeys(c.scenario for c in done.table))))
+    print(f"report: {out / 'report.md'}" + (f"; {done.failed} job(s) failed" if done.failed else ""))
+    return 1 if done.failed else 0
+
+
 def _evaluation_line(summary: dict[str, Any]) -> str:
     head = f"evaluation at {summary['placements']} placement(s): {summary['finished']} finished"
     if summary.get("mean_gap") is not None:
@@ -518,6 +542,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ablation", action="store_true", help="the ablation figure: gap and finished episodes")
     p.add_argument("--targets", type=_positive_float, action="append", metavar="PCT", help="a target gap line (%%)")
     p.set_defaults(func=cmd_curves)
+
+    p = sub.add_parser("reproduce", help="the paper's Table I and figures: train, solve, compare, write a report")
+    size = p.add_mutually_exclusive_group()
+    size.add_argument("--quick", action="store_true", help="about 10 minutes on 2 cores: a preview (default)")
+    size.add_argument("--full", action="store_true", help="the paper-scale protocol (hours on 2 cores)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default reproduce-quick or reproduce-full)")
+    p.add_argument("--ray", metavar="ADDRESS", help="run the jobs on a Ray cluster (auto: a running one; local)")
+    p.add_argument("--workers", type=_count, metavar="N", help="local worker processes (default: one per core)")
+    p.add_argument("--scenarios", metavar="A,B,…", help="presets or TOML files (default M1,M2,M3)")
+    p.add_argument("--robots", type=_robots, metavar="N", help="number of robots (default 3)")
+    p.add_argument("--seeds", type=_count, metavar="N", help="training seeds per learner (quick 2, full 3)")
+    p.add_argument("--train-minutes", type=_positive_float, metavar="M", help="minutes per training run")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_reproduce)
     return parser
 
 

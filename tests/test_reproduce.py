@@ -1,0 +1,196 @@
+"""covermove reproduce: every file written, the table right, resumption after an interruption, the executors agree."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("torch")
+
+from covermove.errors import CovermoveError  # noqa: E402
+from covermove.reproduction import QUICK, reproduce  # noqa: E402
+from covermove.reproduction import executors as executors_module  # noqa: E402
+from covermove.reproduction.protocol import build_jobs  # noqa: E402
+from covermove.scenario import load_scenario  # noqa: E402
+from covermove.solvers import METHODS, solve  # noqa: E402
+
+TINY = """
+name = "tiny"
+route_length = 12
+n_robots = 2
+max_speed = 2.0
+time_penalty = 1.0
+guard_strength = 0.6
+max_steps = 24
+
+[[adversaries]]
+name = "red"
+positions = [6, 7]
+reference = 6
+left = 4
+right = 4
+peak = 8
+"""
+
+
+@pytest.fixture
+def tiny(tmp_path: Path) -> str:
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    return str(path)
+
+
+def protocol(tiny: str, **changes):
+    """A reproduction of the tiny scenario that takes seconds: short training by steps, short solver limits."""
+    settings = dict(
+        scenarios=(tiny,), n_robots=2, seeds=2, train_minutes=None, train_steps=32 * 16 * 3,
+        train_options={"num_envs": 32, "rollout_steps": 16, "eval_every": 2, "checkpoint_seconds": 1e9},
+        minlp_time_limit=20.0, surrogate_budget=8, surrogate_time_limit=20.0,
+        ablation_scenarios=(tiny,), ablation_seeds=1,
+    )  # fmt: skip
+    settings.update(changes)
+    return QUICK.with_changes(**settings)
+
+
+def comparable(cells):
+    """The table without wall times (which differ between runs)."""
+    return [{k: v for k, v in c.to_json().items() if k != "wall_seconds"} for c in cells]
+
+
+def test_reproduction_writes_every_file_and_a_right_table(tiny, tmp_path):
+    out = tmp_path / "out"
+    p = protocol(tiny)
+    done = reproduce(out, p, workers=1, progress=False)
+    scenario = load_scenario(tiny, n_robots=2)
+    jobs = build_jobs(p, {tiny: ("tiny", scenario)})
+    assert done.ran == len(jobs) and done.failed == 0
+    for name in ("protocol.json", "table.md", "table.csv", "table.json", "report.md"):
+        assert (out / name).is_file(), name
+    for job in jobs:
+        assert (out / "jobs" / f"{job.id}.json").is_file()
+        record = json.loads((out / "jobs" / f"{job.id}.json").read_text())
+        if "refused" in record:  # an optional package is missing: the row says so, nothing else is written
+            continue
+        assert (out / "solutions" / f"{job.id}.json").is_file()
+        assert (out / "figures" / f"{job.id}.png").stat().st_size > 1000
+        if job.train is not None:
+            assert (out / "runs" / job.id / "model.pt").is_file()
+    for figure in ("tiny_environment.png", "tiny_training.png", "tiny_ablation.png"):
+        assert (out / "figures" / figure).stat().st_size > 1000, figure
+    report = (out / "report.md").read_text()
+    for figure in ("tiny_training.png", "tiny_ablation.png", "tiny-exact.png"):
+        assert f"figures/{figure}" in report
+
+    by_row = {c.row: c for c in done.table}
+    exact = solve(scenario, "exact").cost
+    assert by_row["exact"].cost == pytest.approx(exact) and by_row["exact"].gap == 0
+    assert by_row["baseline"].cost == pytest.approx(solve(scenario, "baseline").cost)
+    assert by_row["baseline"].gap == pytest.approx((by_row["baseline"].cost - exact) / exact)
+    assert by_row["exact (half-integer)"].cost <= exact + 1e-9
+    assert by_row["D-PPO"].runs == 2 and by_row["H-PPO"].runs == 2
+    for cell in done.table:  # every reported bound is below the certified optimum (continuous speeds included)
+        if cell.lower_bound is not None:
+            assert cell.lower_bound <= exact + 1e-6
+    for record in done.records:  # every cost is a replayed crossing, never below the finer optima
+        if record.get("cost") is not None and record["row"] not in ("MINLP", "exact (half-integer)"):
+            assert record["cost"] >= by_row["exact (half-integer)"].cost - 1e-9
+    csv_lines = (out / "table.csv").read_text().splitlines()
+    assert len(csv_lines) == 1 + len(done.table)
+    data = json.loads((out / "table.json").read_text())
+    assert len(data["jobs"]) == len(jobs)
+
+
+def test_an_interrupted_reproduction_resumes_where_it_stopped(tiny, tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    p = protocol(tiny, seeds=1, ablation_seeds=0)
+    real = executors_module.run_job
+    calls: list[str] = []
+
+    def interrupted_after_three(job_data, where):
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        calls.append(job_data["id"])
+        return real(job_data, where)
+
+    monkeypatch.setattr(executors_module, "run_job", interrupted_after_three)
+    with pytest.raises(KeyboardInterrupt):
+        reproduce(out, p, workers=1, progress=False)
+    first = sorted(path.name for path in (out / "jobs").iterdir())
+    assert len(first) == 3 and not (out / "report.md").exists()
+    stamps = {name: (out / "jobs" / name).stat().st_mtime_ns for name in first}
+
+    resumed: list[str] = []
+
+    def counting(job_data, where):
+        resumed.append(job_data["id"])
+        return real(job_data, where)
+
+    monkeypatch.setattr(executors_module, "run_job", counting)
+    done = reproduce(out, p, workers=1, progress=False)
+    total = len(build_jobs(p, {tiny: ("tiny", load_scenario(tiny, n_robots=2))}))
+    assert sorted(resumed + calls) == sorted(r["id"] for r in done.records) and len(resumed) == total - 3
+    assert not set(resumed) & set(calls)  # nothing ran twice
+    assert {name: (out / "jobs" / name).stat().st_mtime_ns for name in first} == stamps
+    assert (out / "report.md").is_file() and done.ran == total - 3
+
+    again = reproduce(out, p, workers=1, progress=False)  # everything done: nothing runs, the table is the same
+    assert again.ran == 0 and comparable(again.table) == comparable(done.table)
+
+
+def test_a_folder_of_another_protocol_or_other_files_is_refused(tiny, tmp_path):
+    out = tmp_path / "out"
+    reproduce(out, protocol(tiny, seeds=1, ablation_seeds=0, half_integer=False), workers=1, progress=False)
+    with pytest.raises(CovermoveError, match="other settings"):
+        reproduce(out, protocol(tiny, seeds=2, ablation_seeds=0), workers=1, progress=False)
+    stranger = tmp_path / "stranger"
+    stranger.mkdir()
+    (stranger / "notes.txt").write_text("mine")
+    with pytest.raises(CovermoveError, match="not empty"):
+        reproduce(stranger, protocol(tiny, seeds=1), workers=1, progress=False)
+    assert (stranger / "notes.txt").read_text() == "mine"
+
+
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"seeds": 0}, "seeds"),
+        ({"train_minutes": -1.0}, "train minutes"),
+        ({"minlp_time_limit": 0}, "minlp time limit"),
+        ({"scenarios": ()}, "at least one scenario"),
+    ],
+)
+def test_bad_protocols_are_refused_in_one_line(tiny, changes, message):
+    with pytest.raises(CovermoveError, match=message):
+        protocol(tiny, **changes)
+
+
+def test_worker_processes_and_ray_give_the_same_table_as_one_process(tiny, tmp_path):
+    pytest.importorskip("ray")
+    p = protocol(tiny, seeds=1, ablation_seeds=0, half_integer=False)
+    serial = reproduce(tmp_path / "serial", p, workers=1, progress=False)
+    pool = reproduce(tmp_path / "pool", p, workers=2, progress=False)
+    ray = reproduce(tmp_path / "ray", p, ray="local", progress=False)
+    assert comparable(pool.table) == comparable(serial.table)
+    assert comparable(ray.table) == comparable(serial.table)
+
+
+def test_cli_reproduce_runs_and_rejects_bad_input(tiny, tmp_path):
+    exe = [sys.executable, "-m", "covermove.cli", "reproduce"]
+    out = tmp_path / "cli"
+    args = ["--scenarios", tiny, "--robots", "2", "--seeds", "1", "--train-minutes", "0.02", "--workers", "1"]
+    run = subprocess.run([*exe, *args, "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert "H-PPO" in run.stdout and (out / "report.md").is_file()
+    for bad, message in (
+        (["--scenarios", "nope"], "nope"),
+        (["--quick", "--full"], "not allowed"),
+        (["--seeds", "0"], "--seeds"),
+        ([*args, "--out", str(tmp_path / "cli" / "report.md")], "report.md"),
+    ):
+        run = subprocess.run([*exe, *bad], capture_output=True, text=True, timeout=60, cwd=tmp_path)
+        assert run.returncode == 2, (bad, run.stderr)
+        assert message in run.stderr and len(run.stderr.strip().splitlines()) == 1 and "Traceback" not in run.stderr
