@@ -3,6 +3,7 @@ torch.distributions and numerical integration, the reshaped reward's potential p
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -13,10 +14,10 @@ torch = pytest.importorskip("torch")
 from torch.distributions import AffineTransform, Beta, Categorical, TransformedDistribution  # noqa: E402
 
 from covermove.learning.advantages import compute_gae  # noqa: E402
-from covermove.learning.agent import Agent  # noqa: E402
+from covermove.learning.agent import Agent, stack_first_layers, upgrade_optimizer_state, upgrade_state_dict  # noqa: E402
 from covermove.learning.distributions import BETA_EPS, TeamAction, TeamDistribution  # noqa: E402
 from covermove.learning.shaping import shaped_reward  # noqa: E402
-from covermove.learning.team import TeamInterface  # noqa: E402
+from covermove.learning.team import SparseObs, TeamInterface  # noqa: E402
 from covermove.scenario import load_scenario  # noqa: E402
 
 # --------------------------------------------------------------------------- GAE
@@ -178,3 +179,144 @@ def test_hppo_speed_margin_reaches_standing_still_and_full_speed():
     action = TeamAction(torch.tensor([[0.05, 0.5, 0.95]]), torch.zeros((1, 3), dtype=torch.long))
     speeds = team.env_action(action, order)["speed"][0]
     assert speeds.tolist() == pytest.approx([0.0, 1.5, 3.0])
+
+
+# --------------------------------------------------------------------------- the compact weighted-hot input
+
+
+def _positions(rows: int, scenario, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Robot positions with integers, fractions, 0 and L; adversaries from their position sets."""
+    rng = np.random.default_rng(seed)
+    length = scenario.route_length
+    robots = rng.uniform(0, length, (rows, scenario.n_robots))
+    robots[::3] = np.round(robots[::3])
+    robots[1::5, 0], robots[2::5, -1] = 0.0, length
+    adversaries = np.stack([rng.choice(s, rows) for s in scenario.position_sets()], axis=-1).astype(np.float64)
+    return robots, adversaries
+
+
+@pytest.mark.parametrize(("encoding", "sort_robots"), [("relative", False), ("weighted-hot", True)])
+def test_the_compact_observation_scatters_into_the_dense_one(encoding, sort_robots):
+    """SparseObs: two cells per block whose scatter is exactly TeamInterface.observe (same cells, same float32)."""
+    scenario = load_scenario("M2")
+    team = TeamInterface(scenario, continuous=True, encoding_name=encoding, sort_robots=sort_robots)
+    robots, adversaries = _positions(40, scenario)
+    order = team.order(robots)
+    dense = team.observe(robots, adversaries, order)
+    index, weight = team.observe_sparse(robots, adversaries, order)
+    assert index.shape == weight.shape == (40, team.sparse_width) and weight.dtype == np.float32
+    obs, _ = team.state(robots, adversaries, torch.device("cpu"))
+    assert isinstance(obs, SparseObs)
+    np.testing.assert_array_equal(SparseObs(torch.from_numpy(index), torch.from_numpy(weight)).dense(team.obs_dim),
+                                  dense)  # fmt: skip
+    np.testing.assert_array_equal(obs.dense(team.obs_dim).numpy(), dense)
+    assert ((dense != 0).sum(axis=1) <= team.sparse_width).all()
+
+
+@pytest.mark.parametrize("algo", ["hppo", "dppo"])
+def test_the_sparse_first_layer_is_the_dense_layer_and_so_is_its_gradient(algo):
+    """The gather-sum over the SparseObs equals x·W + b on the dense weighted-hot vector (to 1e-5), and so do the
+    gradients of the weights (the whole loss through actor and critic), against plain nn.Linear layers too."""
+    scenario = load_scenario("M2")
+    team = TeamInterface(scenario, continuous=algo == "hppo", encoding_name="relative", sort_robots=False)
+    torch.manual_seed(0)
+    agent = Agent(team.obs_dim, 3, 2, algo == "hppo", team.speed_levels, team.speed_span)
+    robots, adversaries = _positions(64, scenario, seed=1)
+    if algo == "dppo":
+        robots = np.round(robots)
+    sparse, _ = team.state(robots, adversaries, torch.device("cpu"))
+    dense = torch.from_numpy(team.observe(robots, adversaries, None))
+    # Against two independent nn.Linear layers holding the same numbers.
+    hidden = agent.hidden
+    weight, bias = agent.input.detach()[:-1], agent.input.detach()[-1]
+    torch.testing.assert_close(agent.first_layer(sparse), agent.first_layer(dense), atol=1e-5, rtol=1e-5)
+    for k, net in enumerate(("actor", "critic")):
+        linear = torch.nn.Linear(team.obs_dim, hidden)
+        with torch.no_grad():
+            linear.weight.copy_(weight[:, k * hidden : (k + 1) * hidden].t())
+            linear.bias.copy_(bias[k * hidden : (k + 1) * hidden])
+            expected = linear(dense)
+        got = agent.first_layer(sparse)[:, k * hidden : (k + 1) * hidden]
+        torch.testing.assert_close(got, expected, atol=1e-5, rtol=1e-5, msg=net)
+    grads = []
+    for obs in (sparse, dense):
+        agent.zero_grad()
+        _, log_prob, entropy, value, _ = agent.get_action_and_value(obs, TeamAction(*_fixed_action(algo)))
+        (log_prob.sum() + entropy.sum() + value.square().sum()).backward()
+        grads.append({name: p.grad.clone() for name, p in agent.named_parameters()})
+    for name in grads[0]:
+        torch.testing.assert_close(grads[0][name], grads[1][name], atol=1e-5, rtol=1e-5, msg=name)
+    assert grads[0]["input"][-1].abs().sum() > 0  # the bias row gets its gradient from the gather too
+
+
+def _fixed_action(algo: str) -> tuple[torch.Tensor, torch.Tensor]:
+    gen = torch.Generator().manual_seed(5)
+    guard = torch.randint(0, 2, (64, 3), generator=gen)
+    if algo == "hppo":
+        return torch.rand(64, 3, generator=gen).clamp(0.01, 0.99), guard
+    return torch.randint(0, 4, (64, 3), generator=gen).float(), guard
+
+
+def _old_layout_agent(obs_dim: int, outputs: int) -> tuple[dict, torch.nn.Module, torch.nn.Module]:
+    """The earlier network: actor and critic as plain MLPs of nn.Linear layers (their first layers separate)."""
+    torch.manual_seed(2)
+
+    def mlp(out: int) -> torch.nn.Sequential:
+        return torch.nn.Sequential(torch.nn.Linear(obs_dim, 256), torch.nn.Tanh(), torch.nn.Linear(256, 256),
+                                   torch.nn.Tanh(), torch.nn.Linear(256, out))  # fmt: skip
+
+    actor, critic = mlp(outputs), mlp(1)
+    state = {f"actor.{k}": v for k, v in actor.state_dict().items()}
+    state.update({f"critic.{k}": v for k, v in critic.state_dict().items()})
+    return state, actor, critic
+
+
+def test_an_old_layout_state_dict_loads_and_acts_the_same():
+    """A model.pt of the earlier layout (actor.0, critic.0 separate) loads into the stacked layer: same outputs."""
+    scenario = load_scenario("M2")
+    team = TeamInterface(scenario, continuous=True, encoding_name="relative", sort_robots=False, speed_margin=0.1)
+    state, actor, critic = _old_layout_agent(team.obs_dim, outputs=3 * (2 + 2))
+    agent = Agent(team.obs_dim, 3, 2, True, team.speed_levels, team.speed_span)
+    agent.load_state_dict(state)
+    robots, adversaries = _positions(32, scenario, seed=4)
+    sparse, _ = team.state(robots, adversaries, torch.device("cpu"))
+    dense = torch.from_numpy(team.observe(robots, adversaries, None))
+    with torch.no_grad():
+        out, value = agent(sparse)
+        torch.testing.assert_close(out, actor(dense), atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(value, critic(dense).squeeze(-1), atol=1e-5, rtol=1e-5)
+    assert set(agent.state_dict()) == {"input"} | {k for k in state if not k.split(".")[1] == "0"}
+
+
+def test_an_old_layout_optimizer_state_continues_as_it_would_have():
+    """Adam's state of the earlier layout, upgraded, takes the same step on the stacked layer as it would have
+    taken on the separate layers."""
+    scenario = load_scenario("M1")
+    team = TeamInterface(scenario, continuous=False, encoding_name="relative", sort_robots=False)
+    _, actor, critic = _old_layout_agent(team.obs_dim, outputs=3 * (4 + 1))
+    old_params = list(actor.parameters()) + list(critic.parameters())
+    old_adam = torch.optim.Adam(old_params, lr=1e-2, eps=1e-5)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(3):
+        for p in old_params:
+            p.grad = torch.randn(p.shape, generator=gen)
+        old_adam.step()
+    agent = Agent(team.obs_dim, 3, 1, False, team.speed_levels, team.speed_span)
+    agent.load_state_dict({f"actor.{k}": v for k, v in actor.state_dict().items()}
+                          | {f"critic.{k}": v for k, v in critic.state_dict().items()})  # fmt: skip
+    new_adam = torch.optim.Adam(agent.parameters(), lr=1e-2, eps=1e-5, foreach=True)
+    new_adam.load_state_dict(upgrade_optimizer_state(copy.deepcopy(old_adam.state_dict()), layers=2))
+    grads = [torch.randn(p.shape, generator=gen) for p in old_params]
+    for p, g in zip(old_params, grads, strict=True):
+        p.grad = g
+    old_adam.step()
+    first = [grads[0], grads[1], grads[6], grads[7]]
+    agent.input.grad = stack_first_layers(*first)
+    rest = [p for name, p in agent.named_parameters() if name != "input"]
+    for p, g in zip(rest, grads[2:6] + grads[8:], strict=True):
+        p.grad = g
+    new_adam.step()
+    upgraded = upgrade_state_dict({f"actor.{k}": v for k, v in actor.state_dict().items()}
+                                  | {f"critic.{k}": v for k, v in critic.state_dict().items()})  # fmt: skip
+    for name, p in agent.named_parameters():
+        torch.testing.assert_close(p.detach(), upgraded[name], atol=1e-7, rtol=1e-6, msg=name)

@@ -195,3 +195,35 @@ def test_a_run_folder_is_refused_twice_and_a_foreign_checkpoint_is_a_clean_error
     (tmp_path / "run" / "model.pt").write_bytes(b"not a checkpoint")
     rc, _, err = run_cli(capsys, "evaluate", str(tmp_path / "run"))
     assert rc == 2 and "model.pt" in err and err.count("\n") == 1
+
+
+def _old_layout(state: dict) -> dict:
+    """A state dict in the earlier layout: ``input`` split back into separate ``actor.0`` and ``critic.0``."""
+    state = dict(state)
+    stacked = state.pop("input")
+    hidden = stacked.shape[1] // 2
+    weight, bias = stacked[:-1], stacked[-1]
+    for k, net in enumerate(("actor", "critic")):
+        state[f"{net}.0.weight"] = weight[:, k * hidden : (k + 1) * hidden].t().contiguous()
+        state[f"{net}.0.bias"] = bias[k * hidden : (k + 1) * hidden].clone()
+    return state
+
+
+def test_a_model_of_the_earlier_layout_still_evaluates_and_a_foreign_one_is_one_line(tiny, tmp_path, capsys):
+    """model.pt with separate first layers (the earlier layout) evaluates as before; one that does not fit the run
+    is a one-line error."""
+    run = tmp_path / "run"
+    Trainer(small(tiny, total_steps=2048), run).train(progress_bar=False)
+    rc, out, err = run_cli(capsys, "evaluate", str(run), "--all-positions", "--json")
+    assert rc == 0, err
+    current = json.loads(out)
+    state = torch.load(run / "model.pt", weights_only=True)
+    torch.save(_old_layout(state), run / "model.pt")
+    rc, out, err = run_cli(capsys, "evaluate", str(run), "--all-positions", "--json")
+    assert rc == 0, err
+    assert [r["cost"] for r in json.loads(out)["rows"]] == pytest.approx([r["cost"] for r in current["rows"]])
+    wrong = _old_layout(state)
+    wrong["actor.0.weight"] = wrong["actor.0.weight"][:, :-1]  # another observation width
+    torch.save(wrong, run / "model.pt")
+    rc, _, err = run_cli(capsys, "evaluate", str(run))
+    assert rc == 2 and "model.pt" in err and err.count("\n") == 1, err

@@ -11,19 +11,23 @@ from torch import nn
 from covermove.learning.agent import Agent
 from covermove.learning.config import TrainConfig
 from covermove.learning.distributions import TeamAction
+from covermove.learning.team import Observation
 
 
 @dataclass
 class Batch:
     """One roll-out flattened to the steps that count (reset-only steps dropped)."""
 
-    obs: torch.Tensor  # (N, obs_dim)
+    obs: Observation  # (N, obs_dim) dense, or N rows of a SparseObs
     speed: torch.Tensor  # (N, n) the stored samples
     guard: torch.Tensor  # (N, n)
     log_prob: torch.Tensor  # (N,) under the policy that acted
     value: torch.Tensor  # (N,)
     advantage: torch.Tensor  # (N,)
     ret: torch.Tensor  # (N,)
+    head_log_probs: tuple[torch.Tensor, torch.Tensor] | None = None
+    """(speed, guard) log-probabilities ``(N,)`` each under the policy that acted (their sum is ``log_prob``);
+    ``None``: recomputed by :func:`update` for its per-head KL."""
 
     def __len__(self) -> int:
         return len(self.obs)
@@ -45,7 +49,7 @@ def update(
     size = len(batch)
     minibatch = max(1, size // config.minibatches)
     stats: dict[str, list[float]] = {k: [] for k in ("policy", "value", "entropy", "kl", "clip")}
-    before = _head_log_probs(agent, batch)
+    before = batch.head_log_probs if batch.head_log_probs is not None else _head_log_probs(agent, batch)
     for _ in range(config.epochs):
         order = torch.randperm(size, generator=generator)
         for start in range(0, size - minibatch + 1, minibatch):

@@ -22,9 +22,11 @@ from covermove.envs.route import RouteVectorEnv
 from covermove.errors import CovermoveError
 from covermove.learning import evaluation, runs
 from covermove.learning.advantages import compute_gae
+from covermove.learning.agent import upgrade_optimizer_state
 from covermove.learning.config import TrainConfig
 from covermove.learning.ppo import Batch, update
 from covermove.learning.shaping import plain_reward, shaped_reward
+from covermove.learning.team import SparseObs
 from covermove.scenario import load_scenario, save_scenario
 
 METRIC_FIELDS = (
@@ -69,7 +71,8 @@ class Trainer:
         torch.manual_seed(config.seed)
         self.agent, self.team = runs.build(config, scenario)
         self.agent.to(self.device)
-        self.optimizer = torch.optim.Adam(self.agent.parameters(), lr=config.learning_rate, eps=1e-5)
+        # foreach: the same arithmetic as the per-parameter loop (bit for bit), in fewer passes.
+        self.optimizer = torch.optim.Adam(self.agent.parameters(), lr=config.learning_rate, eps=1e-5, foreach=True)
         self.generator = torch.Generator().manual_seed(config.seed)
         mode = "hybrid" if self.team.continuous else "discrete"
         self.envs = RouteVectorEnv(config.num_envs, scenario, action_mode=mode, encoding="scalar")
@@ -92,6 +95,7 @@ class Trainer:
             with (self.run_dir / runs.METRICS).open("w", newline="") as handle:
                 csv.writer(handle).writerow(METRIC_FIELDS)
         self._writer: Any = None
+        self._rollout_buffers: dict[str, Any] | None = None
 
     # ------------------------------------------------------------------ the loop
 
@@ -169,21 +173,20 @@ class Trainer:
         """One roll-out of ``rollout_steps`` steps in every world."""
         config, envs, team, agent = self.config, self.envs, self.team, self.agent
         steps, worlds = config.rollout_steps, config.num_envs
-        obs = torch.zeros((steps, worlds, team.obs_dim), device=self.device)
-        speed = torch.zeros((steps, worlds, team.n), device=self.device)
-        guard = torch.zeros((steps, worlds, team.n), dtype=torch.long, device=self.device)
-        log_prob, value = torch.zeros((steps, worlds)), torch.zeros((steps, worlds))
+        buffers = self._buffers()
+        obs, speed, guard = buffers["obs"], buffers["speed"], buffers["guard"]
+        log_prob, value = buffers["log_prob"], buffers["value"]
+        speed_log_prob, guard_log_prob = buffers["speed_log_prob"], buffers["guard_log_prob"]
         rewards, terminated, ended = np.zeros((steps, worlds)), np.zeros((steps, worlds)), np.zeros((steps, worlds))
         valid = np.zeros((steps, worlds), dtype=bool)
         episodes: list[tuple[float, bool]] = []
         for t in range(steps):
             robots = envs.robot_positions
-            obs[t], order = team.state(robots, envs.adversary_positions, self.device)
+            obs_t, order = self._observe(robots, obs, t)
             valid[t] = ~envs.autoreset_mask
-            with torch.no_grad():
-                action, log_prob_t, _, value_t, _ = agent.get_action_and_value(obs[t])
+            action, speed_log_prob[t], guard_log_prob[t], value[t] = agent.sample(obs_t)
+            torch.add(speed_log_prob[t], guard_log_prob[t], out=log_prob[t])
             speed[t], guard[t] = action.speed, action.guard
-            log_prob[t], value[t] = log_prob_t.cpu(), value_t.cpu()
             _, reward, term, trunc, info = envs.step(team.env_action(action, order))
             cost = -reward
             if config.shaping:
@@ -211,17 +214,53 @@ class Trainer:
             config.gae_lambda,
         )
         keep = torch.as_tensor(valid.reshape(-1))
-        keep_device = keep.to(self.device)
+        device = self.device
+
+        def kept(tensor: torch.Tensor) -> torch.Tensor:
+            return tensor.reshape(steps * worlds, *tensor.shape[2:])[keep].to(device)
+
+        flat_obs = SparseObs(kept(obs.index), kept(obs.weight)) if isinstance(obs, SparseObs) else kept(obs)
         batch = Batch(
-            obs=obs.reshape(-1, team.obs_dim)[keep_device],
-            speed=speed.reshape(-1, team.n)[keep_device],
-            guard=guard.reshape(-1, team.n)[keep_device],
-            log_prob=log_prob.reshape(-1)[keep].to(self.device),
-            value=value.reshape(-1)[keep].to(self.device),
-            advantage=advantages.reshape(-1)[keep].to(self.device),
-            ret=returns.reshape(-1)[keep].to(self.device),
+            obs=flat_obs,
+            speed=kept(speed),
+            guard=kept(guard),
+            log_prob=kept(log_prob),
+            value=kept(value),
+            advantage=kept(advantages),
+            ret=kept(returns),
+            head_log_probs=(kept(speed_log_prob), kept(guard_log_prob)),
         )
         return batch, episodes
+
+    def _buffers(self) -> dict[str, Any]:
+        """The roll-out's storage on the CPU, allocated once and refilled by every roll-out (the batch it gives
+        to the update is a copy)."""
+        if self._rollout_buffers is None:
+            config, team = self.config, self.team
+            shape = (config.rollout_steps, config.num_envs)
+            if team.sparse:
+                width = team.sparse_width
+                obs: Any = SparseObs(torch.zeros(shape + (width,), dtype=torch.long), torch.zeros(shape + (width,)))
+            else:
+                obs = torch.zeros(shape + (team.obs_dim,))
+            self._rollout_buffers = {
+                "obs": obs,
+                "speed": torch.zeros(shape + (team.n,)),
+                "guard": torch.zeros(shape + (team.n,), dtype=torch.long),
+                **{name: torch.zeros(shape) for name in ("log_prob", "value", "speed_log_prob", "guard_log_prob")},
+            }
+        return self._rollout_buffers
+
+    def _observe(self, robots: np.ndarray, obs: Any, t: int) -> tuple[Any, np.ndarray | None]:
+        """Step ``t``'s observation, written into the roll-out's storage; returns it on the device, and the order."""
+        team = self.team
+        order = team.order(robots) if team.sort_robots else None
+        adversaries = self.envs.adversary_positions
+        if isinstance(obs, SparseObs):
+            team.observe_sparse(robots, adversaries, order, out=(obs.index[t].numpy(), obs.weight[t].numpy()))
+            return obs[t].to(self.device), order
+        obs[t] = torch.from_numpy(team.observe(robots, adversaries, order))
+        return obs[t].to(self.device), order
 
     # ------------------------------------------------------------------ evaluation and logs
 
@@ -294,8 +333,11 @@ class Trainer:
     def _load_checkpoint(self) -> None:
         state = runs.load_torch(self.run_dir / runs.CHECKPOINT)
         try:
+            optimizer = state["optimizer"]
+            if "input" not in state["model"]:  # the earlier layout: separate first layers for actor and critic
+                optimizer = upgrade_optimizer_state(optimizer, self.config.layers)
             self.agent.load_state_dict(state["model"])
-            self.optimizer.load_state_dict(state["optimizer"])
+            self.optimizer.load_state_dict(optimizer)
             torch.set_rng_state(state["torch_rng"])
             self.generator.set_state(state["generator"])
             self.envs.np_random.bit_generator.state = state["env_rng"]
