@@ -9,13 +9,13 @@ $(BIN)/covermove: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e ".[test]"
+	$(BIN)/python -m pip install --quiet -e ".[all,test]"
 	touch $@
 
 setup: $(BIN)/covermove
 
 demo: setup
-	$(BIN)/covermove compare M1 M2 M3 --methods exact,baseline,full-speed --out results
+	$(BIN)/covermove reproduce --quick --out results/reproduce
 
 test: setup
 	$(BIN)/ruff check src tests benchmarks

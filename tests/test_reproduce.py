@@ -11,12 +11,12 @@ import pytest
 
 pytest.importorskip("torch")
 
-from covermove.errors import CovermoveError  # noqa: E402
-from covermove.reproduction import QUICK, reproduce  # noqa: E402
-from covermove.reproduction import executors as executors_module  # noqa: E402
-from covermove.reproduction.protocol import build_jobs  # noqa: E402
-from covermove.scenario import load_scenario  # noqa: E402
-from covermove.solvers import METHODS, solve  # noqa: E402
+from covermove.errors import CovermoveError
+from covermove.reproduction import QUICK, reproduce
+from covermove.reproduction import executors as executors_module
+from covermove.reproduction.protocol import build_jobs
+from covermove.scenario import load_scenario
+from covermove.solvers import solve
 
 TINY = """
 name = "tiny"

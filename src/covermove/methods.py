@@ -235,7 +235,8 @@ TIME_LIMIT = Option(
     "time_limit",
     parse_float("--time-limit"),
     positive_number("time_limit"),
-    "wall-clock limit of an optimiser in seconds (minlp default 600, the paper's protocol; surrogate 60)",
+    "wall-clock limit of an optimiser in seconds (minlp default 600, the paper's protocol; surrogate 60, checked "
+    "between trials)",
     "SECONDS",
 )
 WARM_START = Option(
@@ -256,7 +257,7 @@ BUDGET = Option(
     "budget",
     parse_int("--budget"),
     positive_int("budget", maximum=10**6),
-    "cost evaluations the surrogate optimiser may spend (default 200)",
+    "trials (cost evaluations) the surrogate optimiser may spend, the full-speed trial included (default 200)",
     "N",
 )
 SEED = Option("seed", parse_int("--seed"), lambda v: _seed(v), "random seed of a stochastic method (default 0)", "S")
