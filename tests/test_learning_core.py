@@ -13,8 +13,15 @@ torch = pytest.importorskip("torch")
 
 from torch.distributions import AffineTransform, Beta, Categorical, TransformedDistribution  # noqa: E402
 
+from covermove.learning import agent as agent_module  # noqa: E402
 from covermove.learning.advantages import compute_gae  # noqa: E402
-from covermove.learning.agent import Agent, stack_first_layers, upgrade_optimizer_state, upgrade_state_dict  # noqa: E402
+from covermove.learning.agent import (  # noqa: E402
+    Agent,
+    WeightedGather,
+    stack_first_layers,
+    upgrade_optimizer_state,
+    upgrade_state_dict,
+)
 from covermove.learning.distributions import BETA_EPS, TeamAction, TeamDistribution  # noqa: E402
 from covermove.learning.shaping import shaped_reward  # noqa: E402
 from covermove.learning.team import SparseObs, TeamInterface  # noqa: E402
@@ -226,18 +233,17 @@ def test_the_sparse_first_layer_is_the_dense_layer_and_so_is_its_gradient(algo):
         robots = np.round(robots)
     sparse, _ = team.state(robots, adversaries, torch.device("cpu"))
     dense = torch.from_numpy(team.observe(robots, adversaries, None))
+    for got, expected in zip(agent.first_layer(sparse), agent.first_layer(dense), strict=True):
+        torch.testing.assert_close(got, expected, atol=1e-5, rtol=1e-5)
     # Against two independent nn.Linear layers holding the same numbers.
-    hidden = agent.hidden
-    weight, bias = agent.input.detach()[:-1], agent.input.detach()[-1]
-    torch.testing.assert_close(agent.first_layer(sparse), agent.first_layer(dense), atol=1e-5, rtol=1e-5)
     for k, net in enumerate(("actor", "critic")):
-        linear = torch.nn.Linear(team.obs_dim, hidden)
+        linear = torch.nn.Linear(team.obs_dim, agent.hidden)
         with torch.no_grad():
-            linear.weight.copy_(weight[:, k * hidden : (k + 1) * hidden].t())
-            linear.bias.copy_(bias[k * hidden : (k + 1) * hidden])
+            linear.weight.copy_(agent.input[k, :-1].t())
+            linear.bias.copy_(agent.input[k, -1])
             expected = linear(dense)
-        got = agent.first_layer(sparse)[:, k * hidden : (k + 1) * hidden]
-        torch.testing.assert_close(got, expected, atol=1e-5, rtol=1e-5, msg=net)
+        torch.testing.assert_close(agent.first_layer(sparse)[k], expected, atol=1e-5, rtol=1e-5, msg=net)
+    torch.testing.assert_close(agent.first_layer(sparse, nets=1)[0], agent.first_layer(sparse)[0])
     grads = []
     for obs in (sparse, dense):
         agent.zero_grad()
@@ -246,7 +252,7 @@ def test_the_sparse_first_layer_is_the_dense_layer_and_so_is_its_gradient(algo):
         grads.append({name: p.grad.clone() for name, p in agent.named_parameters()})
     for name in grads[0]:
         torch.testing.assert_close(grads[0][name], grads[1][name], atol=1e-5, rtol=1e-5, msg=name)
-    assert grads[0]["input"][-1].abs().sum() > 0  # the bias row gets its gradient from the gather too
+    assert grads[0]["input"][:, -1].abs().sum() > 0  # the bias rows get their gradient from the gather too
 
 
 def _fixed_action(algo: str) -> tuple[torch.Tensor, torch.Tensor]:
@@ -320,3 +326,38 @@ def test_an_old_layout_optimizer_state_continues_as_it_would_have():
                                   | {f"critic.{k}": v for k, v in critic.state_dict().items()})  # fmt: skip
     for name, p in agent.named_parameters():
         torch.testing.assert_close(p.detach(), upgraded[name], atol=1e-7, rtol=1e-6, msg=name)
+
+
+def test_the_weighted_gather_and_its_gradient_match_embedding_bag_with_or_without_zero_weights(monkeypatch):
+    """WeightedGather's forward and backward are embedding_bag's (the backward re-ordered as a gather); leaving the
+    zero weights out changes nothing, bit for bit."""
+    gen = torch.Generator().manual_seed(7)
+    table = torch.randn(2, 30, 8, generator=gen, requires_grad=True)
+    index = torch.randint(0, 30, (50, 6), generator=gen)
+    weight = torch.rand(50, 6, generator=gen)
+    weight[:, 1::2] *= torch.rand(50, 3, generator=gen) < 0.5  # a few exact zeros
+    grad = torch.randn(2, 50, 8, generator=gen)
+    offsets = torch.arange(0, 50 * 6 + 1, 6)
+    out = torch.stack(WeightedGather.apply(table, index.reshape(-1), offsets, weight.reshape(-1)))
+    (got,) = torch.autograd.grad(out, table, grad)
+    expected_out, expected_grad = [], []
+    for k in range(2):
+        leaf = table.detach()[k].clone().requires_grad_()
+        y = torch.nn.functional.embedding_bag(index, leaf, mode="sum", per_sample_weights=weight)
+        expected_out.append(y)
+        expected_grad.append(torch.autograd.grad(y, leaf, grad[k])[0])
+    torch.testing.assert_close(out, torch.stack(expected_out), atol=1e-6, rtol=1e-6)
+    torch.testing.assert_close(got, torch.stack(expected_grad), atol=1e-6, rtol=1e-6)
+    # The agent's two paths (zero weights kept or dropped) give the same numbers exactly.
+    scenario = load_scenario("M1")
+    team = TeamInterface(scenario, continuous=False, encoding_name="relative", sort_robots=False)
+    agent = Agent(team.obs_dim, 3, 1, False, team.speed_levels, team.speed_span, hidden=16)
+    robots, adversaries = _positions(20, scenario, seed=2)
+    obs, _ = team.state(np.round(robots), adversaries, torch.device("cpu"))
+    results = []
+    for threshold in (0.0, 1.0):  # never drop, always drop
+        monkeypatch.setattr(agent_module, "ZERO_DROP", threshold)
+        first = torch.stack(agent.first_layer(obs))
+        (g,) = torch.autograd.grad(first, agent.input, torch.ones_like(first))
+        results.append((first.detach(), g))
+    assert torch.equal(results[0][0], results[1][0]) and torch.equal(results[0][1], results[1][1])

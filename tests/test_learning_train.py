@@ -200,12 +200,10 @@ def test_a_run_folder_is_refused_twice_and_a_foreign_checkpoint_is_a_clean_error
 def _old_layout(state: dict) -> dict:
     """A state dict in the earlier layout: ``input`` split back into separate ``actor.0`` and ``critic.0``."""
     state = dict(state)
-    stacked = state.pop("input")
-    hidden = stacked.shape[1] // 2
-    weight, bias = stacked[:-1], stacked[-1]
+    stacked = state.pop("input")  # (2, obs_dim + 1, hidden): actor, critic; a row per cell, then the biases
     for k, net in enumerate(("actor", "critic")):
-        state[f"{net}.0.weight"] = weight[:, k * hidden : (k + 1) * hidden].t().contiguous()
-        state[f"{net}.0.bias"] = bias[k * hidden : (k + 1) * hidden].clone()
+        state[f"{net}.0.weight"] = stacked[k, :-1].t().contiguous()
+        state[f"{net}.0.bias"] = stacked[k, -1].clone()
     return state
 
 

@@ -4,13 +4,14 @@ The actor reads the team observation and outputs, per robot, a speed head and a 
 (:class:`~covermove.learning.distributions.TeamDistribution`); the critic outputs one value. One
 :meth:`Agent.get_action_and_value` serves both the roll-outs and the update, in the style of CleanRL.
 
-Actor and critic are two MLPs whose first layers read the same observation; those two layers are stored side by
-side as one matrix, :attr:`Agent.input` ``(obs_dim + 1, 2·hidden)``: a row per input cell, then the biases
-(``actor.0`` and ``critic.0`` are placeholders). A dense observation is multiplied by it. A weighted-hot observation
-arrives as a :class:`~covermove.learning.team.SparseObs` (a few cells and weights per row), and the first layer is
-then a weighted gather-sum of the rows it names, bias row included
-(``embedding_bag(mode="sum", per_sample_weights=…)``): the dense layer ``x·W + b`` — the same function and the
-same gradients, up to float rounding — without multiplying by the zeros.
+Actor and critic are two MLPs whose first layers read the same observation; those two layers are stored together
+as :attr:`Agent.input` ``(2, obs_dim + 1, hidden)``: for the actor, then the critic, a row per input cell and a last
+row of biases (``actor.0`` and ``critic.0`` are placeholders). A dense observation is multiplied by it. A weighted-hot
+observation arrives as a :class:`~covermove.learning.team.SparseObs` (a few cells and weights per row), and each first
+layer is then a weighted gather-sum of the rows it names, bias row included (:class:`WeightedGather`, i.e.
+``embedding_bag(mode="sum", per_sample_weights=…)``): the dense layer ``x·W + b`` — the same function and the same
+gradients, up to float rounding — without multiplying by the zeros. (One table per network: each fits in a core's
+cache where the two side by side would not.)
 """
 
 from __future__ import annotations
@@ -79,32 +80,36 @@ class Agent(nn.Module):
 
     # ------------------------------------------------------------------ the two networks
 
-    def first_layer(self, obs: Observation) -> torch.Tensor:
-        """Both first layers before their ``tanh``, ``(B, 2·hidden)`` (actor, then critic)."""
+    def first_layer(self, obs: Observation, nets: int = 2) -> tuple[torch.Tensor, ...]:
+        """The first layers before their ``tanh``, ``(B, hidden)`` each: the actor's, then the critic's
+        (``nets=1``: the actor's alone)."""
+        table = self.input[:nets]
         if not isinstance(obs, SparseObs):
-            return torch.addmm(self.input[-1], obs, self.input[:-1])
+            return tuple(torch.addmm(t[-1], obs, t[:-1]) for t in table)
         index, weight = obs.index, obs.weight
-        # Zero weights (a block's second cell at an integer position) add nothing: drop them, and add the bias row
-        # to every bag.
         rows = index.shape[0]
-        bias = torch.full((rows, 1), self.obs_dim, dtype=index.dtype, device=index.device)
-        index = torch.cat([index, bias], dim=1)
-        weight = torch.cat([weight, torch.ones((rows, 1), dtype=weight.dtype, device=weight.device)], dim=1)
+        # Every bag also takes the bias row, with weight 1.
+        index = torch.cat([index, index.new_full((rows, 1), self.obs_dim)], dim=1)
+        weight = torch.cat([weight, weight.new_ones((rows, 1))], dim=1)
         keep = weight != 0
-        offsets = torch.zeros(rows + 1, dtype=index.dtype, device=index.device)
-        torch.cumsum(keep.sum(dim=1), dim=0, out=offsets[1:])
-        return F.embedding_bag(
-            index[keep], self.input, offsets, mode="sum", per_sample_weights=weight[keep], include_last_offset=True
-        )
+        if int(keep.sum()) <= ZERO_DROP * keep.numel():
+            # Many zero weights (a block's second cell at an integer position; all of them with integer speeds):
+            # they add nothing to the sum, so leave them out. The sum of the others is the same, bit for bit.
+            offsets = index.new_zeros(rows + 1)
+            torch.cumsum(keep.sum(dim=1), dim=0, out=offsets[1:])
+            return WeightedGather.apply(table, index[keep], offsets, weight[keep])
+        width = index.shape[1]
+        offsets = torch.arange(0, rows * width + 1, width, dtype=index.dtype, device=index.device)
+        return WeightedGather.apply(table, index.reshape(-1), offsets, weight.reshape(-1))
 
     def forward(self, obs: Observation, actor: bool = True, critic: bool = True) -> tuple[Any, Any]:
         """The actor's raw outputs ``(B, n·(speed outputs + m))`` and the critic's values ``(B,)`` (``None`` for a
         network not asked for)."""
-        hidden = torch.tanh(self.first_layer(obs))
-        actor_hidden, critic_hidden = torch.split(hidden, self.hidden, dim=1)
-        out = self.actor[2:](actor_hidden) if actor else None
-        value = self.critic[2:](critic_hidden).squeeze(-1) if critic else None
-        return out, value
+        if not critic:
+            return self.actor[2:](torch.tanh(self.first_layer(obs, nets=1)[0])), None
+        actor_first, critic_first = self.first_layer(obs)
+        out = self.actor[2:](torch.tanh(actor_first)) if actor else None
+        return out, self.critic[2:](torch.tanh(critic_first)).squeeze(-1)
 
     def load_state_dict(self, state_dict: Any, strict: bool = True, assign: bool = False) -> Any:
         """Also reads the earlier layout, in which ``actor.0`` and ``critic.0`` were separate layers."""
@@ -155,12 +160,55 @@ class Agent(nn.Module):
         return dist.mode() if deterministic else dist.sample()
 
 
+ZERO_DROP = 0.75
+"""The gather leaves zero weights out when at most this fraction of its entries is non-zero (measured on M2: D-PPO,
+half of them zero, gains; H-PPO, about a tenth, loses to the cost of the selection)."""
+
+
+class WeightedGather(torch.autograd.Function):
+    """``out_t[b] = Σ_{e ∈ bag b} weight[e]·table[t, index[e]]`` for each table ``t`` (bags delimited by ``offsets``,
+    ``(B + 1,)``), one output per table: ``embedding_bag(mode="sum", per_sample_weights=…)`` of every table. The
+    gradient of a table is another such gather: the entries sorted by row (stably, once for all tables), then each
+    row's weighted sum of the output gradients of its bags — the same sum, in the same order, as ``embedding_bag``'s
+    own backward, without its scatter into zeros."""
+
+    @staticmethod
+    def forward(  # type: ignore[override]
+        ctx: Any, table: torch.Tensor, index: torch.Tensor, offsets: torch.Tensor, weight: torch.Tensor
+    ) -> tuple[torch.Tensor, ...]:
+        ctx.save_for_backward(index, offsets, weight)
+        ctx.rows = table.shape[1]
+        return tuple(_bags(index, t, offsets, weight) for t in table)
+
+    @staticmethod
+    def backward(ctx: Any, *grads: torch.Tensor) -> tuple[torch.Tensor | None, None, None, None]:  # type: ignore[override]
+        if not ctx.needs_input_grad[0]:
+            return None, None, None, None
+        index, offsets, weight = ctx.saved_tensors
+        _, order = torch.sort(index.int(), stable=True)  # 32-bit keys sort twice as fast
+        bags = torch.repeat_interleave(torch.arange(len(offsets) - 1, device=index.device), offsets.diff())[order]
+        per_row = index.new_zeros(ctx.rows + 1)
+        torch.cumsum(torch.bincount(index, minlength=ctx.rows), dim=0, out=per_row[1:])
+        weight = weight[order]
+        table = [_bags(bags, g.contiguous(), per_row, weight) for g in grads]
+        return torch.stack(table), None, None, None
+
+
+def _bags(index: torch.Tensor, table: torch.Tensor, offsets: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    return F.embedding_bag(index, table, offsets, mode="sum", per_sample_weights=weight, include_last_offset=True)
+
+
 def stack_first_layers(
     actor_weight: torch.Tensor, actor_bias: torch.Tensor, critic_weight: torch.Tensor, critic_bias: torch.Tensor
 ) -> torch.Tensor:
-    """Two ``nn.Linear`` first layers (weights ``(hidden, obs_dim)``) as :attr:`Agent.input`'s layout,
-    ``(obs_dim + 1, 2·hidden)``. Adam's moments stack the same way (they are elementwise)."""
-    return torch.cat([torch.cat([actor_weight, critic_weight]).t(), torch.cat([actor_bias, critic_bias])[None]])
+    """Two ``nn.Linear`` first layers (weights ``(hidden, obs_dim)``) in :attr:`Agent.input`'s layout,
+    ``(2, obs_dim + 1, hidden)``. Adam's moments stack the same way (they are elementwise)."""
+    return torch.stack(
+        [
+            torch.cat([weight.t(), bias[None]])
+            for weight, bias in ((actor_weight, actor_bias), (critic_weight, critic_bias))
+        ]
+    )
 
 
 OLD_FIRST_LAYERS = ("actor.0.weight", "actor.0.bias", "critic.0.weight", "critic.0.bias")

@@ -71,8 +71,8 @@ class Trainer:
         torch.manual_seed(config.seed)
         self.agent, self.team = runs.build(config, scenario)
         self.agent.to(self.device)
-        # foreach: the same arithmetic as the per-parameter loop (bit for bit), in fewer passes.
-        self.optimizer = torch.optim.Adam(self.agent.parameters(), lr=config.learning_rate, eps=1e-5, foreach=True)
+        # Adam's update in one pass over each parameter (fused; the same formula, rounded differently).
+        self.optimizer = torch.optim.Adam(self.agent.parameters(), lr=config.learning_rate, eps=1e-5, fused=True)
         self.generator = torch.Generator().manual_seed(config.seed)
         mode = "hybrid" if self.team.continuous else "discrete"
         self.envs = RouteVectorEnv(config.num_envs, scenario, action_mode=mode, encoding="scalar")
