@@ -83,7 +83,13 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=HERE / "runs", help="where the run folders go")
     parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
     parser.add_argument("--encoding", default="relative", help="default observation encoding")
+    parser.add_argument("--tag", help="write results/learning_TAG.md and its figures (default: learning.md)")
     args = parser.parse_args()
+    results_file, figure_file, ablation_file = RESULTS, FIGURE, ABLATION
+    if args.tag:
+        results_file = RESULTS.with_name(f"learning_{args.tag}.md")
+        figure_file = FIGURE.with_name(f"learning_{args.tag}_curves.png")
+        ablation_file = ABLATION.with_name(f"learning_{args.tag}_ablation.png")
 
     jobs = []
     for spec in args.jobs.split(","):
@@ -140,7 +146,7 @@ def main() -> None:
     text = "\n".join(lines) + "\n"
     from covermove.io import write_text_atomic
 
-    write_text_atomic(RESULTS, text)
+    write_text_atomic(results_file, text)
     print(text)
     try:
         from covermove.learning.figures import plot_ablation, plot_training_curves, run_label
@@ -149,10 +155,10 @@ def main() -> None:
         by_group: dict[str, list[str]] = {}
         for r in results:
             by_group.setdefault(f"{r['scenario']} {run_label(r['out'])}", []).append(r["out"])
-        save_figure(plot_training_curves(by_group, x="wall_seconds", targets=(2, 3, 5)), FIGURE)
+        save_figure(plot_training_curves(by_group, x="wall_seconds", targets=(2, 3, 5)), figure_file)
         m1 = {k: v for k, v in by_group.items() if k.startswith("M1 ")}
         if len(m1) > 1:
-            save_figure(plot_ablation(m1, x="wall_seconds"), ABLATION)
+            save_figure(plot_ablation(m1, x="wall_seconds"), ablation_file)
     except Exception as exc:  # the table is the result; a figure problem must not lose it
         print(f"figure not written: {exc}")
 
