@@ -361,3 +361,29 @@ def test_the_weighted_gather_and_its_gradient_match_embedding_bag_with_or_withou
         (g,) = torch.autograd.grad(first, agent.input, torch.ones_like(first))
         results.append((first.detach(), g))
     assert torch.equal(results[0][0], results[1][0]) and torch.equal(results[0][1], results[1][1])
+
+
+@pytest.mark.parametrize("algo", ["hppo", "dppo"])
+def test_the_update_scores_actions_as_the_distributions_do(algo):
+    """Agent.evaluate_actions (the update's one-pass log-probability and entropy) gives exactly the numbers of
+    TeamDistribution, and the same gradients up to rounding."""
+    scenario = load_scenario("M2")
+    team = TeamInterface(scenario, continuous=algo == "hppo", encoding_name="relative", sort_robots=False,
+                         speed_margin=0.1)  # fmt: skip
+    torch.manual_seed(3)
+    agent = Agent(team.obs_dim, 3, 2, algo == "hppo", team.speed_levels, team.speed_span, hidden=32)
+    robots, adversaries = _positions(64, scenario, seed=6)
+    obs, _ = team.state(robots, adversaries, torch.device("cpu"))
+    action = TeamAction(*_fixed_action(algo))
+    results = []
+    for fused in (True, False):
+        agent.zero_grad()
+        if fused:
+            log_prob, entropy, value = agent.evaluate_actions(obs, action)
+        else:
+            _, log_prob, entropy, value, _ = agent.get_action_and_value(obs, action)
+        (log_prob.sum() - 0.3 * entropy.sum() + value.sum()).backward()
+        results.append((log_prob.detach(), entropy.detach(), {n: p.grad.clone() for n, p in agent.named_parameters()}))
+    assert torch.equal(results[0][0], results[1][0]) and torch.equal(results[0][1], results[1][1])
+    for name, grad in results[0][2].items():
+        torch.testing.assert_close(grad, results[1][2][name], atol=1e-6, rtol=1e-5, msg=name)

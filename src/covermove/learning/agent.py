@@ -24,7 +24,7 @@ from torch import nn
 from torch.distributions import Beta, Categorical
 from torch.nn import functional as F
 
-from covermove.learning.distributions import TeamAction, TeamDistribution
+from covermove.learning.distributions import TeamAction, TeamDistribution, score
 from covermove.learning.team import Observation, SparseObs
 
 
@@ -120,16 +120,19 @@ class Agent(nn.Module):
     def distribution(self, obs: Observation) -> TeamDistribution:
         return self._distribution(self(obs, critic=False)[0])
 
-    def _distribution(self, out: torch.Tensor) -> TeamDistribution:
+    def _heads(self, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The actor's outputs as the heads' parameters: the speed's (H-PPO: the Beta's α and β ``(B, n, 2)``;
+        D-PPO: logits ``(B, n, levels)``) and the guard's logits ``(B, n, m)``."""
         split = self.n * self.speed_outputs
         speed = out[:, :split].reshape(-1, self.n, self.speed_outputs)
-        guard = Categorical(logits=out[:, split:].reshape(-1, self.n, self.m))
         if self.continuous:
-            concentration = 1.0 + nn.functional.softplus(speed)  # α, β > 1: a unimodal Beta
-            head: Beta | Categorical = Beta(concentration[..., 0], concentration[..., 1])
-        else:
-            head = Categorical(logits=speed)
-        return TeamDistribution(head, guard, self.speed_span)
+            speed = 1.0 + nn.functional.softplus(speed)  # α, β > 1: a unimodal Beta
+        return speed, out[:, split:].reshape(-1, self.n, self.m)
+
+    def _distribution(self, out: torch.Tensor) -> TeamDistribution:
+        speed, guard = self._heads(out)
+        head = Beta(speed[..., 0], speed[..., 1]) if self.continuous else Categorical(logits=speed)
+        return TeamDistribution(head, Categorical(logits=guard), self.speed_span)
 
     def get_value(self, obs: Observation) -> torch.Tensor:
         return self(obs, actor=False)[1]
@@ -143,6 +146,13 @@ class Agent(nn.Module):
         if action is None:
             action = dist.sample()
         return action, dist.log_prob(action), dist.entropy(), value, dist
+
+    def evaluate_actions(self, obs: Observation, action: TeamAction) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(log_prob, entropy, value)`` of given actions, as :meth:`get_action_and_value` gives them, in fewer
+        operations (:func:`~covermove.learning.distributions.score`): the PPO update's forward pass."""
+        out, value = self(obs)
+        log_prob, entropy = score(*self._heads(out), action, self.continuous, self.speed_span)
+        return log_prob, entropy, value
 
     @torch.no_grad()
     def sample(self, obs: Observation) -> tuple[TeamAction, torch.Tensor, torch.Tensor, torch.Tensor]:

@@ -74,3 +74,38 @@ class TeamDistribution:
     def entropy(self) -> torch.Tensor:
         speed, guard = self.head_entropies()
         return speed + guard
+
+
+def score(
+    speed: torch.Tensor, guard_logits: torch.Tensor, action: TeamAction, continuous: bool, speed_span: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(log_prob, entropy)`` ``(B,)`` of a team action, as :class:`TeamDistribution` computes them, in one pass
+    that shares the terms the two have in common (the PPO update needs both for every minibatch).
+
+    ``speed``: the Beta's concentrations ``(B, n, 2)`` (α, β) for H-PPO, the speed logits ``(B, n, levels)`` for
+    D-PPO; ``guard_logits`` ``(B, n, m)``. The values are those of ``torch.distributions`` (the same operations in
+    the same order); only the gradient's summation order differs.
+    """
+    if continuous:
+        # Beta(α, β) is Dirichlet([α, β]) at [u, 1 − u]: log p = Σ (c − 1)·log x + lgamma(Σ c) − Σ lgamma(c) and
+        # H = Σ lgamma(c) − lgamma(Σ c) − (2 − Σ c)·ψ(Σ c) − Σ (c − 1)·ψ(c).
+        total = speed.sum(-1)
+        lgamma_total, lgamma_sum = torch.lgamma(total), torch.lgamma(speed).sum(-1)
+        excess = speed - 1.0
+        value = torch.stack([action.speed, 1.0 - action.speed], -1)
+        speed_log_prob = torch.xlogy(excess, value).sum(-1) + lgamma_total - lgamma_sum - math.log(speed_span)
+        speed_entropy = (
+            lgamma_sum - lgamma_total - (2 - total) * torch.digamma(total) - (excess * torch.digamma(speed)).sum(-1)
+        ) + math.log(speed_span)
+    else:
+        speed_log_prob, speed_entropy = _categorical(speed, action.speed)
+    guard_log_prob, guard_entropy = _categorical(guard_logits, action.guard)
+    return speed_log_prob.sum(-1) + guard_log_prob.sum(-1), speed_entropy.sum(-1) + guard_entropy.sum(-1)
+
+
+def _categorical(logits: torch.Tensor, value: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Log-probability of ``value`` and entropy of ``Categorical(logits=logits)``, computed as it computes them."""
+    logits = logits - logits.logsumexp(dim=-1, keepdim=True)
+    log_prob = logits.gather(-1, value.long().unsqueeze(-1)).squeeze(-1)
+    entropy = -(torch.clamp(logits, min=torch.finfo(logits.dtype).min) * torch.softmax(logits, dim=-1)).sum(-1)
+    return log_prob, entropy

@@ -55,7 +55,7 @@ def update(
         for start in range(0, size - minibatch + 1, minibatch):
             idx = order[start : start + minibatch]
             action = TeamAction(batch.speed[idx], batch.guard[idx])
-            _, log_prob, entropy, value, _ = agent.get_action_and_value(batch.obs[idx], action)
+            log_prob, entropy, value = agent.evaluate_actions(batch.obs[idx], action)
             log_ratio = log_prob - batch.log_prob[idx]
             ratio = log_ratio.exp()
             advantage = batch.advantage[idx]
