@@ -106,10 +106,10 @@ class Agent(nn.Module):
         """The actor's raw outputs ``(B, n·(speed outputs + m))`` and the critic's values ``(B,)`` (``None`` for a
         network not asked for)."""
         if not critic:
-            return self.actor[2:](torch.tanh(self.first_layer(obs, nets=1)[0])), None
+            return _rest(self.actor, self.first_layer(obs, nets=1)[0]), None
         actor_first, critic_first = self.first_layer(obs)
-        out = self.actor[2:](torch.tanh(actor_first)) if actor else None
-        return out, self.critic[2:](torch.tanh(critic_first)).squeeze(-1)
+        out = _rest(self.actor, actor_first) if actor else None
+        return out, _rest(self.critic, critic_first).squeeze(-1)
 
     def load_state_dict(self, state_dict: Any, strict: bool = True, assign: bool = False) -> Any:
         """Also reads the earlier layout, in which ``actor.0`` and ``critic.0`` were separate layers."""
@@ -173,6 +173,15 @@ class Agent(nn.Module):
 ZERO_DROP = 0.75
 """The gather leaves zero weights out when at most this fraction of its entries is non-zero (measured on M2: D-PPO,
 half of them zero, gains; H-PPO, about a tenth, loses to the cost of the selection)."""
+
+
+def _rest(net: nn.Sequential, first: torch.Tensor) -> torch.Tensor:
+    """``net`` after its first layer, from that layer's output ``first`` (before its tanh). The tanh are taken in
+    place: every one follows a layer whose output serves nothing else (the same numbers, fewer fresh buffers)."""
+    x = first.tanh_()
+    for layer in net[2:]:
+        x = x.tanh_() if isinstance(layer, nn.Tanh) else layer(x)
+    return x
 
 
 class WeightedGather(torch.autograd.Function):
