@@ -91,10 +91,11 @@ class Agent(nn.Module):
         # Every bag also takes the bias row, with weight 1.
         index = torch.cat([index, index.new_full((rows, 1), self.obs_dim)], dim=1)
         weight = torch.cat([weight, weight.new_ones((rows, 1))], dim=1)
-        keep = weight != 0
-        if int(keep.sum()) <= ZERO_DROP * keep.numel():
+        keep = weight != 0 if torch.is_grad_enabled() else None
+        if keep is not None and int(keep.sum()) <= ZERO_DROP * keep.numel():
             # Many zero weights (a block's second cell at an integer position; all of them with integer speeds):
-            # they add nothing to the sum, so leave them out. The sum of the others is the same, bit for bit.
+            # they add nothing to the sum, so leave them out of the sort and the gathers of the backward pass. The
+            # sum of the others is the same, bit for bit. (Without gradients the selection costs more than it saves.)
             offsets = index.new_zeros(rows + 1)
             torch.cumsum(keep.sum(dim=1), dim=0, out=offsets[1:])
             return WeightedGather.apply(table, index[keep], offsets, weight[keep])
