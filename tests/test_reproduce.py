@@ -57,8 +57,16 @@ def protocol(tiny: str, **changes):
 
 
 def comparable(cells):
-    """The table without wall times (which differ between runs)."""
-    return [{k: v for k, v in c.to_json().items() if k != "wall_seconds"} for c in cells]
+    """The table without what depends on the wall clock: wall times, and the cost and bound of the time-limited
+    MINLP (SCIP stopped at its limit; its row must still be a crossing)."""
+    timed = {"wall_seconds"}
+    return [
+        {k: v for k, v in c.to_json().items() if k not in timed and not (c.row == "MINLP" and k in CLOCKED)}
+        for c in cells
+    ]
+
+
+CLOCKED = {"cost", "gap", "lower_bound", "reward"}
 
 
 def test_reproduction_writes_every_file_and_a_right_table(tiny, tmp_path):

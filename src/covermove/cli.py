@@ -318,8 +318,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     }
     protocol = PROTOCOLS[name].with_changes(**{k: v for k, v in changes.items() if v is not None})
     out = Path(args.out or f"reproduce-{name}")
-    print(f"reproducing Table I ({name}) into {out}; rerun the same command to resume", file=sys.stderr)
-    done = reproduce(out, protocol, workers=args.workers, ray=args.ray, progress=not args.quiet)
+    say = lambda line: print(line, file=sys.stderr)  # noqa: E731
+    done = reproduce(out, protocol, workers=args.workers, ray=args.ray, progress=not args.quiet, log=say)
     from covermove.reproduction.table import summary_table
 
     print(summary_table(done.table, list(dict.fromkeys(c.scenario for c in done.table))))

@@ -243,14 +243,15 @@ WARM_START = Option(
     "warm_start",
     str,
     lambda value: _one_of("warm_start", value, ("none", "baseline", "exact")),
-    "start the MINLP from this method's plan: none, baseline or exact (default baseline)",
+    "start the MINLP from this method's plan: none, baseline or exact (default baseline; within the time limit)",
     "METHOD",
 )
 HORIZON = Option(
     "horizon",
     parse_int("--horizon"),
     positive_int("horizon T", maximum=10**5),
-    "steps the open-loop optimisers plan over (default: the baseline plan's length, at most max_steps)",
+    "steps the open-loop optimisers plan over (minlp default: n × the fastest crossing, at least the warm start's "
+    "length; surrogate default: max_steps)",
     "T",
 )
 BUDGET = Option(

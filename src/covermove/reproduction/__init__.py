@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -46,8 +47,11 @@ def reproduce(
     workers: int | None = None,
     ray: str | None = None,
     progress: bool = True,
+    log: Callable[[str], None] | None = None,
 ) -> Reproduction:
-    """Run every job of ``protocol`` not yet done in ``out``, then write the table, figures and report."""
+    """Run every job of ``protocol`` not yet done in ``out``, then write the table, figures and report.
+
+    ``log`` receives one line once everything is validated, before the work starts."""
     from covermove.report import _file_stems
     from covermove.scenario import load_scenario
 
@@ -62,6 +66,11 @@ def reproduce(
 
     records = {job.id: record for job in jobs if (record := _stored(out, job)) is not None}
     todo = sorted((job for job in jobs if job.id not in records), key=lambda j: -j.estimate_seconds)
+    if log is not None:
+        log(
+            f"reproducing Table I ({protocol.name}) into {out}: {len(todo)} of {len(jobs)} jobs to run, "
+            f"{place.description}; rerun the same command to resume"
+        )
     start = time.perf_counter()
     bar = _bar(progress, len(jobs), len(records), place.description)
     failed = 0
