@@ -243,7 +243,12 @@ def test_the_sparse_first_layer_is_the_dense_layer_and_so_is_its_gradient(algo):
             linear.bias.copy_(agent.input[k, -1])
             expected = linear(dense)
         torch.testing.assert_close(agent.first_layer(sparse)[k], expected, atol=1e-5, rtol=1e-5, msg=net)
-    torch.testing.assert_close(agent.first_layer(sparse, nets=1)[0], agent.first_layer(sparse)[0])
+    torch.testing.assert_close(agent.first_layer(sparse, slice(0, 1))[0], agent.first_layer(sparse)[0])
+    torch.testing.assert_close(agent.first_layer(sparse, slice(1, 2))[0], agent.first_layer(sparse)[1])
+    with torch.no_grad():
+        out, value = agent(sparse)
+        torch.testing.assert_close(agent(sparse, critic=False)[0], out)
+        torch.testing.assert_close(agent.get_value(sparse), value)
     grads = []
     for obs in (sparse, dense):
         agent.zero_grad()

@@ -80,10 +80,10 @@ class Agent(nn.Module):
 
     # ------------------------------------------------------------------ the two networks
 
-    def first_layer(self, obs: Observation, nets: int = 2) -> tuple[torch.Tensor, ...]:
-        """The first layers before their ``tanh``, ``(B, hidden)`` each: the actor's, then the critic's
-        (``nets=1``: the actor's alone)."""
-        table = self.input[:nets]
+    def first_layer(self, obs: Observation, nets: slice = slice(None)) -> tuple[torch.Tensor, ...]:
+        """The first layers before their ``tanh``, ``(B, hidden)`` each: the actor's, then the critic's (those of
+        ``input[nets]``)."""
+        table = self.input[nets]
         if not isinstance(obs, SparseObs):
             return tuple(torch.addmm(t[-1], obs, t[:-1]) for t in table)
         index, weight = obs.index, obs.weight
@@ -106,11 +106,11 @@ class Agent(nn.Module):
     def forward(self, obs: Observation, actor: bool = True, critic: bool = True) -> tuple[Any, Any]:
         """The actor's raw outputs ``(B, n·(speed outputs + m))`` and the critic's values ``(B,)`` (``None`` for a
         network not asked for)."""
-        if not critic:
-            return _rest(self.actor, self.first_layer(obs, nets=1)[0]), None
+        if not (actor and critic):
+            (first,) = self.first_layer(obs, slice(0, 1) if actor else slice(1, 2))
+            return (_rest(self.actor, first), None) if actor else (None, _rest(self.critic, first).squeeze(-1))
         actor_first, critic_first = self.first_layer(obs)
-        out = _rest(self.actor, actor_first) if actor else None
-        return out, _rest(self.critic, critic_first).squeeze(-1)
+        return _rest(self.actor, actor_first), _rest(self.critic, critic_first).squeeze(-1)
 
     def load_state_dict(self, state_dict: Any, strict: bool = True, assign: bool = False) -> Any:
         """Also reads the earlier layout, in which ``actor.0`` and ``critic.0`` were separate layers."""
