@@ -125,7 +125,7 @@ def _cost(cell: Cell) -> str:
 
 def _reward(cell: Cell) -> str:
     if cell.reward is None:
-        return "–"
+        return cell.note.split(":")[0] if cell.note else "–"
     text = f"{cell.reward:.2f}"
     if cell.cost_std is not None:
         text += f" ± {cell.cost_std / PAPER_SCALE:.2f}"
