@@ -95,10 +95,9 @@ def main() -> None:
                 f"{'' if bound is None else f'{bound:.2f}'} | {gap} | {row['status']} | {row['nodes']:,} | "
                 f"{row['wall']:.1f} | {row['wall'] / exact['wall']:,.0f} | {reached} | {row['plan_from']} |"
             )
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    tmp = RESULTS.with_suffix(".tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, RESULTS)
+    from covermove.io import write_text_atomic
+
+    write_text_atomic(RESULTS, "\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
