@@ -13,7 +13,7 @@ from gymnasium.vector import AutoresetMode
 
 import covermove  # noqa: F401  (registers covermove/Route-v0)
 from covermove.envs.route import RouteEnv, RouteVectorEnv
-from covermove.errors import PlanError, ScenarioError
+from covermove.errors import CovermoveError, PlanError, ScenarioError
 from covermove.scenario import load_scenario
 
 ENV_ID = "covermove/Route-v0"
@@ -367,6 +367,24 @@ def test_vector_env_reset_options_and_move_adversaries():
         envs.move_adversaries([[24, 45]] * 3 + [[0, 45]])
     with pytest.raises(ValueError, match="NaN"):
         RouteVectorEnv(2, scenario="M1").step({"speed": np.full((2, 3), np.nan), "guard": np.zeros((2, 3), int)})
+
+
+def test_vector_env_place_robots_moves_only_the_masked_worlds():
+    envs = RouteVectorEnv(3, scenario="M1", action_mode="discrete", adversary_positions=[25])  # zone [13, 37]
+    envs.reset(seed=0)
+    envs.place_robots([11, 0, 0], mask=np.array([False, True, False]))
+    np.testing.assert_array_equal(envs.robot_positions, [[0, 0, 0], [11, 0, 0], [0, 0, 0]])
+    # Robot 1 of world 1 moves to 14 at full speed (no guard): f(14) = 12 − 11 = 1, plus 3 robots' time.
+    _, reward, _, _, info = envs.step(np.array([[3, 0, 0, 0, 0, 0]] * 3))
+    np.testing.assert_allclose(reward, [-3, -4, -3])
+    np.testing.assert_array_equal(info["robot_positions"][:, 0], [3, 14, 3])
+    envs.place_robots([[1, 2, 3], [4, 5, 6], [7, 8, 50]])
+    np.testing.assert_array_equal(envs.robot_positions[2], [7, 8, 50])
+    for bad in ([0, 0, 51], [0, 0, -1], [0, np.nan, 0], [0, 0], "x"):
+        with pytest.raises(CovermoveError, match="robot positions"):
+            envs.place_robots(bad)
+    with pytest.raises(CovermoveError, match="mask"):
+        envs.place_robots([0, 0, 0], mask=[True, False])
 
 
 def test_vector_env_seeding_and_unknown_kwargs():

@@ -10,11 +10,13 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
 
 from covermove.cli import main  # noqa: E402
+from covermove.errors import CovermoveError  # noqa: E402
 from covermove.learning.config import TrainConfig  # noqa: E402
 from covermove.learning.trainer import Trainer  # noqa: E402
 from covermove.solvers import solve  # noqa: E402
@@ -94,7 +96,7 @@ def test_resume_continues_exactly_where_the_checkpoint_left(tiny, tmp_path):
 
     (Schedules are flat here: annealed ones depend on the budget, which resuming with a larger one changes.)
     """
-    flat = {"anneal_lr": False, "entropy_coef_final": 0.01}
+    flat = {"anneal_lr": False, "entropy_coef_final": 0.01, "random_starts": 0.0}
     straight = tmp_path / "straight"
     Trainer(small(tiny, **flat), straight).train(progress_bar=False)
     split = tmp_path / "split"
@@ -105,6 +107,49 @@ def test_resume_continues_exactly_where_the_checkpoint_left(tiny, tmp_path):
     assert state_dicts_equal(a, b)
     lines = (split / "metrics.csv").read_text().splitlines()
     assert [line.split(",")[0] for line in lines[1:]] == ["1", "2", "3", "4"]
+
+
+def test_an_interrupted_run_resumes_exactly_with_its_schedules_and_exploring_starts(tiny, tmp_path):
+    """A run stopped after two of its four updates and resumed gives the weights of four updates straight:
+    annealed step size, entropy and exploring starts (their random stream and flags) are all checkpointed."""
+
+    class StopsEarly(Trainer):
+        def _budget_spent(self, elapsed: float) -> bool:
+            return self.progress.update >= 2 or super()._budget_spent(elapsed)
+
+    config = small(tiny, random_starts=1.0)
+    Trainer(config, tmp_path / "straight").train(progress_bar=False)
+    StopsEarly(config, tmp_path / "split").train(progress_bar=False)
+    Trainer(config, tmp_path / "split", resume=True).train(progress_bar=False)
+    a = torch.load(tmp_path / "straight" / "model.pt", weights_only=True)
+    b = torch.load(tmp_path / "split" / "model.pt", weights_only=True)
+    assert state_dicts_equal(a, b)
+
+
+def test_exploring_starts_begin_episodes_at_random_integer_positions(tiny, tmp_path):
+    """Worlds that reset start at random integer positions in [0, L) with the given probability; the
+    episodes reported are only those that began at the scenario's start."""
+    trainer = Trainer(small(tiny, algo="dppo", num_envs=256), tmp_path / "run")
+    envs = trainer.envs
+    reset = np.zeros(256, dtype=bool)
+    reset[:200] = True
+    trainer._explore_starts(reset, 1.0)
+    moved = envs.robot_positions[:200]
+    assert np.all(moved == np.floor(moved)) and moved.min() == 0 and moved.max() == 15
+    assert len(np.unique(moved)) == 16  # every integer cell of [0, 16) is drawn
+    np.testing.assert_array_equal(envs.robot_positions[200:], 0)
+    np.testing.assert_array_equal(trainer.random_start, reset)
+    trainer._explore_starts(reset, 0.0)
+    assert not trainer.random_start.any()
+    # Half the resets start at random: the episodes a roll-out reports began at 0, so they cost at least the
+    # cheapest crossing from 0 (the optimum), while random starts would often be far cheaper.
+    optimum = min(solve(str(tiny), "exact", adversary_positions=[z]).cost for z in (7, 8, 9))
+    trainer.random_start[:] = True  # the episodes under way count as random starts too
+    _, episodes = trainer._collect(0.5)
+    for _ in range(3):
+        episodes += trainer._collect(0.5)[1]
+    finished = [c for c, done in episodes if done]
+    assert finished and min(finished) >= optimum - 1e-9
 
 
 def test_a_killed_run_resumes_from_its_last_checkpoint(tiny, tmp_path):
@@ -175,6 +220,7 @@ def test_cli_train_evaluate_and_solve_with_the_policy(tiny, tmp_path, capsys, mo
         (["evaluate", "no-such-run"], "no such run folder"),
         (["train", "M1", "--steps", "0"], "positive integer"),
         (["train", "M1", "--minutes", "nan"], "positive number"),
+        (["train", "M1", "--random-starts", "1.5"], "in [0, 1]"),
         (["train", "M1", "--out", "fresh", "--resume"], "nothing to resume"),
         (["solve", "M1", "--method", "policy:no-such-run"], "no such run folder"),
         (["solve", "M1", "--method", "policy"], "needs an argument"),
@@ -225,3 +271,27 @@ def test_a_model_of_the_earlier_layout_still_evaluates_and_a_foreign_one_is_one_
     torch.save(wrong, run / "model.pt")
     rc, _, err = run_cli(capsys, "evaluate", str(run))
     assert rc == 2 and "model.pt" in err and err.count("\n") == 1, err
+
+
+@pytest.mark.parametrize(
+    ("setting", "message"),
+    [
+        ({"random_starts": -0.1}, "random_starts must lie in [0, 1]"),
+        ({"random_starts": 1.5}, "random_starts must lie in [0, 1]"),
+        ({"gamma": 0.0}, "gamma must lie in (0, 1]"),
+        ({"num_envs": 0}, "num_envs must be a positive integer"),
+        ({"algo": "sac"}, "algo must be one of"),
+    ],
+)
+def test_bad_training_settings_are_one_sentence(setting, message):
+    with pytest.raises(CovermoveError) as excinfo:
+        TrainConfig(**setting)
+    assert str(excinfo.value).startswith(f"training config: {message}")
+
+
+def test_a_config_saved_before_exploring_starts_loads_without_them():
+    old = {k: v for k, v in TrainConfig().to_json().items() if k != "random_starts"}
+    assert TrainConfig.from_json(old).random_starts == 0.0
+    assert TrainConfig.from_json(TrainConfig(random_starts=0.3).to_json()).random_starts == 0.3
+    with pytest.raises(CovermoveError, match=r"config\.json: wobble: unknown setting"):
+        TrainConfig.from_json({**old, "wobble": 1})

@@ -288,7 +288,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     elif args.minutes is not None:
         settings["total_steps"] = 10**12
     settings["minutes"] = args.minutes
-    for key, value in (("num_envs", args.envs), ("n_robots", args.robots), ("encoding", args.encoding)):
+    options = (("num_envs", args.envs), ("n_robots", args.robots), ("encoding", args.encoding),
+               ("random_starts", args.random_starts))  # fmt: skip
+    for key, value in options:
         if value is not None:
             settings[key] = value
     if args.no_shaping:
@@ -429,6 +431,16 @@ _count0 = _whole_number(0)
 _robots = _whole_number(1)
 
 
+def _fraction(text: str) -> float:
+    try:
+        value = float(text) if text.isascii() else float("nan")
+    except ValueError:
+        value = float("nan")
+    if not 0 <= value <= 1:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {_quote(text)}")
+    return value
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text) if text.isascii() else float("nan")
@@ -520,6 +532,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="observation: relative (default: the paper's code + offsets to adversaries), weighted-hot, scalar",
     )
     p.add_argument("--no-shaping", action="store_true", help="train on the plain reward −cost (ablation)")
+    p.add_argument(
+        "--random-starts",
+        type=_fraction,
+        metavar="P",
+        help="exploring starts: fraction of training episodes begun at random positions, falling to 0 (default 0.5)",
+    )
     p.add_argument("--out", metavar="DIR", help="run folder (default runs/SCENARIO-ALGO-seedS)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="torch device (default cpu)")

@@ -476,6 +476,22 @@ class RouteVectorEnv(gym.vector.VectorEnv):
         rows = slice(None) if mask is None else self._mask(mask, "mask")
         self._adversaries[rows] = z[rows]
 
+    def place_robots(self, positions: Any, mask: Any = None) -> None:
+        """Put the robots at ``positions`` (``(n,)`` or ``(B, n)``, each in ``[0, L]``) in every sub-environment or
+        in those selected by the boolean ``mask`` ``(B,)``, for example to start episodes away from the start
+        (a learner's exploring starts). The episode's step count and cost are kept."""
+        n, length = self.core.n, self.core.length
+        try:
+            p = np.broadcast_to(np.asarray(positions, dtype=np.float64), (self.num_envs, n))
+        except (TypeError, ValueError):
+            raise CovermoveError(
+                f"robot positions: expected {n} values (one per robot) or {self.num_envs} rows of them"
+            ) from None
+        if not np.all(np.isfinite(p)) or np.any(p < 0) or np.any(p > length):
+            raise CovermoveError(f"robot positions must lie in [0, {length:g}]")
+        rows = slice(None) if mask is None else self._mask(mask, "mask")
+        self._positions[rows] = cost.snap(p[rows])
+
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One RGB image per sub-environment in ``render_mode="rgb_array"`` (slow for many environments)."""
         if self.render_mode is None:

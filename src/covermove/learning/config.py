@@ -78,14 +78,23 @@ class TrainConfig:
     """c of the progress term F = c·Σ_i(γ·s'_i − s_i)."""
     reward_scale: float = 0.05
     """Every training reward is multiplied by this (the paper's 1/20)."""
-    speed_margin: float = 0.1
+    speed_margin: float = 0.3
     """H-PPO: the Beta spans speeds ``[−margin·vmax, (1 + margin)·vmax]`` and the environment gets them clipped to
     ``[0, vmax]``, so that standing still and full speed are reachable exactly (a unimodal Beta never puts its mode
-    on an end of its interval). The log-probability is that of the stored, unclipped sample."""
+    on an end of its interval). The log-probability is that of the stored, unclipped sample. Measured (seed 0,
+    exploring starts, 8–10 min): M3 stayed at +12.6 % with 0.1 and crossed one robot at a time with 0.3 (+5.1 %)
+    and 0.5 (+3.0 %); M1's intermediate speeds get less precise as the margin grows (mean over D +2.5 % with 0.1,
+    +3.5 % with 0.5)."""
     sort_robots: bool = False
     """Present the robots to the network sorted by position (they are interchangeable), actions mapped back.
     Measured on M1 (D-PPO, 4 M steps): sorting converged to a leapfrog at +32 % where robot order reached +16 %,
     so it is off by default."""
+    random_starts: float = 0.5
+    """Exploring starts: the fraction of training episodes whose robots start at random integer positions in
+    ``[0, L)`` instead of the scenario's start; it falls linearly to 0 over the budget. Evaluation always starts
+    at the scenario's start. Without it H-PPO settled on M3 at +12.6 % (two robots crossing together): from a
+    random start the team sees, and values, states such as "one robot already guards from L", which the
+    greedy policy never reaches."""
     eval_every: int = 10
     """Evaluate the deterministic policy at every placement every this many updates."""
     eval_placements: int = 64
@@ -121,7 +130,8 @@ class TrainConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise CovermoveError(f"{source}: {unknown[0]}: unknown setting")
-        return cls(**data)
+        # Runs saved before exploring starts existed trained without them.
+        return cls(**{"random_starts": 0.0, **data})
 
     def save(self, path: Path) -> None:
         from covermove.io import write_text_atomic
@@ -173,6 +183,8 @@ def _problems(c: TrainConfig) -> list[str]:
     for name in ("gamma", "gae_lambda"):
         if not (number(getattr(c, name)) and 0 < getattr(c, name) <= 1):
             out.append(f"{name} must lie in (0, 1], got {getattr(c, name)!r}")
+    if not (number(c.random_starts) and 0 <= c.random_starts <= 1):
+        out.append(f"random_starts must lie in [0, 1], got {c.random_starts!r}")
     for name in ("value_coef", "entropy_coef", "entropy_coef_final", "terminal_reward", "progress_coef",
                  "speed_margin"):
         if not (number(getattr(c, name)) and getattr(c, name) >= 0):

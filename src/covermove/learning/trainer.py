@@ -78,6 +78,9 @@ class Trainer:
         self.envs = RouteVectorEnv(config.num_envs, scenario, action_mode=mode, encoding="scalar")
         self.envs.reset(seed=config.seed)
         self.episode_cost = np.zeros(config.num_envs)
+        # Exploring starts: their own random stream, and which worlds' episodes began away from the start.
+        self.start_rng = np.random.default_rng([config.seed, 1])
+        self.random_start = np.zeros(config.num_envs, dtype=bool)
         self.progress = Progress()
         if resume:
             self._load_checkpoint()
@@ -115,7 +118,7 @@ class Trainer:
                 for group in self.optimizer.param_groups:
                     group["lr"] = max(lr, 1e-3 * config.learning_rate)
                 entropy_coef = config.entropy_coef + fraction * (config.entropy_coef_final - config.entropy_coef)
-                batch, episodes = self._collect()
+                batch, episodes = self._collect(config.random_starts * (1.0 - fraction))
                 stats = update(self.agent, self.optimizer, batch, config, entropy_coef, self.generator)
                 self.progress.update += 1
                 self.progress.env_steps += config.batch_size
@@ -169,8 +172,10 @@ class Trainer:
             return True
         return self.config.minutes is not None and elapsed >= 60 * self.config.minutes
 
-    def _collect(self) -> tuple[Batch, list[tuple[float, bool]]]:
-        """One roll-out of ``rollout_steps`` steps in every world."""
+    def _collect(self, random_starts: float = 0.0) -> tuple[Batch, list[tuple[float, bool]]]:
+        """One roll-out of ``rollout_steps`` steps in every world; a world that resets starts its next episode
+        from random robot positions with probability ``random_starts``. The episodes it returns (cost, finished)
+        are those that began at the scenario's start."""
         config, envs, team, agent = self.config, self.envs, self.team, self.agent
         steps, worlds = config.rollout_steps, config.num_envs
         buffers = self._buffers()
@@ -199,8 +204,11 @@ class Trainer:
             terminated[t], ended[t] = term, term | trunc
             self.episode_cost += np.where(valid[t], cost, 0.0)
             for k in np.flatnonzero(term | trunc):
-                episodes.append((float(self.episode_cost[k]), bool(term[k])))
+                if not self.random_start[k]:
+                    episodes.append((float(self.episode_cost[k]), bool(term[k])))
                 self.episode_cost[k] = 0.0
+            if random_starts > 0:
+                self._explore_starts(info["reset_only"], random_starts)
         with torch.no_grad():
             next_obs, _ = team.state(envs.robot_positions, envs.adversary_positions, self.device)
             next_value = agent.get_value(next_obs).cpu()
@@ -231,6 +239,23 @@ class Trainer:
             head_log_probs=(kept(speed_log_prob), kept(guard_log_prob)),
         )
         return batch, episodes
+
+    def _explore_starts(self, reset: np.ndarray, probability: float) -> None:
+        """Of the worlds that have just reset, each with ``probability`` starts away from the start: each of its
+        robots, independently with probability 1/2, moves to a random integer position in ``[0, L)`` (the others
+        stay at their start, so that a team often sees teammates ahead of it)."""
+        rows = np.flatnonzero(reset)
+        if not rows.size:
+            return
+        chosen = self.start_rng.random(rows.size) < probability
+        self.random_start[rows] = chosen
+        mask = np.zeros(self.config.num_envs, dtype=bool)
+        mask[rows[chosen]] = True
+        if mask.any():
+            shape = (self.config.num_envs, self.team.n)
+            anywhere = np.floor(self.start_rng.uniform(0, self.scenario.route_length, shape))
+            moves = self.start_rng.random(shape) < 0.5
+            self.envs.place_robots(np.where(moves, anywhere, self.scenario.start_positions), mask)
 
     def _buffers(self) -> dict[str, Any]:
         """The roll-out's storage on the CPU, allocated once and refilled by every roll-out (the batch it gives
@@ -312,6 +337,7 @@ class Trainer:
             "torch_rng": torch.get_rng_state(),
             "generator": self.generator.get_state(),
             "env_rng": envs.np_random.bit_generator.state,
+            "start_rng": self.start_rng.bit_generator.state,
             "worlds": {
                 "positions": torch.from_numpy(envs._positions.copy()),
                 "adversaries": torch.from_numpy(envs._adversaries.copy()),
@@ -319,6 +345,7 @@ class Trainer:
                 "autoreset": torch.from_numpy(envs._autoreset.copy()),
                 "episode_cost": torch.from_numpy(envs._episode_cost.copy()),
                 "learner_episode_cost": torch.from_numpy(self.episode_cost.copy()),
+                "random_start": torch.from_numpy(self.random_start.copy()),
             },
             "progress": {
                 "update": self.progress.update,
@@ -349,6 +376,9 @@ class Trainer:
             envs._autoreset[:] = worlds["autoreset"].numpy()
             envs._episode_cost[:] = worlds["episode_cost"].numpy()
             self.episode_cost[:] = worlds["learner_episode_cost"].numpy()
+            if "start_rng" in state:  # absent from checkpoints written before exploring starts
+                self.start_rng.bit_generator.state = state["start_rng"]
+                self.random_start[:] = worlds["random_start"].numpy()
             p = state["progress"]
             self.progress = Progress(p["update"], p["env_steps"], p["wall_seconds"], dict(p["last_eval"]))
         except (KeyError, RuntimeError, ValueError, TypeError) as exc:
