@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from covermove.io import write_text_atomic
+
 RESULTS = Path(__file__).parent / "results" / "exact_solver.md"
 
 CHILD = r"""
@@ -100,9 +102,7 @@ def main() -> None:
             ]
         lines.append(f"| {name} | {n} | {k} | {states} | {transitions} | " + " | ".join(cells) + " |")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    tmp = RESULTS.with_suffix(".tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, RESULTS)
+    write_text_atomic(RESULTS, "\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

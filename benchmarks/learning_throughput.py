@@ -32,6 +32,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from vector_env import cpu_model  # this folder's benchmarks share it
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 RESULTS = HERE / "results" / "learning_throughput.md"
@@ -123,16 +125,6 @@ def extract(revision: str, into: Path) -> Path:
     return into / "src"
 
 
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def _load() -> str:
     try:
         return " ".join(Path("/proc/loadavg").read_text().split()[:3])
@@ -192,7 +184,7 @@ def main() -> None:
     lines = [
         "## Learning: PPO training throughput",
         "",
-        f"Started {started}; {os.cpu_count()} cores ({_cpu_name()}), torch {some['torch']}, device {args.device}, "
+        f"Started {started}; {os.cpu_count()} cores ({cpu_model()}), torch {some['torch']}, device {args.device}, "
         f"Python {platform.python_version()}. Load average {load_before} before, {load_after} after (the machine "
         "is shared: other work running at the same time slows both columns alike). `python "
         "benchmarks/learning_throughput.py " + " ".join(sys.argv[1:]) + "`.",
