@@ -90,11 +90,11 @@ class TrainConfig:
     Measured on M1 (D-PPO, 4 M steps): sorting converged to a leapfrog at +32 % where robot order reached +16 %,
     so it is off by default."""
     random_starts: float = 0.5
-    """Exploring starts: the fraction of training episodes whose robots start at random integer positions in
-    ``[0, L)`` instead of the scenario's start; it falls linearly to 0 over the budget. Evaluation always starts
-    at the scenario's start. Without it H-PPO settled on M3 at +12.6 % (two robots crossing together): from a
-    random start the team sees, and values, states such as "one robot already guards from L", which the
-    greedy policy never reaches."""
+    """Exploring starts: the fraction of training episodes that begin away from the scenario's start (each robot,
+    with probability 1/2, at a random integer position in ``[0, L)``); it falls linearly to 0 over the budget.
+    Evaluation always starts at the scenario's start. From such starts the team sees, and values, states such as
+    "a teammate already guards from L", which a greedy policy never reaches. Measured on M3 (seed 0): D-PPO
+    reached +0.6 % with them and stayed at +11.1 % without; H-PPO also needs ``speed_margin`` ≥ 0.3."""
     eval_every: int = 10
     """Evaluate the deterministic policy at every placement every this many updates."""
     eval_placements: int = 64

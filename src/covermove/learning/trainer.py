@@ -2,7 +2,8 @@
 
 One update = ``rollout_steps`` steps of ``num_envs`` worlds (no Python loop per world), then
 :func:`covermove.learning.ppo.update`. The step after an episode ends only resets that world; it is dropped
-from the batch. Truncation at ``max_steps`` bootstraps the value of the state reached. Every
+from the batch. Truncation at ``max_steps`` bootstraps the value of the state reached. With ``random_starts``
+some episodes begin away from the start (exploring starts, docs/model.md §6.3). Every
 ``checkpoint_seconds`` the whole state (model, optimiser, random states, the worlds) is written atomically, so a
 run killed at any moment resumes from its last checkpoint and, seeded on CPU, continues exactly as it would have.
 """
