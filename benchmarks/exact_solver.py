@@ -101,7 +101,6 @@ def main() -> None:
                 str(row["steps"]),
             ]
         lines.append(f"| {name} | {n} | {k} | {states} | {transitions} | " + " | ".join(cells) + " |")
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(RESULTS, "\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -431,21 +431,23 @@ _count0 = _whole_number(0)
 _robots = _whole_number(1)
 
 
-def _fraction(text: str) -> float:
+def _float_or_nan(text: str) -> float:
+    """The number ``text`` spells (ASCII only), or NaN, which every range check below refuses."""
     try:
-        value = float(text) if text.isascii() else float("nan")
+        return float(text) if text.isascii() else float("nan")
     except ValueError:
-        value = float("nan")
+        return float("nan")
+
+
+def _fraction(text: str) -> float:
+    value = _float_or_nan(text)
     if not 0 <= value <= 1:
         raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {_quote(text)}")
     return value
 
 
 def _positive_float(text: str) -> float:
-    try:
-        value = float(text) if text.isascii() else float("nan")
-    except ValueError:
-        value = float("nan")
+    value = _float_or_nan(text)
     if not (value > 0 and value != float("inf")):
         raise argparse.ArgumentTypeError(f"expected a positive number, got {_quote(text)}")
     return value
