@@ -187,3 +187,11 @@ def random_instance(draw, max_robots: int = 3, max_adversaries: int = 3, max_bat
 def instances():
     """The strategy factory :func:`random_instance` (draw it with ``data.draw(instances())``)."""
     return random_instance
+
+
+@pytest.fixture(autouse=True, scope="session")
+def reference_cache(tmp_path_factory):
+    """Training references are cached in a folder of the test session, never in the user's home."""
+    import os
+
+    os.environ["COVERMOVE_CACHE"] = str(tmp_path_factory.mktemp("reference-cache"))

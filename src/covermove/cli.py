@@ -277,32 +277,79 @@ def cmd_train(args: argparse.Namespace) -> int:
     from covermove.learning import require_torch
 
     require_torch()
-    from covermove.learning.config import TrainConfig
-    from covermove.learning.trainer import Trainer
+    from covermove.errors import CovermoveError
+    from covermove.learning.config import TrainConfig, cli_settings
+    from covermove.learning.trainer import Trainer, TrainingInterrupted
 
-    algo = args.algo or "hppo"
-    out = Path(args.out or f"runs/{Path(args.scenario).stem}-{algo}-seed{args.seed}")
-    settings: dict[str, Any] = {"scenario": args.scenario, "algo": algo, "seed": args.seed, "device": args.device}
-    if args.steps is not None:
-        settings["total_steps"] = args.steps
-    elif args.minutes is not None:
-        settings["total_steps"] = 10**12
-    settings["minutes"] = args.minutes
-    options = (("num_envs", args.envs), ("n_robots", args.robots), ("encoding", args.encoding),
-               ("random_starts", args.random_starts))  # fmt: skip
-    for key, value in options:
-        if value is not None:
-            settings[key] = value
-    if args.no_shaping:
-        settings["shaping"] = False
-    if args.checkpoint_seconds is not None:
-        settings["checkpoint_seconds"] = args.checkpoint_seconds
-    config = TrainConfig(**settings)
+    given = {f.name: getattr(args, f.name) for f in cli_settings() if getattr(args, f.name, None) is not None}
+    if args.out is not None and not args.out.strip():
+        raise CovermoveError("--out: empty folder name")
+    if args.resume:
+        if args.out is None:
+            raise CovermoveError("--resume needs --out RUN_DIR, the run to continue")
+        out = Path(args.out)
+        stored = Trainer.stored_config(out)
+        _check_resume(args, given, stored, out)
+        budget = {k: given[k] for k in ("total_steps", "minutes") if k in given}
+        if budget:
+            budget.setdefault("minutes", None)
+            budget.setdefault("total_steps", 10**12)
+        config = TrainConfig(**{**stored.to_json(), **budget})
+    else:
+        settings: dict[str, Any] = {"scenario": args.scenario, **given}
+        if "minutes" in given and "total_steps" not in given:
+            settings["total_steps"] = 10**12  # a time budget alone
+        config = TrainConfig(**settings)
+        shared = "-shared" if config.policy == "shared" else ""
+        out = Path(args.out or f"runs/{Path(args.scenario).stem}-{config.algo}{shared}-seed{config.seed}")
     trainer = Trainer(config, out, resume=args.resume)
-    print(f"training {trainer.config.algo} on {trainer.scenario.name} into {out}", file=sys.stderr)
-    summary = trainer.train(progress_bar=not args.quiet)
+    if args.resume and trainer._budget_spent(trainer.progress.wall_seconds):
+        trainer.close()
+        done = trainer.progress
+        raise CovermoveError(
+            f"{out}: the run is finished ({done.env_steps:,} steps, {done.wall_seconds / 60:.1f} min, its budget); "
+            "give --steps N or --minutes M (totals) to train it further"
+        )
+    sizes = "/".join(str(k) for k in trainer.sizes)
+    what = f"{config.policy} {config.algo} on {trainer.scenario.name} ({sizes} robots)"
+    print(f"training {what} into {out}", file=sys.stderr)
+    try:
+        summary = trainer.train(progress_bar=not args.quiet)
+    except TrainingInterrupted as exc:
+        print(f"covermove: {out}: {exc}", file=sys.stderr)
+        return 128 + exc.signum
     print(_evaluation_line(summary))
     return 0
+
+
+def _check_resume(args: argparse.Namespace, given: dict[str, Any], stored: Any, out: Path) -> None:
+    """``--resume`` continues a run with its own settings: a flag that contradicts them is an error naming both."""
+    from covermove.errors import CovermoveError
+    from covermove.learning.config import cli_settings
+
+    if args.scenario != stored.scenario:
+        raise CovermoveError(f"SCENARIO {args.scenario} contradicts the run in {out}, trained on {stored.scenario}")
+    flags = {f.name: f.metadata["flag"] for f in cli_settings()}
+    for name, value in given.items():
+        if name in ("total_steps", "minutes"):
+            continue  # the budget may be extended
+        mine = getattr(stored, name)
+        if name == "n_robots" and mine is None:  # the scenario's own team size
+            from covermove.learning.runs import run_scenario
+
+            mine = run_scenario(out).n_robots
+        if value != mine:
+            shown = "off" if value is False else value
+            theirs = "on" if mine is True else "off" if mine is False else mine
+            raise CovermoveError(
+                f"{flags[name]} {_shown(shown)} contradicts the run in {out}, which has {_shown(theirs)}"
+            )
+
+
+def _shown(value: Any) -> str:
+    if isinstance(value, tuple | list):
+        return ",".join(str(v) for v in value)
+    return "inf" if value is None else str(value)
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
@@ -330,9 +377,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _evaluation_line(summary: dict[str, Any]) -> str:
+    from covermove.learning.references import describe
+
     head = f"evaluation at {summary['placements']} placement(s): {summary['finished']} finished"
     if summary.get("mean_gap") is not None:
-        return f"{head}, mean gap {100 * summary['mean_gap']:.2f} %, worst {100 * summary['worst_gap']:.2f} %"
+        return (f"{head}, mean gap {100 * summary['mean_gap']:.2f} %, worst {100 * summary['worst_gap']:.2f} % "
+                f"(against {describe(summary.get('reference', 'exact'))})")  # fmt: skip
     return head + " (unfinished episodes have no cost)"
 
 
@@ -341,34 +391,66 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     require_torch()
     import numpy as np
-    import torch
 
-    from covermove.learning import evaluation
-    from covermove.learning.runs import load_agent
+    from covermove.errors import CovermoveError
+    from covermove.learning import evaluation, references
+    from covermove.learning.runs import check_device, load_agent
 
-    agent, team, config = load_agent(args.run_dir, args.device)
-    scenario = team.scenario
-    if args.all_positions:
-        rows = evaluation.placements(scenario, args.max_placements, seed=0)
-    else:
-        rows = np.array([scenario.reference_positions], dtype=np.float64)
-    references = evaluation.reference_costs(scenario, rows)
-    result = evaluation.roll_out(agent, team, rows, torch.device(args.device))
-    summary = evaluation.summarise(result, references)
-    summary.update(run_dir=str(args.run_dir), algo=config.algo, scenario=scenario.name, n_robots=scenario.n_robots)
+    check_device(args.device)
+    agent, config = load_agent(args.run_dir, args.device)
+    scenario = agent.scenario
+    if args.observe_radius is not None:
+        if not hasattr(agent, "observe_radius"):
+            raise CovermoveError("--observe-radius applies to a shared policy (trained with --policy shared)")
+        agent.observe_radius = args.observe_radius if args.observe_radius != float("inf") else None
+    sizes = args.robots if args.robots is not None else (config.team_sizes or (scenario.n_robots,))
+    sizes = (sizes,) if isinstance(sizes, int) else sizes
+    summaries = []
+    for n in sizes:
+        each = scenario if n == scenario.n_robots else scenario.with_overrides(n_robots=n)
+        why = agent.accepts(each)
+        if why is not None:
+            raise CovermoveError(f"{args.run_dir}: cannot act on {each.name} with {n} robots: {why}")
+        if args.all_positions:
+            rows = evaluation.placements(each, args.max_placements, seed=0)
+        else:
+            rows = np.array([each.reference_positions], dtype=np.float64)
+        method = args.reference
+        if method == "auto":
+            method, note = references.choose_method(each, len(rows), references.EVALUATE_SECONDS)
+            print(f"references for {n} robots: {note}", file=sys.stderr)
+        say = lambda line: print(line, file=sys.stderr)  # noqa: E731
+        refs = references.compute(each, rows, method, progress=not args.json, log=say)
+        summaries.append(evaluation.summarise(evaluation.roll_out(agent, each, rows), refs, n))
+    summary = evaluation.combine(summaries)
+    summary.update(run_dir=str(args.run_dir), algo=config.algo, policy=config.policy, scenario=scenario.name)
     if args.json:
         print(json.dumps(summary, allow_nan=False))
         return 0
-    print(f"{config.algo} from {args.run_dir} on {scenario.name} ({scenario.n_robots} robots)")
-    print("| adversaries | cost J | optimum | gap | steps | finished |")
-    print("|---|---|---|---|---|---|")
+    print(f"{config.policy} {config.algo} from {args.run_dir} on {scenario.name}")
+    print("| robots | adversaries | cost J | reference | gap | steps | finished |")
+    print("|---|---|---|---|---|---|---|")
     for row in summary["rows"]:
         where = ", ".join(f"{z:g}" for z in row["adversary_positions"])
         cost_text = f"{row['cost']:.2f}" if row["finished"] else "unfinished"
         gap = f"{100 * row['gap']:+.2f} %" if row["gap"] is not None else ""
-        print(f"| {where} | {cost_text} | {row['optimum']:.2f} ({row['reference']}) | {gap} | {row['steps']} | "
-              f"{'yes' if row['finished'] else 'no'} |")  # fmt: skip
+        reference = f"{row['reference_cost']:.2f} ({row['reference']})"
+        print(f"| {row['n_robots']} | {where} | {cost_text} | {reference} | {gap} | "
+              f"{row['steps']} | {'yes' if row['finished'] else 'no'} |")  # fmt: skip
+    for size, part in summary.get("sizes", {}).items():
+        print(f"{size} robots: {_evaluation_line(part)}")
     print(_evaluation_line(summary))
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from covermove.learning import require_torch
+
+    require_torch()
+    from covermove.learning.export import export_onnx
+
+    path = export_onnx(args.run_dir, args.out)
+    print(f"wrote {path}", file=sys.stderr)
     return 0
 
 
@@ -453,6 +535,59 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _train_flags(p: argparse.ArgumentParser) -> None:
+    """``train``'s flags, one per :class:`~covermove.learning.config.TrainConfig` field that declares one."""
+    import dataclasses
+
+    from covermove.learning.config import cli_settings, flag_parser
+
+    budget = p.add_mutually_exclusive_group()
+    for f in cli_settings():
+        flag, default = f.metadata["flag"], f.default
+        where = budget if f.name in ("total_steps", "minutes") else p
+        help_text = f.metadata["help"]
+        if flag.startswith("--no-"):
+            where.add_argument(flag, dest=f.name, action="store_const", const=False, default=None, help=help_text)
+            continue
+        if default is not None and default is not dataclasses.MISSING:
+            help_text += f" (default {default:,})" if isinstance(default, int) else f" (default {default})"
+        where.add_argument(flag, dest=f.name, type=_from_config(flag_parser(f), f.name), choices=f.metadata["choices"],
+                           metavar=f.metadata["metavar"] or _metavar(f),
+                           help=help_text)  # fmt: skip
+
+
+def _metavar(f: Any) -> str | None:
+    return None if f.metadata["choices"] else f.name.split("_")[-1].upper()
+
+
+def _from_config(parse: Callable[[str], Any], name: str) -> Callable[[str], Any]:
+    """An argparse ``type`` from a config parser (its CovermoveError becomes argparse's one-line error)."""
+
+    def convert(text: str) -> Any:
+        from covermove.errors import CovermoveError
+
+        try:
+            return parse(text)
+        except CovermoveError as exc:
+            raise argparse.ArgumentTypeError(str(exc).split(": ", 1)[-1]) from None
+
+    convert.__name__ = name
+    return convert
+
+
+def _team_sizes(text: str) -> Any:
+    from covermove.learning.config import parse_team_sizes
+
+    return _from_config(parse_team_sizes, "robots")(text)
+
+
+def _radius(text: str) -> Any:
+    from covermove.learning.config import parse_radius
+
+    value = _from_config(parse_radius, "observe_radius")(text)
+    return float("inf") if value is None else value
+
+
 def build_parser() -> argparse.ArgumentParser:
     from covermove.methods import COMPARED_BY_DEFAULT, DEFAULT_METHOD, all_options, method_specs
 
@@ -521,39 +656,30 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("train", help="train a D-PPO or H-PPO team over every adversary placement (needs torch)")
     p.add_argument("scenario", help="a preset (M1, M2, M3) or a TOML file")
-    p.add_argument("--algo", choices=("hppo", "dppo"), help="hppo: continuous speeds (default); dppo: integer speeds")
-    budget = p.add_mutually_exclusive_group()
-    budget.add_argument("--steps", type=_count, metavar="N", help="budget in environment steps (default 3,000,000)")
-    budget.add_argument("--minutes", type=_positive_float, metavar="M", help="budget in minutes of training")
-    p.add_argument("--seed", type=_count0, default=0, metavar="S", help="random seed (default 0)")
-    p.add_argument("--envs", type=_count, metavar="B", help="worlds stepped together (default 256)")
-    p.add_argument("--robots", type=_robots, metavar="N", help="number of robots (overrides the scenario)")
-    p.add_argument(
-        "--encoding",
-        choices=("weighted-hot", "scalar", "relative"),
-        help="observation: relative (default: the paper's code + offsets to adversaries), weighted-hot, scalar",
-    )
-    p.add_argument("--no-shaping", action="store_true", help="train on the plain reward −cost (ablation)")
-    p.add_argument(
-        "--random-starts",
-        type=_fraction,
-        metavar="P",
-        help="exploring starts: fraction of training episodes begun at random positions, falling to 0 (default 0.5)",
-    )
+    _train_flags(p)
     p.add_argument("--out", metavar="DIR", help="run folder (default runs/SCENARIO-ALGO-seedS)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
-    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="torch device (default cpu)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--checkpoint-seconds", type=_positive_float, metavar="S", help="checkpoint interval (default 60)")
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("evaluate", help="roll a trained team out and measure it against the certified optimum")
     p.add_argument("run_dir", help="a run folder written by covermove train")
+    p.add_argument("--robots", type=_team_sizes, metavar="N|N,M,…|N-M",
+                   help="team sizes to evaluate (a shared policy acts for any; default: the trained ones)")  # fmt: skip
     p.add_argument("--all-positions", action="store_true", help="every placement of D (a seeded sample if large)")
     p.add_argument("--max-placements", type=_count, default=256, metavar="P", help="sample size where D is larger")
+    p.add_argument("--observe-radius", type=_radius, metavar="R",
+                   help="shared policy: hide teammates farther than R (default: the run's)")  # fmt: skip
+    p.add_argument("--reference", choices=("auto", "exact", "groups", "baseline"), default="auto",
+                   help="what gaps are measured against (auto: the exact optimum where it is quick)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="torch device (default cpu)")
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("export", help="write a shared policy's deterministic actor as ONNX (any batch and team size)")
+    p.add_argument("run_dir", help="a run folder of a shared policy (covermove train --policy shared)")
+    p.add_argument("--out", "-o", required=True, metavar="FILE", help="the .onnx file to write")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("curves", help="draw training curves (or the ablation figure) of run folders")
     p.add_argument("run_dirs", nargs="+", help="run folders; runs of the same setting are seeds of one curve")

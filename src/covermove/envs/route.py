@@ -492,6 +492,52 @@ class RouteVectorEnv(gym.vector.VectorEnv):
         rows = slice(None) if mask is None else self._mask(mask, "mask")
         self._positions[rows] = cost.snap(p[rows])
 
+    STATE_KEYS = ("positions", "adversaries", "steps", "autoreset", "episode_cost")
+
+    def get_state(self) -> dict[str, Any]:
+        """Everything that determines the worlds' future, as plain arrays and the random state: what a learner's
+        checkpoint saves. :meth:`set_state` restores it exactly."""
+        arrays = (self._positions, self._adversaries, self._steps, self._autoreset, self._episode_cost)
+        state: dict[str, Any] = {key: value.copy() for key, value in zip(self.STATE_KEYS, arrays, strict=True)}
+        state["rng"] = self.np_random.bit_generator.state
+        return state
+
+    def set_state(self, state: Mapping[str, Any]) -> None:
+        """Restore :meth:`get_state`'s output; a state that does not fit these worlds is a :class:`CovermoveError`
+        naming the key (wrong shape, positions outside ``[0, L]`` or not finite, negative step counts, …)."""
+        b, n, m = self.num_envs, self.core.n, self.core.m
+        shapes = {"positions": (b, n), "adversaries": (b, m), "steps": (b,), "autoreset": (b,), "episode_cost": (b,)}
+        values: dict[str, np.ndarray] = {}
+        for key, shape in shapes.items():
+            if key not in state:
+                raise CovermoveError(f"environment state: {key}: missing")
+            try:
+                value = np.asarray(state[key])
+            except (TypeError, ValueError):
+                raise CovermoveError(f"environment state: {key}: not an array") from None
+            if value.shape != shape or value.dtype.kind not in ("b" if key == "autoreset" else "iuf"):
+                raise CovermoveError(f"environment state: {key}: expected shape {shape}, got {value.shape}")
+            if value.dtype.kind == "f" and not np.isfinite(value).all():
+                raise CovermoveError(f"environment state: {key}: values must be finite")
+            values[key] = value
+        if np.any(values["positions"] < 0) or np.any(values["positions"] > self.core.length):
+            raise CovermoveError(f"environment state: positions: must lie in [0, {self.core.length:g}]")
+        if np.any(values["steps"] < 0) or np.any(values["steps"] > self.max_steps):
+            raise CovermoveError(f"environment state: steps: must lie in 0..{self.max_steps}")
+        for row in np.unique(values["adversaries"], axis=0):
+            self.core.check_positions(row)
+        try:
+            rng = np.random.default_rng()
+            rng.bit_generator.state = state["rng"]
+        except (KeyError, TypeError, ValueError):
+            raise CovermoveError("environment state: rng: not a random generator state") from None
+        self._positions[:] = values["positions"]
+        self._adversaries[:] = values["adversaries"]
+        self._steps[:] = values["steps"]
+        self._autoreset[:] = values["autoreset"]
+        self._episode_cost[:] = values["episode_cost"]
+        self.np_random.bit_generator.state = state["rng"]
+
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One RGB image per sub-environment in ``render_mode="rgb_array"`` (slow for many environments)."""
         if self.render_mode is None:

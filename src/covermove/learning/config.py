@@ -1,4 +1,9 @@
-"""Every hyper-parameter of a training run, in one dataclass saved with the run (``config.json``)."""
+"""Every setting of a training run, in one dataclass saved with the run (``config.json``).
+
+Each field declares its default, its help text and — for the settings ``covermove train`` exposes — its command-line
+flag (:func:`setting`); the CLI builds ``train``'s flags from these declarations, so defaults, choices and help are
+written once.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +11,8 @@ import dataclasses
 import json
 import math
 import numbers
+import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -13,114 +20,195 @@ from typing import Any
 from covermove.errors import CovermoveError
 
 ALGOS = ("hppo", "dppo")
-ENCODINGS = ("weighted-hot", "scalar", "relative")
+POLICIES = ("central", "shared")
+CRITICS = ("central", "robot")
+ENCODINGS = ("relative", "weighted_hot", "scalar")
+DEVICES = ("cpu", "cuda")
+MAX_SEED = 2**32 - 1
+MAX_TEAM = 64
+
+
+def setting(default: Any, help: str, flag: str | None = None, choices: tuple[str, ...] | None = None,
+            metavar: str | None = None, parse: Callable[[str], Any] | None = None) -> Any:  # fmt: skip
+    """A :class:`TrainConfig` field: its default, a help sentence and, for ``covermove train``, its flag (a flag
+    ``--no-…`` on a boolean switches it off), choices, metavar and the parser of its command-line text."""
+    metadata = {"help": help, "flag": flag, "choices": choices, "metavar": metavar, "parse": parse}
+    return dataclasses.field(default=default, metadata=metadata)
+
+
+def _number(text: str, flag: str, low: float, high: float, closed: bool, kind: str) -> float:
+    try:
+        value = float(text) if text.isascii() else math.nan
+    except ValueError:
+        value = math.nan
+    ok = (low <= value if closed else low < value) and value <= high
+    if not ok:
+        raise CovermoveError(f"{flag}: expected {kind}, got {text!r}")
+    return value
+
+
+def _integer(text: str, flag: str, low: int) -> int:
+    stripped = text.strip().replace("_", "")
+    if not (stripped.isascii() and stripped.isdigit()) or int(stripped) < low:
+        kind = "a positive integer" if low == 1 else "a non-negative integer"
+        raise CovermoveError(f"{flag}: expected {kind}, got {text!r}")
+    return int(stripped)
+
+
+def flag_parser(f: dataclasses.Field) -> Callable[[str], Any]:
+    """How ``covermove train`` reads the text of a field's flag (its own ``parse``, or by its type: integers at
+    least 1, numbers above 0, fractions in [0, 1]); the value is then checked again by :class:`TrainConfig`."""
+    flag, custom = f.metadata["flag"], f.metadata.get("parse")
+    if custom is not None:
+        return custom
+    kind = str(f.type)
+    if kind.startswith("int"):
+        low = 0 if f.name == "seed" else 1
+        return lambda text: _integer(text, flag, low)
+    if f.name == "random_starts":
+        return lambda text: _number(text, flag, 0.0, 1.0, True, "a number in [0, 1]")
+    if f.name == "entropy_coef":
+        return lambda text: _number(text, flag, 0.0, 1e300, True, "a non-negative number")
+    if kind.startswith("float"):
+        return lambda text: _number(text, flag, 0.0, 1e300, False, "a positive number")
+    return str
+
+
+def parse_team_sizes(text: str) -> int | tuple[int, ...]:
+    """``"3"`` → 3; ``"2,3,4"`` or ``"2-4"`` → ``(2, 3, 4)`` (several sizes: the shared policy's mixture)."""
+    sizes: list[int] = []
+    for part in text.replace(" ", "").split(","):
+        match = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+        if not part.isascii() or match is None:
+            raise CovermoveError(f"--robots: expected N, N,M,… or N-M with team sizes 1..{MAX_TEAM}, got {text!r}")
+        low, high = int(match.group(1)), int(match.group(2) or match.group(1))
+        if not 1 <= low <= high <= MAX_TEAM:
+            raise CovermoveError(f"--robots: team sizes must lie in 1..{MAX_TEAM} (and N ≤ M in N-M), got {text!r}")
+        sizes.extend(range(low, high + 1))
+    if len(set(sizes)) != len(sizes):
+        raise CovermoveError(f"--robots: a team size is listed twice in {text!r}")
+    return sizes[0] if len(sizes) == 1 else tuple(sizes)
+
+
+def parse_radius(text: str) -> float | None:
+    """A positive distance, or ``inf`` (every teammate visible)."""
+    try:
+        value = float(text) if text.isascii() else math.nan
+    except ValueError:
+        value = math.nan
+    if value == math.inf:
+        return None
+    if not (value > 0):
+        raise CovermoveError(f"--observe-radius: expected a positive distance or inf, got {text!r}")
+    return value
 
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """A D-PPO or H-PPO run: the problem, the budget, PPO's settings and the paper's two techniques."""
+    """A D-PPO or H-PPO run: the problem, the learner, the budget, PPO's settings and the paper's two techniques."""
 
-    scenario: str = "M1"
-    """A preset name or the path of a TOML file (the run folder keeps a copy of the scenario)."""
-    algo: str = "hppo"
-    """``hppo``: a Beta speed in [0, vmax] and a categorical guard per robot; ``dppo``: categorical speed and guard."""
-    n_robots: int | None = None
-    """Team size (default: the scenario's)."""
-    seed: int = 0
-    """Seeds torch, the environments' placements and the action samples."""
-    total_steps: int = 3_000_000
-    """Budget in environment steps (one step of one world); training stops at this or at ``minutes``."""
-    minutes: float | None = None
-    """Budget in wall-clock minutes of training (evaluation included), if given."""
-    num_envs: int = 256
-    """Worlds stepped together in the native vector environment."""
-    rollout_steps: int = 64
-    """Steps per world between two updates (batch = num_envs × rollout_steps)."""
-    epochs: int = 4
-    """Passes over each batch."""
-    minibatches: int = 4
-    """Minibatches per pass."""
-    learning_rate: float = 3e-4
-    """Adam's step size at the start."""
-    anneal_lr: bool = True
-    """Anneal the step size linearly to 0 over the budget."""
-    gamma: float = 0.995
-    """Discount (the paper's)."""
-    gae_lambda: float = 0.95
-    """λ of generalised advantage estimation."""
-    clip_coef: float = 0.2
-    """PPO's ratio clip."""
-    clip_value: bool = True
-    """Clip the value update around the old value, as PPO does."""
-    value_coef: float = 0.5
-    """Weight of the value loss."""
-    entropy_coef: float = 0.01
-    """Weight of the entropy bonus at the start."""
-    entropy_coef_final: float = 0.0
-    """Weight of the entropy bonus at the end of the budget (linear schedule)."""
-    max_grad_norm: float = 0.5
-    """Global gradient-norm clip."""
-    normalize_advantages: bool = True
-    """Normalise advantages per minibatch."""
-    hidden: int = 256
-    """Width of the hidden layers of the actor and of the critic."""
-    layers: int = 2
-    """Hidden layers of the actor and of the critic."""
-    encoding: str = "relative"
-    """``relative`` (the paper's multi-weighted-hot plus each robot's offset from each adversary, weighted-hot: on
-    M1, D-PPO reached +0.3 % over D where the paper's code alone reached +16 % in the same 4 M steps),
-    ``weighted-hot`` (the paper's) or ``scalar`` (the paper's ablation: positions / L)."""
-    shaping: bool = True
-    """The paper's reshaped reward R̃ = −cost + Q + F; ``False`` trains on the plain reward −cost (the ablation)."""
-    terminal_reward: float = 10.0
-    """q: paid once when every robot has reached L."""
-    progress_coef: float = 0.2
-    """c of the progress term F = c·Σ_i(γ·s'_i − s_i)."""
-    reward_scale: float = 0.05
-    """Every training reward is multiplied by this (the paper's 1/20)."""
-    speed_margin: float = 0.3
-    """H-PPO: the Beta spans speeds ``[−margin·vmax, (1 + margin)·vmax]`` and the environment gets them clipped to
-    ``[0, vmax]``, so that standing still and full speed are reachable exactly (a unimodal Beta never puts its mode
-    on an end of its interval). The log-probability is that of the stored, unclipped sample. Measured (seed 0,
-    exploring starts, 8–10 min): M3 stayed at +12.6 % with 0.1 and crossed one robot at a time with 0.3 (+5.1 %)
-    and 0.5 (+3.0 %); M1's intermediate speeds get less precise as the margin grows (mean over D +2.5 % with 0.1,
-    +3.5 % with 0.5)."""
-    sort_robots: bool = False
-    """Present the robots to the network sorted by position (they are interchangeable), actions mapped back.
-    Measured on M1 (D-PPO, 4 M steps): sorting converged to a leapfrog at +32 % where robot order reached +16 %,
-    so it is off by default."""
-    random_starts: float = 0.5
-    """Exploring starts: the fraction of training episodes that begin away from the scenario's start (each robot,
-    with probability 1/2, at a random integer position in ``[0, L)``); it falls linearly to 0 over the budget.
-    Evaluation always starts at the scenario's start. From such starts the team sees, and values, states such as
-    "a teammate already guards from L", which a greedy policy never reaches. Measured on M3 (seed 0): D-PPO
-    reached +0.6 % with them and stayed at +11.1 % without; H-PPO also needs ``speed_margin`` ≥ 0.3."""
-    eval_every: int = 10
-    """Evaluate the deterministic policy at every placement every this many updates."""
-    eval_placements: int = 64
-    """At most this many placements are evaluated (a seeded sample where D is larger)."""
-    checkpoint_seconds: float = 60.0
-    """Write a checkpoint at least this often (and at the end)."""
-    device: str = "cpu"
-    """``cpu`` or ``cuda``."""
-    torch_threads: int | None = None
-    """CPU threads of torch (default: torch's choice)."""
+    scenario: str = setting("M1", "a preset name or the path of a TOML file (the run keeps a copy of the scenario)")
+    algo: str = setting("hppo", "hppo: continuous speeds (a Beta per robot); dppo: integer speeds (categorical)",
+                        "--algo", ALGOS)  # fmt: skip
+    policy: str = setting(
+        "central",
+        "central: the paper's centralised actor-critic for one team size; shared: one per-robot policy for any team "
+        "size, each robot acting on its own observation",
+        "--policy",
+        POLICIES,
+    )
+    n_robots: int | tuple[int, ...] | None = setting(
+        None, "team size (default: the scenario's); the shared policy trains on a mixture, e.g. 2,3,4 or 2-4",
+        "--robots", metavar="N|N,M,…", parse=parse_team_sizes,
+    )  # fmt: skip
+    critic: str = setting(
+        "central", "shared policy: a centralised critic over the pooled team (MAPPO), or robot: one per robot (IPPO)",
+        "--critic", CRITICS,
+    )  # fmt: skip
+    observe_radius: float | None = setting(
+        None, "shared policy: each robot sees only the teammates within this distance (default inf: all)",
+        "--observe-radius", metavar="R", parse=parse_radius,
+    )  # fmt: skip
+    seed: int = setting(0, "seeds torch, the placements, the exploring starts and the action samples", "--seed")
+    total_steps: int = setting(3_000_000, "budget in environment steps (one step of one world)", "--steps")
+    minutes: float | None = setting(None, "budget in wall-clock minutes of training (evaluation included)", "--minutes")
+    num_envs: int = setting(256, "worlds stepped together (split evenly over the team sizes)", "--envs")
+    rollout_steps: int = setting(64, "steps per world between two updates", "--rollout-steps")
+    epochs: int = setting(4, "passes over each batch")
+    minibatches: int = setting(4, "minibatches per pass")
+    learning_rate: float = setting(3e-4, "Adam's step size at the start", "--lr")
+    anneal_lr: bool = setting(True, "anneal the step size linearly to 0 over the budget")
+    gamma: float = setting(0.995, "discount (the paper's)")
+    gae_lambda: float = setting(0.95, "λ of generalised advantage estimation")
+    clip_coef: float = setting(0.2, "PPO's ratio clip")
+    clip_value: bool = setting(True, "clip the value update around the old value, as PPO does")
+    value_coef: float = setting(0.5, "weight of the value loss")
+    entropy_coef: float = setting(0.01, "weight of the entropy bonus at the start", "--entropy-coef")
+    entropy_coef_final: float = setting(0.0, "weight of the entropy bonus at the end of the budget (linear schedule)")
+    max_grad_norm: float = setting(0.5, "global gradient-norm clip")
+    normalize_advantages: bool = setting(True, "normalise advantages per minibatch")
+    hidden: int | None = setting(None, "width of the hidden layers (default 256 central, 64 shared)", "--hidden")
+    layers: int = setting(2, "hidden layers of the centralised actor and critic", "--layers")
+    encoding: str = setting(
+        "relative",
+        "central policy's observation: relative (the paper's multi-weighted-hot code plus each robot's offset from "
+        "each adversary), weighted_hot (the paper's) or scalar (the paper's ablation: positions / L)",
+        "--encoding",
+        ENCODINGS,
+    )
+    shaping: bool = setting(True, "the paper's reshaped reward; off trains on the plain reward −cost (the ablation)",
+                            "--no-shaping")  # fmt: skip
+    terminal_reward: float = setting(10.0, "q: paid once when every robot has reached L")
+    progress_coef: float = setting(0.2, "c of the progress term F = c·Σ_i(γ·s'_i − s_i)")
+    reward_scale: float = setting(0.05, "every training reward is multiplied by this (the paper's 1/20)")
+    speed_margin: float = setting(
+        0.3, "H-PPO: the Beta spans speeds up to (1 + margin)·vmax (and down to −margin·vmax without atoms), clipped "
+        "to [0, vmax], so that the clipped ends are reached exactly",
+    )  # fmt: skip
+    speed_atoms: bool = setting(
+        True, "H-PPO: beside the Beta, a stop atom (speed 0) and an edge atom (land exactly on the next zone edge)",
+        "--no-speed-atoms",
+    )  # fmt: skip
+    sort_robots: bool = setting(False, "central policy: present the robots sorted by position (actions mapped back)")
+    random_starts: float = setting(
+        0.5, "exploring starts: the fraction of training episodes begun with robots at random positions, falling "
+        "linearly to 0 over the budget", "--random-starts", metavar="P",
+    )  # fmt: skip
+    eval_every: int = setting(10, "evaluate the deterministic policy every this many updates")
+    eval_placements: int = setting(64, "at most this many placements are evaluated (a seeded sample where D is larger)")
+    checkpoint_seconds: float = setting(60.0, "write a checkpoint at least this often (and at the end)",
+                                        "--checkpoint-seconds", metavar="S")  # fmt: skip
+    device: str = setting("cpu", "torch device", "--device", DEVICES)
+    torch_threads: int | None = setting(None, "CPU threads of torch (default: torch's choice)", "--threads")
 
     def __post_init__(self) -> None:
+        if isinstance(self.n_robots, list):
+            object.__setattr__(self, "n_robots", tuple(self.n_robots))
         problems = _problems(self)
         if problems:
             raise CovermoveError(f"training config: {problems[0]}")
 
     @property
+    def team_sizes(self) -> tuple[int, ...] | None:
+        """The team sizes trained on (``None``: the scenario's own)."""
+        if self.n_robots is None:
+            return None
+        return (self.n_robots,) if isinstance(self.n_robots, int) else tuple(self.n_robots)
+
+    @property
+    def width(self) -> int:
+        """The hidden width: ``hidden``, or the policy's default."""
+        return self.hidden if self.hidden is not None else (256 if self.policy == "central" else 64)
+
+    @property
     def batch_size(self) -> int:
         return self.num_envs * self.rollout_steps
 
-    @property
-    def minibatch_size(self) -> int:
-        return self.batch_size // self.minibatches
-
     def to_json(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        data = dataclasses.asdict(self)
+        if isinstance(data["n_robots"], tuple):
+            data["n_robots"] = list(data["n_robots"])
+        return data
 
     @classmethod
     def from_json(cls, data: Any, source: str = "config.json") -> TrainConfig:
@@ -130,8 +218,10 @@ class TrainConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise CovermoveError(f"{source}: {unknown[0]}: unknown setting")
-        # Runs saved before exploring starts existed trained without them.
-        return cls(**{"random_starts": 0.0, **data})
+        try:
+            return cls(**data)
+        except CovermoveError as exc:
+            raise CovermoveError(f"{source}: {str(exc).removeprefix('training config: ')}") from None
 
     def save(self, path: Path) -> None:
         from covermove.io import write_text_atomic
@@ -140,18 +230,22 @@ class TrainConfig:
 
     @classmethod
     def load(cls, path: Path) -> TrainConfig:
-        try:
-            data = json.loads(Path(path).read_text())
-        except (OSError, ValueError, RecursionError) as exc:
-            raise CovermoveError(f"{path}: cannot read the training config ({type(exc).__name__})") from None
-        return cls.from_json(data, str(path))
+        from covermove.learning.runs import read_json
+
+        return cls.from_json(read_json(Path(path)), str(path))
+
+
+def cli_settings() -> list[dataclasses.Field]:
+    """The fields that ``covermove train`` has a flag for, in declaration order."""
+    return [f for f in dataclasses.fields(TrainConfig) if f.metadata.get("flag")]
 
 
 def _problems(c: TrainConfig) -> list[str]:
     """What is wrong with a config, one sentence each."""
 
-    def positive_int(value: Any) -> bool:
-        return isinstance(value, numbers.Integral) and not isinstance(value, bool) and value >= 1
+    def integer(value: Any, low: int = 1, high: int | None = None) -> bool:
+        ok = isinstance(value, numbers.Integral) and not isinstance(value, bool) and value >= low
+        return ok and (high is None or value <= high)
 
     def number(value: Any) -> bool:
         return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
@@ -159,24 +253,36 @@ def _problems(c: TrainConfig) -> list[str]:
     out = []
     if not isinstance(c.scenario, str) or not c.scenario:
         out.append("scenario must be a preset name or a file")
-    if c.algo not in ALGOS:
-        out.append(f"algo must be one of {', '.join(ALGOS)}, got {c.algo!r}")
-    if c.encoding not in ENCODINGS:
-        out.append(f"encoding must be one of {', '.join(ENCODINGS)}, got {c.encoding!r}")
-    if c.device not in ("cpu", "cuda"):
-        out.append(f"device must be cpu or cuda, got {c.device!r}")
-    for name in ("total_steps", "num_envs", "rollout_steps", "epochs", "minibatches", "hidden", "layers",
-                 "eval_every", "eval_placements"):
-        if not positive_int(getattr(c, name)):
+    for name, choices in (("algo", ALGOS), ("policy", POLICIES), ("critic", CRITICS), ("encoding", ENCODINGS),
+                          ("device", DEVICES)):  # fmt: skip
+        if getattr(c, name) not in choices:
+            out.append(f"{name} must be one of {', '.join(choices)}, got {getattr(c, name)!r}")
+    for name in ("total_steps", "num_envs", "rollout_steps", "epochs", "minibatches", "layers", "eval_every",
+                 "eval_placements"):  # fmt: skip
+        if not integer(getattr(c, name)):
             out.append(f"{name} must be a positive integer, got {getattr(c, name)!r}")
-    if c.n_robots is not None and not positive_int(c.n_robots):
-        out.append(f"n_robots must be a positive integer, got {c.n_robots!r}")
-    if c.torch_threads is not None and not positive_int(c.torch_threads):
-        out.append(f"torch_threads must be a positive integer, got {c.torch_threads!r}")
-    if not isinstance(c.seed, numbers.Integral) or isinstance(c.seed, bool) or c.seed < 0:
-        out.append(f"seed must be a non-negative integer, got {c.seed!r}")
+    for name in ("hidden", "torch_threads"):
+        if getattr(c, name) is not None and not integer(getattr(c, name)):
+            out.append(f"{name} must be a positive integer, got {getattr(c, name)!r}")
+    sizes = c.n_robots
+    if sizes is not None:
+        many = isinstance(sizes, tuple)
+        members = sizes if many else (sizes,)
+        if not all(integer(k, 1, MAX_TEAM) for k in members) or (many and not sizes):
+            out.append(f"n_robots must be a team size in 1..{MAX_TEAM} or a list of them, got {sizes!r}")
+        elif many and len(set(members)) != len(members):
+            out.append(f"n_robots lists a team size twice: {list(sizes)}")
+        elif many and len(members) > 1 and c.policy == "central":
+            out.append("several team sizes need the shared policy (policy = shared, --policy shared): a centralised "
+                       "policy is built for one team size")  # fmt: skip
+    if not integer(c.seed, 0, MAX_SEED):
+        out.append(f"seed must be an integer in 0..{MAX_SEED}, got {c.seed!r}")
     if c.minutes is not None and not (number(c.minutes) and c.minutes > 0):
         out.append(f"minutes must be a positive number, got {c.minutes!r}")
+    if c.observe_radius is not None and not (number(c.observe_radius) and c.observe_radius > 0):
+        out.append(f"observe_radius must be a positive number (or null: all teammates), got {c.observe_radius!r}")
+    if c.policy == "central" and (c.observe_radius is not None or c.critic != "central"):
+        out.append("observe_radius and critic = robot belong to the shared policy (--policy shared)")
     for name in ("learning_rate", "clip_coef", "max_grad_norm", "reward_scale", "checkpoint_seconds"):
         if not (number(getattr(c, name)) and getattr(c, name) > 0):
             out.append(f"{name} must be a positive number, got {getattr(c, name)!r}")
@@ -186,12 +292,10 @@ def _problems(c: TrainConfig) -> list[str]:
     if not (number(c.random_starts) and 0 <= c.random_starts <= 1):
         out.append(f"random_starts must lie in [0, 1], got {c.random_starts!r}")
     for name in ("value_coef", "entropy_coef", "entropy_coef_final", "terminal_reward", "progress_coef",
-                 "speed_margin"):
+                 "speed_margin"):  # fmt: skip
         if not (number(getattr(c, name)) and getattr(c, name) >= 0):
             out.append(f"{name} must be a non-negative number, got {getattr(c, name)!r}")
-    for name in ("anneal_lr", "clip_value", "normalize_advantages", "shaping", "sort_robots"):
+    for name in ("anneal_lr", "clip_value", "normalize_advantages", "shaping", "sort_robots", "speed_atoms"):
         if not isinstance(getattr(c, name), bool):
             out.append(f"{name} must be true or false, got {getattr(c, name)!r}")
-    if not out and (c.num_envs * c.rollout_steps) % c.minibatches:
-        out.append("num_envs × rollout_steps must be divisible by minibatches")
     return out

@@ -1,111 +1,225 @@
-"""The team's action distribution: per robot a speed head and a guard head, one joint log-probability.
+"""The action distribution of every learner, in one place: per robot a speed head and a guard head.
 
-D-PPO: a categorical over the speed lattice per robot. H-PPO: a Beta on ``u ∈ (0, 1)`` per robot, the speed being
-an affine map of ``u`` over a span ``w`` (``w = vmax``, or wider so that the clipped ends 0 and ``vmax`` are reachable;
-see :class:`covermove.learning.team.TeamInterface`): ``log p(v) = log p(u) − log w`` and ``H(v) = H(u) + log w``.
-Both add a categorical over guard targets per robot. The log-probability of a team action is the sum over robots
-and heads; the sample that is stored is exactly the one whose probability is evaluated (the Beta sample is kept
-inside ``[ε, 1 − ε]``).
+A network outputs, per robot, the parameters of its speed head and one logit per adversary for its guard. This
+module turns them into samples, log-probabilities, entropies, the deterministic action and the speeds the
+environment gets:
+
+* :class:`LevelSpeeds` (D-PPO): a categorical over the speed lattice ``{0, vmax/K, …, vmax}``.
+* :class:`BetaSpeeds` (H-PPO): a Beta on ``u ∈ (0, 1)``, the speed ``lo + (hi − lo)·u`` clipped to ``[0, vmax]``.
+  The span ``[lo, hi]`` is a little wider than ``[0, vmax]`` so that the clipped ends are reached exactly. With
+  ``atoms`` the head is a mixture: a categorical *mode* picks the Beta, **stop** (speed exactly 0) or **edge**
+  (the speed that lands exactly on the next zone edge ahead, at most ``vmax``): waiting at a zone's edge — where a
+  robot is safe and guards at full strength — is then an action, not a point of a continuum that sampling noise
+  pushes off (docs/model.md §6.3).
+
+The log-probability of a robot's action is the sum over its heads; a team's is the sum over its robots (the
+centralised learners) or each robot's alone (the shared per-robot policy). For a Beta the log-density is that of
+the speed, ``log p(u) − log(hi − lo)``, of the stored, unclipped sample. With atoms,
+``log p = log π_mode + [mode = Beta]·log p_Beta`` and the entropy is ``H(π) + π_Beta·H(Beta)`` — exact, the atoms
+and the Beta having disjoint supports.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch.distributions import Beta, Categorical
 
 BETA_EPS = 1e-6
 """Beta samples are kept inside ``[ε, 1 − ε]`` so that their log-density stays finite in float32."""
+BETA, STOP, EDGE = 0, 1, 2
+"""The modes of an H-PPO speed head with atoms."""
+ATOM_BIAS = 2.0
+"""Initial logit of the Beta mode over the atoms: the Beta draws about 79 % of the first speeds."""
 
 
 @dataclass
-class TeamAction:
-    """A batch of team actions: ``speed`` ``(B, n)`` (D-PPO: lattice index; H-PPO: ``u`` in (0, 1)) and
-    ``guard`` ``(B, n)`` (adversary index)."""
+class Action:
+    """A batch of per-robot actions, each ``(..., n)``: ``speed`` (D-PPO: the speed level, long; H-PPO: the Beta
+    sample ``u``, float), ``guard`` (adversary index, long) and, for an H-PPO head with atoms, ``mode``."""
 
     speed: torch.Tensor
     guard: torch.Tensor
+    mode: torch.Tensor | None = None
+
+    def __getitem__(self, rows: Any) -> Action:
+        return Action(self.speed[rows], self.guard[rows], None if self.mode is None else self.mode[rows])
 
 
-class TeamDistribution:
-    """Independent per-robot heads; :meth:`log_prob` and :meth:`entropy` sum over robots and heads, ``(B,)``."""
+class LevelSpeeds:
+    """D-PPO's speed head: a categorical over ``levels`` speeds ``0, vmax/(levels − 1), …, vmax``."""
 
-    def __init__(self, speed: Categorical | Beta, guard: Categorical, speed_span: float) -> None:
-        self.speed, self.guard, self.speed_span = speed, guard, speed_span
-        self.continuous = isinstance(speed, Beta)
+    continuous = False
 
-    def sample(self) -> TeamAction:
-        speed = self.speed.sample()
-        if self.continuous:
-            speed = speed.clamp(BETA_EPS, 1.0 - BETA_EPS)
-        return TeamAction(speed, self.guard.sample())
+    def __init__(self, max_speed: float, levels: int) -> None:
+        self.max_speed, self.levels = float(max_speed), int(levels)
 
-    def mode(self) -> TeamAction:
-        """The most likely action (deterministic evaluation): Beta mode (its mean where the mode is not unique),
-        categorical argmax."""
-        if self.continuous:
-            a, b = self.speed.concentration1, self.speed.concentration0
-            unique = (a > 1) & (b > 1)
-            mode = torch.where(unique, (a - 1) / (a + b - 2).clamp_min(1e-12), a / (a + b))
-            speed = mode.clamp(BETA_EPS, 1.0 - BETA_EPS)
+    @property
+    def params(self) -> int:
+        return self.levels
+
+    def init_bias(self) -> torch.Tensor:
+        return torch.zeros(self.levels)
+
+    def speeds(self, action: Action, edge_speed: torch.Tensor | None = None) -> torch.Tensor:
+        """The speed of each robot's action, float64 ``(..., n)``."""
+        return action.speed.double() * (self.max_speed / (self.levels - 1))
+
+
+class BetaSpeeds:
+    """H-PPO's speed head: a Beta over a span ``[lo, hi] ⊇ [0, vmax]``, clipped; optionally stop and edge atoms.
+
+    Without atoms the span is ``[−margin·vmax, (1 + margin)·vmax]``; with them it is ``[0, (1 + margin)·vmax]``
+    (speed 0 is the stop atom)."""
+
+    continuous = True
+
+    def __init__(self, max_speed: float, margin: float, atoms: bool) -> None:
+        self.max_speed, self.margin, self.atoms = float(max_speed), float(margin), bool(atoms)
+        self.low = 0.0 if atoms else -self.margin * self.max_speed
+        self.high = (1.0 + self.margin) * self.max_speed
+
+    @property
+    def params(self) -> int:
+        return 5 if self.atoms else 2
+
+    @property
+    def log_span(self) -> float:
+        """``log(hi − lo)``: the Jacobian of the map from ``u`` to speed."""
+        return math.log(self.high - self.low)
+
+    def init_bias(self) -> torch.Tensor:
+        bias = torch.zeros(self.params)
+        if self.atoms:
+            bias[2 + BETA] = ATOM_BIAS
+        return bias
+
+    def speeds(self, action: Action, edge_speed: torch.Tensor | None = None) -> torch.Tensor:
+        """The speed of each robot's action, float64 ``(..., n)``; an edge atom needs ``edge_speed`` (float64, see
+        :func:`covermove.learning.agent.zone_edge_speeds`)."""
+        speed = (self.low + (self.high - self.low) * action.speed.double()).clamp(0.0, self.max_speed)
+        if self.atoms:
+            assert action.mode is not None and edge_speed is not None, "an edge atom needs the robots' edge speeds"
+            speed = torch.where(action.mode == STOP, torch.zeros_like(speed), speed)
+            speed = torch.where(action.mode == EDGE, edge_speed.to(speed), speed)
+        return speed
+
+
+SpeedHead = LevelSpeeds | BetaSpeeds
+
+
+def speed_head(algo: str, max_speed: float, margin: float, atoms: bool) -> SpeedHead:
+    """The speed head of a learner: ``dppo`` the integer speeds ``0..vmax``; ``hppo`` a (mixed) Beta."""
+    if algo == "dppo":
+        return LevelSpeeds(max_speed, int(max_speed) + 1)
+    return BetaSpeeds(max_speed, margin, atoms)
+
+
+class ActionDistribution:
+    """The per-robot distribution of a batch: ``speed_params (..., n, P)`` of ``head`` and ``guard_logits (..., n, m)``.
+
+    Every method returns per-robot values ``(..., n)``; sums over robots are the caller's.
+    """
+
+    def __init__(self, head: SpeedHead, speed_params: torch.Tensor, guard_logits: torch.Tensor) -> None:
+        self.head = head
+        self.guard_logits = guard_logits - guard_logits.logsumexp(dim=-1, keepdim=True)
+        if head.continuous:
+            self.alpha = 1.0 + torch.nn.functional.softplus(speed_params[..., 0])
+            self.beta = 1.0 + torch.nn.functional.softplus(speed_params[..., 1])  # α, β > 1: a unimodal Beta
+            raw = speed_params[..., 2:] if head.atoms else None
+            self.mode_logits = None if raw is None else raw - raw.logsumexp(dim=-1, keepdim=True)
         else:
-            speed = self.speed.probs.argmax(dim=-1)
-        return TeamAction(speed, self.guard.probs.argmax(dim=-1))
+            self.level_logits = speed_params - speed_params.logsumexp(dim=-1, keepdim=True)
 
-    def head_log_probs(self, action: TeamAction) -> tuple[torch.Tensor, torch.Tensor]:
-        """Per-head log-probabilities summed over robots, ``(B,)`` each; the speed's is that of ``v = vmax·u``."""
-        speed = self.speed.log_prob(action.speed)
-        if self.continuous:
-            speed = speed - math.log(self.speed_span)
-        return speed.sum(dim=-1), self.guard.log_prob(action.guard).sum(dim=-1)
+    # ------------------------------------------------------------------ actions
 
-    def log_prob(self, action: TeamAction) -> torch.Tensor:
+    @torch.no_grad()
+    def sample(self) -> Action:
+        guard = Categorical(logits=self.guard_logits).sample()
+        if not self.head.continuous:
+            return Action(Categorical(logits=self.level_logits).sample(), guard)
+        u = Beta(self.alpha, self.beta).sample().clamp(BETA_EPS, 1.0 - BETA_EPS)
+        mode = None if self.mode_logits is None else Categorical(logits=self.mode_logits).sample()
+        return Action(u, guard, mode)
+
+    @torch.no_grad()
+    def deterministic(self) -> Action:
+        """The most likely action: categorical argmax, the Beta's mode (its mean where the mode is not unique)."""
+        guard = self.guard_logits.argmax(dim=-1)
+        if not self.head.continuous:
+            return Action(self.level_logits.argmax(dim=-1), guard)
+        return Action(
+            beta_mode(self.alpha, self.beta), guard, None if self.mode_logits is None else self.mode_logits.argmax(-1)
+        )
+
+    # ------------------------------------------------------------------ probabilities
+
+    def head_log_probs(self, action: Action) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-robot log-probabilities of the speed (its density for a Beta) and of the guard, ``(..., n)`` each."""
+        guard = _pick(self.guard_logits, action.guard)
+        if not self.head.continuous:
+            return _pick(self.level_logits, action.speed), guard
+        speed = _beta_log_prob(self.alpha, self.beta, action.speed) - self.head.log_span
+        if self.mode_logits is not None:
+            speed = _pick(self.mode_logits, action.mode) + torch.where(action.mode == BETA, speed, 0.0)
+        return speed, guard
+
+    def log_prob(self, action: Action) -> torch.Tensor:
         speed, guard = self.head_log_probs(action)
         return speed + guard
 
-    def head_entropies(self) -> tuple[torch.Tensor, torch.Tensor]:
-        speed = self.speed.entropy()
-        if self.continuous:
-            speed = speed + math.log(self.speed_span)
-        return speed.sum(dim=-1), self.guard.entropy().sum(dim=-1)
-
     def entropy(self) -> torch.Tensor:
-        speed, guard = self.head_entropies()
-        return speed + guard
+        return self.score(None)[1]
 
-
-def score(
-    speed: torch.Tensor, guard_logits: torch.Tensor, action: TeamAction, continuous: bool, speed_span: float
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(log_prob, entropy)`` ``(B,)`` of a team action, as :class:`TeamDistribution` computes them, in one pass
-    that shares the terms the two have in common (the PPO update needs both for every minibatch).
-
-    ``speed``: the Beta's concentrations ``(B, n, 2)`` (α, β) for H-PPO, the speed logits ``(B, n, levels)`` for
-    D-PPO; ``guard_logits`` ``(B, n, m)``. The values are those of ``torch.distributions`` (the same operations in
-    the same order); only the gradient's summation order differs.
-    """
-    if continuous:
+    def score(self, action: Action | None) -> tuple[torch.Tensor | None, torch.Tensor]:
+        """``(log_prob, entropy)`` per robot in one pass, sharing the terms they have in common (the PPO update
+        needs both for every minibatch); ``log_prob`` is ``None`` without an action."""
+        guard_entropy = _categorical_entropy(self.guard_logits)
+        if not self.head.continuous:
+            entropy = _categorical_entropy(self.level_logits) + guard_entropy
+            if action is None:
+                return None, entropy
+            return _pick(self.level_logits, action.speed) + _pick(self.guard_logits, action.guard), entropy
         # Beta(α, β) is Dirichlet([α, β]) at [u, 1 − u]: log p = Σ (c − 1)·log x + lgamma(Σ c) − Σ lgamma(c) and
         # H = Σ lgamma(c) − lgamma(Σ c) − (2 − Σ c)·ψ(Σ c) − Σ (c − 1)·ψ(c).
-        total = speed.sum(-1)
-        lgamma_total, lgamma_sum = torch.lgamma(total), torch.lgamma(speed).sum(-1)
-        excess = speed - 1.0
-        value = torch.stack([action.speed, 1.0 - action.speed], -1)
-        speed_log_prob = torch.xlogy(excess, value).sum(-1) + lgamma_total - lgamma_sum - math.log(speed_span)
-        speed_entropy = (
-            lgamma_sum - lgamma_total - (2 - total) * torch.digamma(total) - (excess * torch.digamma(speed)).sum(-1)
-        ) + math.log(speed_span)
-    else:
-        speed_log_prob, speed_entropy = _categorical(speed, action.speed)
-    guard_log_prob, guard_entropy = _categorical(guard_logits, action.guard)
-    return speed_log_prob.sum(-1) + guard_log_prob.sum(-1), speed_entropy.sum(-1) + guard_entropy.sum(-1)
+        a, b = self.alpha, self.beta
+        total = a + b
+        log_norm = torch.lgamma(total) - torch.lgamma(a) - torch.lgamma(b)
+        beta_entropy = (
+            -log_norm - (2 - total) * torch.digamma(total) - (a - 1) * torch.digamma(a) - (b - 1) * torch.digamma(b)
+        ) + self.head.log_span
+        log_prob = None
+        if action is not None:
+            u = action.speed
+            speed = torch.xlogy(a - 1, u) + torch.xlogy(b - 1, 1 - u) + log_norm - self.head.log_span
+            if self.mode_logits is not None:
+                speed = _pick(self.mode_logits, action.mode) + torch.where(action.mode == BETA, speed, 0.0)
+            log_prob = speed + _pick(self.guard_logits, action.guard)
+        if self.mode_logits is not None:
+            beta_entropy = _categorical_entropy(self.mode_logits) + self.mode_logits[..., BETA].exp() * beta_entropy
+        return log_prob, beta_entropy + guard_entropy
 
 
-def _categorical(logits: torch.Tensor, value: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Log-probability of ``value`` and entropy of ``Categorical(logits=logits)``, computed as it computes them."""
-    logits = logits - logits.logsumexp(dim=-1, keepdim=True)
-    log_prob = logits.gather(-1, value.long().unsqueeze(-1)).squeeze(-1)
-    entropy = -(torch.clamp(logits, min=torch.finfo(logits.dtype).min) * torch.softmax(logits, dim=-1)).sum(-1)
-    return log_prob, entropy
+def beta_mode(alpha: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
+    """The mode of Beta(α, β) for α, β > 1 (the mean where both are 1), kept inside ``[ε, 1 − ε]``."""
+    unique = (alpha > 1) & (beta > 1)
+    mode = torch.where(unique, (alpha - 1) / (alpha + beta - 2).clamp_min(1e-12), alpha / (alpha + beta))
+    return mode.clamp(BETA_EPS, 1.0 - BETA_EPS)
+
+
+def _beta_log_prob(alpha: torch.Tensor, beta: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    log_norm = torch.lgamma(alpha + beta) - torch.lgamma(alpha) - torch.lgamma(beta)
+    return torch.xlogy(alpha - 1, u) + torch.xlogy(beta - 1, 1 - u) + log_norm
+
+
+def _pick(log_probs: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
+    """``log_probs[..., value]`` for normalised logits."""
+    return log_probs.gather(-1, value.long().unsqueeze(-1)).squeeze(-1)
+
+
+def _categorical_entropy(log_probs: torch.Tensor) -> torch.Tensor:
+    return -(log_probs.clamp(min=torch.finfo(log_probs.dtype).min) * log_probs.exp()).sum(-1)

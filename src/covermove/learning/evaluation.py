@@ -1,7 +1,9 @@
-"""Deterministic roll-outs of a trained team at every placement of ``D``, measured against the certified optimum.
+"""Deterministic roll-outs of a trained team at every placement of ``D``, measured against a reference.
 
 All placements are rolled out at once in one native vector environment (one row per placement). An episode in
-which some robot does not reach ``L`` is reported as unfinished, never by its cost (docs/model.md §2.7).
+which some robot does not reach ``L`` is reported as unfinished, never by its cost (docs/model.md §2.7). The
+reference of each placement is the certified optimum where it can be computed (:mod:`~covermove.learning.references`
+says what it is otherwise), and every row names it.
 """
 
 from __future__ import annotations
@@ -15,9 +17,7 @@ import numpy as np
 import torch
 
 from covermove.envs.route import RouteVectorEnv
-from covermove.errors import CovermoveError
-from covermove.learning.agent import Agent
-from covermove.learning.team import TeamInterface
+from covermove.learning.agent import TeamAgent
 from covermove.scenario import Scenario
 
 
@@ -35,23 +35,6 @@ def placements(scenario: Scenario, limit: int, seed: int = 0) -> np.ndarray:
     return np.array([[sets[j][i] for j, i in enumerate(row)] for row in indices], dtype=np.float64)
 
 
-def reference_costs(scenario: Scenario, rows: np.ndarray) -> list[dict[str, Any]]:
-    """The certified optimum at each placement (the registry's optimum-certifying method), or the baseline where
-    that method refuses the size: ``{"method", "cost"}`` per row."""
-    from covermove.solvers import METHODS, solve
-
-    ruler = next(name for name, method in METHODS.items() if method.certifies_optimum)
-    out = []
-    for z in rows:
-        try:
-            result = solve(scenario, ruler, adversary_positions=z)
-            out.append({"method": ruler, "cost": result.cost})
-        except CovermoveError:
-            result = solve(scenario, "baseline", adversary_positions=z)
-            out.append({"method": "baseline", "cost": result.cost})
-    return out
-
-
 @dataclass
 class Rollouts:
     """Deterministic episodes, one per placement."""
@@ -64,12 +47,10 @@ class Rollouts:
 
 
 @torch.no_grad()
-def roll_out(agent: Agent, team: TeamInterface, rows: np.ndarray, device: torch.device) -> Rollouts:
-    """Run the deterministic policy once at every placement of ``rows``, all at once."""
-    scenario = team.scenario
-    envs = RouteVectorEnv(
-        len(rows), scenario, action_mode="hybrid" if team.continuous else "discrete", encoding="scalar"
-    )
+def roll_out(agent: TeamAgent, scenario: Scenario, rows: np.ndarray) -> Rollouts:
+    """Run the deterministic policy once at every placement of ``rows`` on ``scenario`` (its team size), all at
+    once."""
+    envs = RouteVectorEnv(len(rows), scenario, action_mode="hybrid", encoding="scalar")
     envs.reset(seed=0, options={"adversary_positions": rows})
     cost = np.zeros(len(rows))
     steps = np.zeros(len(rows), dtype=np.int64)
@@ -77,9 +58,9 @@ def roll_out(agent: Agent, team: TeamInterface, rows: np.ndarray, device: torch.
     finished = np.zeros(len(rows), dtype=bool)
     final = np.zeros((len(rows), scenario.n_robots))
     for _ in range(scenario.max_steps):
-        obs, order = team.state(envs.robot_positions, envs.adversary_positions, device)
-        action = agent.act(obs)
-        _, reward, terminated, truncated, info = envs.step(team.env_action(action, order))
+        obs, context = agent.observe(envs.robot_positions, envs.adversary_positions)
+        speeds, guards = agent.robot_actions(agent.act(obs), context)
+        _, reward, terminated, truncated, info = envs.step({"speed": speeds, "guard": guards})
         live = ~done
         cost[live] -= reward[live]
         steps[live] += 1
@@ -93,8 +74,8 @@ def roll_out(agent: Agent, team: TeamInterface, rows: np.ndarray, device: torch.
     return Rollouts(rows, cost, finished, steps, final)
 
 
-def summarise(rollouts: Rollouts, references: list[dict[str, Any]]) -> dict[str, Any]:
-    """Per placement: cost (``None`` if unfinished), the reference optimum and the gap; and mean / worst gap.
+def summarise(rollouts: Rollouts, references: list[dict[str, Any]], n_robots: int) -> dict[str, Any]:
+    """Per placement: cost (``None`` if unfinished), the reference and the gap; and mean / worst gap.
 
     ``mean_gap`` and ``worst_gap`` are over all placements and only defined when every episode finished.
     """
@@ -105,6 +86,7 @@ def summarise(rollouts: Rollouts, references: list[dict[str, Any]]) -> dict[str,
         cost = float(rollouts.cost[k]) if done else None
         rows.append(
             {
+                "n_robots": n_robots,
                 "adversary_positions": [float(v) for v in z],
                 "finished": done,
                 "cost": cost,
@@ -112,17 +94,34 @@ def summarise(rollouts: Rollouts, references: list[dict[str, Any]]) -> dict[str,
                 "steps": int(rollouts.steps[k]),
                 "robot_final_positions": [float(s) for s in rollouts.final_positions[k]],
                 "reference": references[k]["method"],
-                "optimum": best,
+                "optimum": best if references[k]["method"] == "exact" else None,
+                "reference_cost": best,
                 "gap": (cost - best) / abs(best) if done and best else None,
             }
         )
+    return _totals(rows)
+
+
+def combine(summaries: list[dict[str, Any]]) -> dict[str, Any]:
+    """One summary over several team sizes (each size's summary kept under ``sizes``)."""
+    if len(summaries) == 1:
+        return summaries[0]
+    rows = [row for summary in summaries for row in summary["rows"]]
+    total = _totals(rows)
+    total["sizes"] = {str(s["rows"][0]["n_robots"]): {k: v for k, v in s.items() if k != "rows"} for s in summaries}
+    return total
+
+
+def _totals(rows: list[dict[str, Any]]) -> dict[str, Any]:
     gaps = [r["gap"] for r in rows if r["gap"] is not None]
     all_done = all(r["finished"] for r in rows)
+    methods = sorted({r["reference"] for r in rows})
     return {
         "placements": len(rows),
         "finished": sum(r["finished"] for r in rows),
         "mean_gap": float(np.mean(gaps)) if all_done and gaps else None,
         "worst_gap": float(np.max(gaps)) if all_done and gaps else None,
         "mean_gap_finished": float(np.mean(gaps)) if gaps else None,
+        "reference": methods[0] if len(methods) == 1 else "mixed",
         "rows": rows,
     }

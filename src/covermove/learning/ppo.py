@@ -1,4 +1,11 @@
-"""The PPO update, readable top to bottom (CleanRL's shape): minibatch epochs over one roll-out."""
+"""The PPO update, readable top to bottom (CleanRL's shape): minibatch epochs over one roll-out.
+
+A roll-out is a list of :class:`GroupBatch` — one per team size, since the shared policy trains on several at once.
+Each minibatch takes the same share of every group. The ratio is that of the team's joint action (the centralised
+learners: one unit per world) or of each robot's own action (the shared policy: one unit per robot, MAPPO's form);
+either way only the robots that were still on the route count, since a finished robot's action is ignored by the
+environment (docs/model.md §2.4).
+"""
 
 from __future__ import annotations
 
@@ -8,71 +15,74 @@ import numpy as np
 import torch
 from torch import nn
 
-from covermove.learning.agent import Agent
+from covermove.learning.agent import TeamAgent
 from covermove.learning.config import TrainConfig
-from covermove.learning.distributions import TeamAction
-from covermove.learning.team import Observation
+from covermove.learning.distributions import Action
 
 
 @dataclass
-class Batch:
-    """One roll-out flattened to the steps that count (reset-only steps dropped)."""
+class GroupBatch:
+    """One roll-out of the worlds of one team size, flattened to the steps that count (reset-only steps dropped)."""
 
-    obs: Observation  # (N, obs_dim) dense, or N rows of a SparseObs
-    speed: torch.Tensor  # (N, n) the stored samples
-    guard: torch.Tensor  # (N, n)
-    log_prob: torch.Tensor  # (N,) under the policy that acted
-    value: torch.Tensor  # (N,)
-    advantage: torch.Tensor  # (N,)
-    ret: torch.Tensor  # (N,)
-    head_log_probs: tuple[torch.Tensor, torch.Tensor] | None = None
-    """(speed, guard) log-probabilities ``(N,)`` each under the policy that acted (their sum is ``log_prob``);
-    ``None``: recomputed by :func:`update` for its per-head KL."""
+    robots: np.ndarray  # (N, n) float64: robot positions at the step (the network's input is rebuilt from them)
+    adversaries: np.ndarray  # (N, m) float64
+    action: Action  # (N, n) the stored samples, in the network's slot order
+    speed_log_prob: torch.Tensor  # (N, n) under the policy that acted
+    guard_log_prob: torch.Tensor  # (N, n)
+    acting: torch.Tensor  # (N, n) bool: the robot was still on the route (its action counted)
+    value: torch.Tensor  # (N,) or (N, n)
+    advantage: torch.Tensor  # like value
+    ret: torch.Tensor  # like value
 
     def __len__(self) -> int:
-        return len(self.obs)
+        return len(self.robots)
+
+    def rows(self, index: torch.Tensor) -> GroupBatch:
+        picks = index.numpy()
+        return GroupBatch(
+            self.robots[picks], self.adversaries[picks], self.action[index], self.speed_log_prob[index],
+            self.guard_log_prob[index], self.acting[index], self.value[index], self.advantage[index], self.ret[index],
+        )  # fmt: skip
 
 
 def update(
-    agent: Agent,
+    agent: TeamAgent,
     optimizer: torch.optim.Optimizer,
-    batch: Batch,
+    groups: list[GroupBatch],
     config: TrainConfig,
     entropy_coef: float,
     generator: torch.Generator,
 ) -> dict[str, float]:
     """PPO's clipped surrogate, clipped value loss and entropy bonus over ``config.epochs`` passes.
 
-    Returns the mean losses, the approximate KL and clip fraction, and the KL of each head (speed, guard)
-    between the policy before and after the update, so that a head that misbehaves shows.
+    Returns the mean losses, the approximate KL and clip fraction, and the KL of each head (speed, guard) between
+    the policy before and after the update, so that a head that misbehaves shows.
     """
-    size = len(batch)
-    minibatch = max(1, size // config.minibatches)
     stats: dict[str, list[float]] = {k: [] for k in ("policy", "value", "entropy", "kl", "clip")}
-    before = batch.head_log_probs if batch.head_log_probs is not None else _head_log_probs(agent, batch)
     for _ in range(config.epochs):
-        order = torch.randperm(size, generator=generator)
-        for start in range(0, size - minibatch + 1, minibatch):
-            idx = order[start : start + minibatch]
-            action = TeamAction(batch.speed[idx], batch.guard[idx])
-            log_prob, entropy, value = agent.evaluate_actions(batch.obs[idx], action)
-            log_ratio = log_prob - batch.log_prob[idx]
-            ratio = log_ratio.exp()
-            advantage = batch.advantage[idx]
-            if config.normalize_advantages and len(idx) > 1:
-                advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
-
-            policy_loss = torch.max(
+        orders = [torch.randperm(len(g), generator=generator) for g in groups]
+        for k in range(config.minibatches):
+            parts = []
+            for group, order in zip(groups, orders, strict=True):
+                size = len(group)
+                index = order[k * size // config.minibatches : (k + 1) * size // config.minibatches]
+                if index.numel():
+                    parts.append(_terms(agent, group.rows(index), config.clip_coef if config.clip_value else None))
+            if not parts:
+                continue
+            ratio, log_ratio, advantage, weight, entropy, value_loss = (torch.cat(x) for x in zip(*parts, strict=True))
+            total = weight.sum()
+            if config.normalize_advantages and total > 1:
+                mean = (advantage * weight).sum() / total
+                std = (((advantage - mean) ** 2 * weight).sum() / (total - 1)).sqrt()
+                advantage = (advantage - mean) / (std + 1e-8)
+            surrogate = torch.max(
                 -advantage * ratio, -advantage * ratio.clamp(1 - config.clip_coef, 1 + config.clip_coef)
-            ).mean()
-            if config.clip_value:
-                old = batch.value[idx]
-                clipped = old + (value - old).clamp(-config.clip_coef, config.clip_coef)
-                value_loss = 0.5 * torch.max((value - batch.ret[idx]) ** 2, (clipped - batch.ret[idx]) ** 2).mean()
-            else:
-                value_loss = 0.5 * ((value - batch.ret[idx]) ** 2).mean()
-            entropy_mean = entropy.mean()
-            loss = policy_loss + config.value_coef * value_loss - entropy_coef * entropy_mean
+            )
+            policy_loss = (surrogate * weight).sum() / total
+            entropy_mean = (entropy * weight).sum() / total
+            value_mean = value_loss.mean()
+            loss = policy_loss + config.value_coef * value_mean - entropy_coef * entropy_mean
 
             optimizer.zero_grad()
             loss.backward()
@@ -81,17 +91,55 @@ def update(
 
             with torch.no_grad():
                 stats["policy"].append(policy_loss.item())
-                stats["value"].append(value_loss.item())
+                stats["value"].append(value_mean.item())
                 stats["entropy"].append(entropy_mean.item())
-                stats["kl"].append(((ratio - 1) - log_ratio).mean().item())
-                stats["clip"].append(((ratio - 1).abs() > config.clip_coef).float().mean().item())
-    after = _head_log_probs(agent, batch)
-    result = {k: float(np.mean(v)) for k, v in stats.items()}
-    result["kl_speed"] = float((before[0] - after[0]).mean())  # E_old[log π_old − log π_new], per head
-    result["kl_guard"] = float((before[1] - after[1]).mean())
+                stats["kl"].append((((ratio - 1) - log_ratio) * weight).sum().item() / total.item())
+                stats["clip"].append(
+                    (((ratio - 1).abs() > config.clip_coef).float() * weight).sum().item() / total.item()
+                )
+    result = {k: float(np.mean(v)) if v else 0.0 for k, v in stats.items()}
+    result["kl_speed"], result["kl_guard"] = _head_kl(agent, groups)
     return result
 
 
+def _terms(agent: TeamAgent, batch: GroupBatch, value_clip: float | None) -> tuple[torch.Tensor, ...]:
+    """Per unit (a world, or a robot): the ratio, its log, the advantage, the unit's weight (1, or 0 for a robot
+    that had finished) and entropy; and the value loss per value unit (clipped around the old value by
+    ``value_clip``, as PPO does, unless it is ``None``)."""
+    obs, _ = agent.observe(batch.robots, batch.adversaries)
+    log_prob, entropy, value = agent.evaluate_actions(obs, batch.action)
+    acting = batch.acting.to(log_prob.dtype)
+    old = batch.speed_log_prob + batch.guard_log_prob
+    if agent.joint_ratio:  # the team's joint action: one unit per world
+        log_ratio = ((log_prob - old) * acting).sum(-1)
+        advantage = batch.advantage
+        entropy = (entropy * acting).sum(-1)
+        weight = torch.ones_like(log_ratio)
+    else:  # each robot's own action, weighted out once it has finished
+        log_ratio = (log_prob - old) * acting
+        advantage = batch.advantage if agent.value_per_robot else batch.advantage.unsqueeze(-1).expand_as(log_ratio)
+        weight = acting
+    ret, old_value = batch.ret, batch.value
+    value_loss = 0.5 * (value - ret) ** 2
+    if value_clip is not None:
+        clipped = old_value + (value - old_value).clamp(-value_clip, value_clip)
+        value_loss = torch.max(value_loss, 0.5 * (clipped - ret) ** 2)
+    return log_ratio.exp().reshape(-1), log_ratio.reshape(-1), advantage.reshape(-1), weight.reshape(-1), \
+        entropy.reshape(-1), value_loss.reshape(-1)  # fmt: skip
+
+
 @torch.no_grad()
-def _head_log_probs(agent: Agent, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
-    return agent.distribution(batch.obs).head_log_probs(TeamAction(batch.speed, batch.guard))
+def _head_kl(agent: TeamAgent, groups: list[GroupBatch]) -> tuple[float, float]:
+    """``E_old[log π_old − log π_new]`` of each head over the robots that acted."""
+    totals, count = np.zeros(2), 0.0
+    for group in groups:
+        obs, _ = agent.observe(group.robots, group.adversaries)
+        dist, _ = agent(obs, critic=False)
+        speed, guard = dist.head_log_probs(group.action)
+        acting = group.acting.float()
+        totals += [
+            ((group.speed_log_prob - speed) * acting).sum().item(),
+            ((group.guard_log_prob - guard) * acting).sum().item(),
+        ]
+        count += acting.sum().item()
+    return tuple(float(t / max(count, 1.0)) for t in totals)  # type: ignore[return-value]

@@ -1,74 +1,42 @@
-"""Between the environment and the network: observations built from positions, actions mapped back to robots.
+"""The centralised learner's team observation: the paper's multi-weighted-hot code (and covermove's relative code)
+built from positions, with the robots optionally presented sorted by position.
 
 Robots are interchangeable, so with ``sort_robots`` the network sees them sorted by position and its slot ``k``
-acts for the robot at rank ``k``: one policy then serves every ordering of the team. Observations use the
-project's encodings (:mod:`covermove.encoding`), the same the environments use.
+acts for the robot at rank ``k``. Observations use the project's encodings (:mod:`covermove.encoding`), the same the
+environments use.
 
-The weighted-hot codes (``weighted-hot`` and ``relative``) are mostly zeros: every block of cells holds at most
+The weighted-hot codes (``weighted_hot`` and ``relative``) are mostly zeros: every block of cells holds at most
 two non-zero weights, those of the two cells around the value. The network therefore receives them compactly, as a
-:class:`SparseObs` — per block the two cell indices (columns of the dense vector) and their weights — and its first
-layer gathers and weighs those columns of its weight matrix instead of multiplying by the whole vector
-(:meth:`covermove.learning.agent.Agent`): the same layer, at a fraction of the cost. :meth:`TeamInterface.observe`
-still gives the dense vector, and ``SparseObs.dense`` turns one into the other.
+:class:`~covermove.learning.networks.SparseObs` — per block the two cell indices (columns of the dense vector) and
+their weights — which its first layer (:class:`~covermove.learning.networks.SparseLinear`) reads as the dense
+vector. :meth:`TeamInterface.observe` still gives the dense vector, and ``SparseObs.dense`` turns one into the other.
 """
 
 from __future__ import annotations
-
-from typing import Any
 
 import numpy as np
 import torch
 
 from covermove import encoding
-from covermove.learning.distributions import TeamAction
+from covermove.learning.networks import SparseObs
 from covermove.scenario import Scenario
 
-
-class SparseObs:
-    """A batch of weighted-hot observations in compact form: ``index`` ``(B, K)`` (int64) holds the columns of the
-    dense observation that may be non-zero, ``weight`` ``(B, K)`` (float32) their values; the dense vector is
-    ``Σ_k weight[b, k]·e_{index[b, k]}``. ``K`` is twice the number of blocks (a block's second cell may weigh 0)."""
-
-    __slots__ = ("index", "weight")
-
-    def __init__(self, index: torch.Tensor, weight: torch.Tensor) -> None:
-        self.index, self.weight = index, weight
-
-    def __len__(self) -> int:
-        return self.index.shape[0]
-
-    def __getitem__(self, rows: Any) -> SparseObs:
-        return SparseObs(self.index[rows], self.weight[rows])
-
-    def to(self, device: torch.device | str) -> SparseObs:
-        return SparseObs(self.index.to(device), self.weight.to(device))
-
-    def dense(self, dim: int) -> torch.Tensor:
-        """The dense observation ``(B, dim)`` (for tests and for networks that want it)."""
-        out = torch.zeros((len(self), dim), dtype=self.weight.dtype, device=self.weight.device)
-        return out.scatter_add_(1, self.index, self.weight)
-
-
-Observation = torch.Tensor | SparseObs
-"""What the network reads: a dense ``(B, obs_dim)`` tensor (``scalar``) or a :class:`SparseObs`."""
+ENCODINGS = ("relative", "weighted_hot", "scalar")
+"""The centralised learner's observation codes (docs/model.md §6.1): the environments' ``weighted_hot`` and
+``scalar``, and ``relative``, the weighted-hot code followed by each robot's offset from each adversary."""
 
 
 class TeamInterface:
-    """Encodes team states for the network and decodes its actions for the vector environment."""
+    """Encodes team states for the centralised network, in robot order or sorted by position."""
 
-    def __init__(
-        self, scenario: Scenario, continuous: bool, encoding_name: str, sort_robots: bool, speed_margin: float = 0.0
-    ) -> None:
+    def __init__(self, scenario: Scenario, encoding_name: str, sort_robots: bool) -> None:
         self.scenario = scenario
-        self.continuous = continuous
         self.encoding = encoding_name
         self.sort_robots = sort_robots
         self.n, self.m = scenario.n_robots, scenario.n_adversaries
-        self.max_speed = scenario.max_speed
-        self.speed_margin = speed_margin if continuous else 0.0
         length = int(np.ceil(scenario.route_length)) + 1
         dims = {
-            "weighted-hot": (self.n + self.m) * length,
+            "weighted_hot": (self.n + self.m) * length,
             "scalar": self.n + self.m,
             "relative": (self.n + self.m) * length + self.n * self.m * (2 * length - 1),
         }
@@ -90,16 +58,6 @@ class TeamInterface:
         blocks = self.n + self.m + (self.n * self.m if self.encoding == "relative" else 0)
         return 2 * blocks
 
-    @property
-    def speed_span(self) -> float:
-        """The width of H-PPO's Beta in speed units, ``(1 + 2·margin)·vmax`` (its log-density's Jacobian)."""
-        return (1.0 + 2.0 * self.speed_margin) * self.max_speed
-
-    @property
-    def speed_levels(self) -> int:
-        """Categories of D-PPO's speed head: the integer speeds ``0..vmax``."""
-        return int(self.max_speed) + 1
-
     def order(self, robots: np.ndarray) -> np.ndarray:
         """``(B, n)``: the robot in each slot (sorted by position when ``sort_robots``)."""
         if not self.sort_robots:
@@ -114,7 +72,7 @@ class TeamInterface:
         if self.encoding == "scalar":
             return encoding.scalar(seen, adversaries, length)
         absolute = encoding.multi_weighted_hot(seen, adversaries, length)
-        if self.encoding == "weighted-hot":
+        if self.encoding == "weighted_hot":
             return absolute
         # Each robot's offset from each adversary, s_i − z_j + L ∈ [0, 2L], weighted-hot: the zone is then in the
         # same cells at every placement, so what is learnt at one placement carries over to the others.
@@ -161,39 +119,14 @@ class TeamInterface:
 
     def state(
         self, robots: np.ndarray, adversaries: np.ndarray, device: torch.device
-    ) -> tuple[Observation, np.ndarray | None]:
+    ) -> tuple[torch.Tensor | SparseObs, np.ndarray | None]:
         """The network's input on ``device`` and the slot order it was built in (``None``: robot order)."""
         order = self.order(robots) if self.sort_robots else None
         if self.sparse:
             index, weight = self.observe_sparse(robots, adversaries, order)
             return SparseObs(torch.from_numpy(index).to(device), torch.from_numpy(weight).to(device)), order
-        return self.tensor(self.observe(robots, adversaries, order), device), order
-
-    def env_action(self, action: TeamAction, order: np.ndarray | None) -> Any:
-        """The vector environment's action for the network's ``action`` (slots mapped back to robots)."""
-        speed = action.speed.detach().cpu().numpy()
-        guard = action.guard.detach().cpu().numpy()
-        if order is None:
-            robot_speed, robot_guard = speed, guard
-        else:
-            robot_speed, robot_guard = np.empty_like(speed), np.empty_like(guard)
-            np.put_along_axis(robot_speed, order, speed, axis=-1)
-            np.put_along_axis(robot_guard, order, guard, axis=-1)
-        if self.continuous:
-            span = (1.0 + 2.0 * self.speed_margin) * robot_speed.astype(np.float64) - self.speed_margin
-            return {"speed": np.clip(span, 0.0, 1.0) * self.max_speed, "guard": robot_guard}
-        return np.concatenate([robot_speed, robot_guard], axis=-1).astype(np.int64)
-
-    def speeds_and_guards(self, action: TeamAction, order: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """Per-robot speeds and guards ``(B, n)`` of the network's ``action``."""
-        env = self.env_action(action, order)
-        if self.continuous:
-            return env["speed"], env["guard"]
-        return env[:, : self.n].astype(np.float64), env[:, self.n :]
-
-    @staticmethod
-    def tensor(array: np.ndarray, device: torch.device) -> torch.Tensor:
-        return torch.from_numpy(np.ascontiguousarray(array, dtype=np.float32)).to(device)
+        dense = np.ascontiguousarray(self.observe(robots, adversaries, order), dtype=np.float32)
+        return torch.from_numpy(dense).to(device), order
 
 
 def _cells(x: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:

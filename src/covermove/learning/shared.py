@@ -1,0 +1,193 @@
+"""One policy for every robot and any team size: a shared, permutation-equivariant per-robot actor.
+
+Robot ``i`` sees (:class:`RobotEncoder`):
+
+* its own position (weighted-hot over ``[0, L]``) and whether it has finished;
+* its teammates as a set: each visible teammate ``k`` by its offset ``s_k − s_i`` (weighted-hot over ``[−L, L]``)
+  and its position, embedded, then pooled by mean and maximum (:func:`~covermove.learning.networks.pool`), with the
+  count of visible teammates. Teammates farther than ``observe_radius`` are absent from the pool. A teammate at the
+  same position with a lower robot index has a cell of its own: co-located robots are otherwise indistinguishable,
+  and a deterministic shared policy could never send one ahead while another waits and guards;
+* the adversaries as a set: for each adversary ``j`` its offset ``s_i − z_j`` (weighted-hot, the relative code) and
+  its zone and peak (which tell heterogeneous adversaries apart), embedded and pooled.
+
+It outputs its own speed (the speed head of :mod:`~covermove.learning.distributions`) and its guard as a pointer over
+the adversaries: one score per adversary from the robot's state and its view of that adversary. Neither ``n`` nor
+``m`` is built into the network: its parameters do not depend on them, and permuting the robots permutes the actions
+(robots at one position act as a set). Each robot's action depends on its own observation only (decentralised
+execution).
+
+The critic is centralised by default (MAPPO-style): each robot's encoding without a radius, pooled over the team,
+gives the team's value. ``critic="robot"`` gives each robot a value from its own observation (IPPO-style). The team
+reward is the environment's.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from covermove.learning.agent import Context, TeamAgent
+from covermove.learning.distributions import ActionDistribution, SpeedHead
+from covermove.learning.networks import Activation, SparseLinear, SparseObs, activate, linear, pool, weighted_hot_cells
+from covermove.scenario import Scenario
+
+CRITICS = ("central", "robot")
+
+
+def adversary_descriptors(scenario: Scenario) -> torch.Tensor:
+    """``(m, 3)``: each adversary's zone offsets (left end, right end) over ``L`` and its peak risk over the largest
+    peak — what tells adversaries apart when they are seen as a set."""
+    peaks = [scenario.risk_scale * a.profile.max_value() for a in scenario.adversaries]
+    scale = max(max(peaks), 1e-12)
+    rows = [
+        [
+            a.profile.zone_offsets[0] / scenario.route_length,
+            a.profile.zone_offsets[1] / scenario.route_length,
+            p / scale,
+        ]
+        for a, p in zip(scenario.adversaries, peaks, strict=True)
+    ]
+    return torch.tensor(rows, dtype=torch.float32)
+
+
+class RobotEncoder(nn.Module):
+    """Each robot's view of the team and the adversaries: ``(B, n, H)``, and its view of each adversary
+    ``(B, n, m, H)`` (for the guard pointer).
+
+    The weighted-hot codes are read by :class:`~covermove.learning.networks.SparseLinear` layers: a robot's own
+    position and its teammates' codes (offsets and positions, each weighted by ``1/count``: their mean, a Deep Sets
+    sum over a one-hot histogram) form one sparse row, a robot–adversary pair another.
+    """
+
+    def __init__(self, route_length: float, hidden: int, descriptor_size: int = 3) -> None:
+        super().__init__()
+        self.route_length = float(route_length)
+        self.span = math.ceil(route_length)  # positions live in [0, span]; offsets in [−span, span]
+        self.cells, self.offsets = self.span + 1, 2 * self.span + 1
+        # One table for a robot's row: its own position, its teammates' offsets (and one cell for a co-located
+        # teammate with a lower index), its teammates' positions.
+        self.own_start, self.offset_start = 0, self.cells
+        self.colocated = self.cells + self.offsets
+        self.position_start = self.colocated + 1
+        self.robot_in = SparseLinear(self.position_start + self.cells, hidden)
+        self.robot_dense = linear(2, hidden)  # finished, log(1 + visible teammates)
+        self.pair_in = SparseLinear(self.offsets, hidden)
+        self.adversary_kind = linear(descriptor_size, hidden, bias=False)
+        self.body = nn.Sequential(linear(3 * hidden, hidden), Activation(), linear(hidden, hidden), Activation())
+
+    def forward(
+        self, robots: torch.Tensor, adversaries: torch.Tensor, descriptors: torch.Tensor, radius: float | None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        batch, n, m = robots.shape[0], robots.shape[-1], adversaries.shape[-1]
+        s = robots.float()
+        finished = (robots >= self.route_length).float()
+        # Teammates: offset s_k − s_i of teammate k in row i, the co-located lower-index ones in their own cell.
+        offset = s.unsqueeze(-2) - s.unsqueeze(-1)  # (B, i, k)
+        index = torch.cumsum(torch.ones_like(s), dim=-1)  # robot indices 1..n, built from the input (ONNX: any n)
+        lower = index.unsqueeze(-2) < index.unsqueeze(-1)  # (B, i, k): k < i
+        colocated = (robots.unsqueeze(-2) == robots.unsqueeze(-1)) & lower
+        visible = index.unsqueeze(-2) != index.unsqueeze(-1)
+        if radius is not None:
+            visible = visible & (offset.abs() <= radius)
+        count = visible.sum(-1, keepdim=True).float()  # (B, n, 1)
+        share = visible.float() / count.clamp_min(1.0)  # each visible teammate's weight in the mean
+        own_index, own_weight = _cells(s, self.cells, self.own_start)  # (B, n, 2)
+        off_index, off_weight = _cells(offset + self.span, self.offsets, self.offset_start)  # (B, n, n, 2)
+        off_index = torch.where(colocated.unsqueeze(-1), torch.full_like(off_index, self.colocated), off_index)
+        off_weight = torch.where(
+            colocated.unsqueeze(-1), torch.stack([torch.ones_like(offset), torch.zeros_like(offset)], -1), off_weight
+        )
+        pos_index, pos_weight = _cells(s, self.cells, self.position_start)  # (B, n, 2): teammate k's position
+        pos_index = pos_index.unsqueeze(-3).expand(off_index.shape)
+        pos_weight = pos_weight.unsqueeze(-3).expand(off_weight.shape)
+        mates = share.unsqueeze(-1)
+        row_index = torch.cat([own_index, off_index.flatten(-2), pos_index.flatten(-2)], dim=-1)
+        row_weight = torch.cat([own_weight, (off_weight * mates).flatten(-2), (pos_weight * mates).flatten(-2)], -1)
+        width = row_index.shape[-1]
+        rows = self.robot_in(SparseObs(row_index.reshape(-1, width), row_weight.reshape(-1, width)))
+        dense = torch.stack([finished, torch.log1p(count.squeeze(-1))], dim=-1)
+        own = activate(rows.reshape(batch, n, -1) + self.robot_dense(dense))
+        # Adversaries: offset s_i − z_j (the relative code) and the adversary's kind.
+        pair_index, pair_weight = _cells(
+            s.unsqueeze(-1) - adversaries.float().unsqueeze(-2) + self.span, self.offsets, 0
+        )
+        pairs = self.pair_in(SparseObs(pair_index.reshape(-1, 2), pair_weight.reshape(-1, 2)))
+        pair = activate(pairs.reshape(batch, n, m, -1) + self.adversary_kind(descriptors))
+        state = self.body(torch.cat([own, pool(pair, None, dim=-2)], dim=-1))
+        return state, pair
+
+
+def _cells(x: torch.Tensor, cells: int, start: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """A weighted-hot code of ``cells`` cells beginning at column ``start``, as two (column, weight) entries per
+    value: ``x.shape + (2,)`` each (docs/model.md §6.1)."""
+    low, frac = weighted_hot_cells(x, cells)
+    return torch.stack([low + start, low + start + 1], dim=-1), torch.stack([1.0 - frac, frac], dim=-1)
+
+
+class SharedAgent(TeamAgent):
+    """The shared per-robot actor (and its critic) of the module docstring."""
+
+    joint_ratio = False
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        head: SpeedHead,
+        hidden: int,
+        critic: str = "central",
+        observe_radius: float | None = None,
+    ) -> None:
+        super().__init__(scenario, head)
+        if critic not in CRITICS:
+            raise ValueError(f"critic must be one of {', '.join(CRITICS)}")
+        self.critic_kind, self.observe_radius = critic, observe_radius
+        self.value_per_robot = critic == "robot"
+        self.register_buffer("descriptors", adversary_descriptors(scenario), persistent=False)
+        length = scenario.route_length
+        self.actor_encoder = RobotEncoder(length, hidden)
+        self.speed_out = linear(hidden, head.params, 0.01)
+        with torch.no_grad():
+            self.speed_out.bias += head.init_bias()
+        self.guard_query = linear(hidden, hidden, bias=False)
+        self.guard_key = linear(hidden, hidden)
+        self.guard_out = linear(hidden, 1, 0.01)
+        self.critic_encoder = RobotEncoder(length, hidden)
+        team = 2 * hidden + 1 if critic == "central" else hidden
+        self.value_out = nn.Sequential(linear(team, hidden), Activation(), linear(hidden, 1, 1.0))
+
+    def observe(self, robots: np.ndarray, adversaries: np.ndarray) -> tuple[Any, Context]:
+        device = self.device
+        obs = (
+            torch.as_tensor(np.asarray(robots, dtype=np.float64), device=device),
+            torch.as_tensor(np.asarray(adversaries, dtype=np.float64), device=device),
+        )
+        edge = self.edge_speeds(robots, adversaries) if getattr(self.head, "atoms", False) else None
+        return obs, Context(None, edge)
+
+    def policy(
+        self, robots: torch.Tensor, adversaries: torch.Tensor, radius: float | None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The speed head's parameters ``(B, n, P)`` and the guard scores ``(B, n, m)`` of every robot."""
+        state, pair = self.actor_encoder(robots, adversaries, self.descriptors, radius)
+        guard = self.guard_out(activate(self.guard_query(state).unsqueeze(-2) + self.guard_key(pair))).squeeze(-1)
+        return self.speed_out(state), guard
+
+    def forward(self, obs: Any, critic: bool = True) -> tuple[ActionDistribution, torch.Tensor | None]:
+        robots, adversaries = obs
+        speed, guard = self.policy(robots, adversaries, self.observe_radius)
+        value = self.value(robots, adversaries) if critic else None
+        return ActionDistribution(self.head, speed, guard), value
+
+    def value(self, robots: torch.Tensor, adversaries: torch.Tensor) -> torch.Tensor:
+        """The team's value ``(B,)`` (centralised critic) or each robot's ``(B, n)`` (per-robot critic)."""
+        if self.critic_kind == "robot":
+            state, _ = self.critic_encoder(robots, adversaries, self.descriptors, self.observe_radius)
+            return self.value_out(state).squeeze(-1)
+        state, _ = self.critic_encoder(robots, adversaries, self.descriptors, None)
+        unfinished = torch.log1p((robots < self.scenario.route_length).sum(-1, keepdim=True).float())
+        return self.value_out(torch.cat([pool(state, None, dim=-2), unfinished], dim=-1)).squeeze(-1)

@@ -1,0 +1,285 @@
+"""The shared per-robot policy: permutation equivariance, size-independent parameters, the observation radius,
+decentralised execution, ONNX parity, running without torch, and a mixed-size run that learns."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from covermove.learning.config import TrainConfig  # noqa: E402
+from covermove.learning.distributions import speed_head  # noqa: E402
+from covermove.learning.shared import SharedAgent  # noqa: E402
+from covermove.learning.trainer import Trainer  # noqa: E402
+from covermove.scenario import load_scenario  # noqa: E402
+from covermove.solvers import solve  # noqa: E402
+
+TINY = """
+name = "tiny"
+route_length = 16
+n_robots = 2
+max_speed = 2.0
+time_penalty = 1.0
+guard_strength = 0.6
+max_steps = 30
+
+[[adversaries]]
+name = "red"
+positions = [7, 8, 9]
+left = 5
+right = 5
+peak = 10
+"""
+
+
+def agent_for(scenario, algo: str = "hppo", critic: str = "central", radius: float | None = None, seed: int = 0,
+              sharp: bool = True) -> SharedAgent:  # fmt: skip
+    """A randomly initialised shared agent; ``sharp`` scales its output layers so that argmax ties are rare."""
+    torch.manual_seed(seed)
+    agent = SharedAgent(scenario, speed_head(algo, scenario.max_speed, 0.3, True), 16, critic, radius).eval()
+    if sharp:
+        with torch.no_grad():
+            for layer in (agent.speed_out, agent.guard_out):
+                layer.weight.mul_(300.0)
+    return agent
+
+
+def states(scenario, rows: int, seed: int, distinct: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    n, length = scenario.n_robots, scenario.route_length
+    if distinct:
+        robots = np.stack([rng.choice(np.arange(0.0, length + 0.5, 0.5), n, replace=False) for _ in range(rows)])
+    else:
+        robots = rng.choice(np.arange(0.0, length + 1.0, 1.0), (rows, n))
+    adversaries = np.stack([rng.choice(s, rows) for s in scenario.position_sets()], axis=-1).astype(np.float64)
+    return robots, adversaries
+
+
+def outputs(agent: SharedAgent, robots: np.ndarray, adversaries: np.ndarray):
+    obs, context = agent.observe(robots, adversaries)
+    with torch.no_grad():
+        _, value = agent(obs)
+        speed, guard = agent.policy(*obs, agent.observe_radius)
+    speeds, guards = agent.robot_actions(agent.act(obs), context)
+    return speed, guard, speeds, guards, value
+
+
+@pytest.mark.parametrize(("algo", "critic"), [("hppo", "central"), ("dppo", "robot")])
+def test_permuting_the_robots_permutes_the_actions(algo, critic):
+    """At robot positions that are all distinct, permuting the robots permutes every per-robot output (heads,
+    deterministic speeds and guards, per-robot values) and leaves a team value unchanged."""
+    scenario = load_scenario("M3", n_robots=5)
+    agent = agent_for(scenario, algo, critic)
+    robots, adversaries = states(scenario, 64, seed=1)
+    perm = np.random.default_rng(2).permutation(5)
+    a = outputs(agent, robots, adversaries)
+    b = outputs(agent, robots[:, perm], adversaries)
+    for x, y in zip(a[:2], b[:2], strict=True):
+        torch.testing.assert_close(x[:, perm], y, atol=1e-5, rtol=1e-5)
+    np.testing.assert_allclose(a[2][:, perm], b[2], atol=1e-5)
+    np.testing.assert_array_equal(a[3][:, perm], b[3])
+    if critic == "robot":
+        torch.testing.assert_close(a[4][:, perm], b[4], atol=1e-5, rtol=1e-5)
+    else:
+        torch.testing.assert_close(a[4], b[4], atol=1e-5, rtol=1e-5)
+
+
+def test_co_located_robots_act_as_a_set():
+    """Robots at one position are told apart only by their index order: permuting the robots gives, at every
+    position, the same multiset of actions (which robot does which may change)."""
+    scenario = load_scenario("M1", n_robots=4)
+    agent = agent_for(scenario)
+    robots, adversaries = states(scenario, 128, seed=3, distinct=False)
+    robots[:16] = 0.0  # everyone at the start
+    perm = np.array([2, 0, 3, 1])
+    _, _, speeds_a, guards_a, _ = outputs(agent, robots, adversaries)
+    _, _, speeds_b, guards_b, _ = outputs(agent, robots[:, perm], adversaries)
+    for row in range(len(robots)):
+        for s in np.unique(robots[row]):
+            here_a = sorted(zip(speeds_a[row][robots[row] == s].round(4), guards_a[row][robots[row] == s], strict=True))
+            mask = robots[row, perm] == s
+            here_b = sorted(zip(speeds_b[row][mask].round(4), guards_b[row][mask], strict=True))
+            assert here_a == here_b
+    # And co-located robots can act differently (the symmetry is broken by their index order).
+    assert any(len(set(zip(speeds_a[r].round(6), guards_a[r], strict=True))) > 1 for r in range(16))
+
+
+def test_parameters_do_not_depend_on_the_team_size_or_the_adversaries():
+    """The same parameter shapes for 2 or 16 robots and for one or three adversaries (same route length)."""
+    shapes = []
+    for name, n in (("M1", 2), ("M1", 16), ("M3", 3)):
+        agent = agent_for(load_scenario(name, n_robots=n))
+        shapes.append({k: tuple(v.shape) for k, v in agent.state_dict().items()})
+    assert shapes[0] == shapes[1] == shapes[2]
+    big = load_scenario("M1", n_robots=16)
+    agent = agent_for(load_scenario("M1", n_robots=2))
+    assert agent.accepts(big) is None  # a shared policy acts for any team size
+    assert agent.accepts(load_scenario("M2")) is not None  # but not on another route
+
+
+def test_the_observation_radius_hides_exactly_the_far_teammates():
+    """With R = 5 a robot's outputs do not change when a teammate beyond 5 moves (and stays beyond), and do change
+    when a visible teammate moves or a hidden one comes into view; without a radius every teammate counts."""
+    scenario = load_scenario("M1", n_robots=3)
+    near = agent_for(scenario, radius=5.0)
+    everyone = agent_for(scenario, radius=None)
+    z = np.array([[25.0]])
+
+    def robot0(agent, positions):
+        speed, guard, *_ = outputs(agent, np.array([positions]), z)
+        return torch.cat([speed[0, 0], guard[0, 0]])
+
+    base = robot0(near, [10.0, 14.0, 30.0])
+    torch.testing.assert_close(robot0(near, [10.0, 14.0, 41.0]), base, atol=0, rtol=0)  # hidden, stays hidden
+    assert not torch.allclose(robot0(near, [10.0, 14.0, 13.0]), base)  # comes into view
+    assert not torch.allclose(robot0(near, [10.0, 16.0, 30.0]), base)  # leaves the view
+    assert not torch.allclose(robot0(everyone, [10.0, 14.0, 41.0]), robot0(everyone, [10.0, 14.0, 30.0]))
+
+
+def test_each_robot_acts_on_its_own_observation():
+    """Decentralised execution: a robot's outputs in the whole team equal its outputs in the team of itself and the
+    teammates it sees (the hidden ones removed; the index order kept)."""
+    scenario = load_scenario("M1", n_robots=6)
+    agent = agent_for(scenario, radius=8.0)
+    robots, adversaries = states(scenario, 20, seed=5, distinct=False)
+    speed, guard, *_ = outputs(agent, robots, adversaries)
+    for row in range(len(robots)):
+        for i in range(6):
+            seen = [k for k in range(6) if k == i or abs(robots[row, k] - robots[row, i]) <= 8.0]
+            sub = robots[row : row + 1, seen]
+            sub_speed, sub_guard, *_ = outputs(agent, sub, adversaries[row : row + 1])
+            me = seen.index(i)
+            torch.testing.assert_close(sub_speed[0, me], speed[row, i], atol=1e-5, rtol=1e-5)
+            torch.testing.assert_close(sub_guard[0, me], guard[row, i], atol=1e-5, rtol=1e-5)
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """A short shared H-PPO run on M3 (three adversaries), exported to ONNX, with its output layers sharpened so
+    that the parity check compares well-separated decisions."""
+    pytest.importorskip("onnxruntime")
+    from covermove.learning import runs
+    from covermove.learning.export import export_onnx
+
+    folder = tmp_path_factory.mktemp("onnx")
+    config = TrainConfig(scenario="M3", policy="shared", n_robots=(2, 3), num_envs=8, rollout_steps=4, total_steps=32,
+                         eval_placements=1, torch_threads=1, hidden=16)  # fmt: skip
+    Trainer(config, folder / "run", log=lambda line: None).train(progress_bar=False)
+    state = torch.load(folder / "run" / "model.pt", weights_only=True)
+    for key in ("speed_out.weight", "guard_out.weight"):
+        state[key] = state[key] * 300.0
+    runs.save_torch(folder / "run" / "model.pt", state)
+    return folder / "run", export_onnx(folder / "run", folder / "team.onnx")
+
+
+@pytest.mark.parametrize("n", [2, 3, 5, 16])
+def test_onnxruntime_gives_the_same_guards_and_speeds_as_torch(exported, n):
+    """10,000 random states per team size: onnxruntime and torch give the same guards and speeds within 1e-5."""
+    from covermove.deploy import OnnxPolicy
+    from covermove.learning.runs import load_agent
+
+    run, path = exported
+    agent, _ = load_agent(run)
+    scenario = load_scenario("M3", n_robots=n)
+    rng = np.random.default_rng(n)
+    robots = rng.choice(np.concatenate([np.arange(0.0, 50.0, 0.25), [50.0]]), (10_000 // n + 1, n))
+    adversaries = np.broadcast_to(np.array(scenario.reference_positions), (len(robots), 3)).copy()
+    obs, context = agent.observe(robots, adversaries)
+    speeds, guards = agent.robot_actions(agent.act(obs), context)
+    speeds = np.where(robots < 50.0, speeds, 0.0)
+    onnx_speeds, onnx_guards = OnnxPolicy(path)(robots, adversaries)
+    assert onnx_speeds.shape == robots.shape and onnx_guards.dtype == np.int64
+    assert len(robots) * n >= 10_000
+    np.testing.assert_array_equal(onnx_guards, guards)
+    np.testing.assert_allclose(onnx_speeds, speeds, atol=1e-5, rtol=0)
+
+
+def test_an_exported_policy_runs_without_torch(exported, tmp_path):
+    """In a process where torch cannot be imported, covermove.deploy runs the .onnx file on 8 robots and
+    covermove.simulate replays its closed-loop episode."""
+    _, path = exported
+    code = textwrap.dedent(f"""
+        import sys
+        sys.modules["torch"] = None  # any import of torch fails
+        import covermove
+        from covermove.deploy import OnnxPolicy
+        scenario = covermove.load_scenario("M3", n_robots=8)
+        traj = covermove.simulate(scenario, OnnxPolicy({str(path)!r}).closed_loop(scenario))
+        print(traj.steps, traj.robot_positions.shape[1], "torch" in sys.modules and sys.modules["torch"] is not None)
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    steps, robots, loaded = out.stdout.split()
+    assert int(steps) >= 1 and robots == "8" and loaded == "False"
+
+
+def test_export_refuses_a_central_run_and_a_bad_suffix(tmp_path):
+    from covermove.errors import CovermoveError
+    from covermove.learning.export import export_onnx
+
+    config = TrainConfig(scenario="M1", num_envs=8, rollout_steps=4, total_steps=32, eval_placements=1, torch_threads=1,
+                         hidden=8)  # fmt: skip
+    Trainer(config, tmp_path / "central", log=lambda line: None).train(progress_bar=False)
+    with pytest.raises(CovermoveError, match="export needs a shared policy"):
+        export_onnx(tmp_path / "central", tmp_path / "x.onnx")
+    with pytest.raises(CovermoveError, match=r"suffix \.onnx"):
+        export_onnx(tmp_path / "central", tmp_path / "x.txt")
+
+
+def test_a_mixed_size_run_beats_full_speed_at_every_size(tmp_path):
+    """One shared D-PPO policy trained on teams of 2 and 3 robots at once, in about 20 s on CPU, ends below the
+    full-speed plan at every placement and team size, every episode finished."""
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    config = TrainConfig(scenario=str(path), policy="shared", algo="dppo", n_robots=(2, 3), num_envs=128,
+                         rollout_steps=32,
+                         total_steps=150_000, eval_every=100, learning_rate=1e-3, torch_threads=1, seed=3)  # fmt: skip
+    summary = Trainer(config, tmp_path / "run", log=lambda line: None).train(progress_bar=False)
+    assert summary["finished"] == summary["placements"] == 6
+    rows = json.loads((tmp_path / "run" / "evaluation.json").read_text())["rows"]
+    assert sorted({row["n_robots"] for row in rows}) == [2, 3]
+    for row in rows:
+        scenario = load_scenario(str(path), n_robots=row["n_robots"])
+        full_speed = solve(scenario, "full-speed", adversary_positions=row["adversary_positions"]).cost
+        assert row["cost"] < full_speed - 1.0, (row, full_speed)
+        assert row["reference"] == "exact" and row["gap"] >= -1e-9  # integer speeds: never below the optimum
+
+
+def test_cli_trains_evaluates_at_other_sizes_solves_and_exports(tmp_path):
+    """The shared policy through the command line: train on 2,3; evaluate at 2-4 (4 held out); solve with 4 robots;
+    export; a centralised run cannot act for another team size."""
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    env = {**os.environ, "COVERMOVE_CACHE": str(tmp_path / "cache")}
+
+    def cli(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "covermove.cli", *args], capture_output=True, text=True,
+                              timeout=300, env=env)  # fmt: skip
+
+    run = tmp_path / "run"
+    out = cli("train", str(path), "--policy", "shared", "--robots", "2,3", "--steps", "4096", "--envs", "32",
+              "--out", str(run), "--quiet")  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    out = cli("evaluate", str(run), "--robots", "2-4", "--all-positions", "--json")
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert summary["placements"] == 9 and set(summary["sizes"]) == {"2", "3", "4"}
+    out = cli("solve", str(path), "--robots", "4", "--method", f"policy:{run}", "--json")
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["n_robots"] == 4
+    out = cli("export", str(run), "-o", str(tmp_path / "team.onnx"))
+    assert out.returncode == 0 and (tmp_path / "team.onnx").stat().st_size > 1000, out.stderr
+    central = tmp_path / "central"
+    assert cli("train", str(path), "--steps", "2048", "--envs", "32", "--out", str(central), "--quiet").returncode == 0
+    out = cli("solve", str(path), "--robots", "3", "--method", f"policy:{central}")
+    assert out.returncode == 2 and out.stderr.count("\n") == 1
+    assert "a centralised policy acts only for the team size it was trained on (2)" in out.stderr, out.stderr
+    assert Path(run / "references.json").exists()
