@@ -143,14 +143,27 @@ def _report(result: Any, args: argparse.Namespace) -> None:
 
         label = result.method + (f" ({result.details['mode']})" if "mode" in result.details else "")
         _save_plot(plot_trajectory(result.scenario, result.trajectory, method=label), args.plot)
+    if getattr(args, "animate", None):
+        from covermove.animation import save_animation
+
+        save_animation(result.scenario, result.trajectory, args.animate, method=result.method)
+        print(f"wrote {args.animate}", file=sys.stderr)
 
 
 def _check_plot_path(args: argparse.Namespace) -> None:
+    """Refuse a --plot or --animate file that cannot be written, before any work is done."""
     from covermove.errors import CovermoveError
     from covermove.plots import SAVE_FORMATS
 
     if getattr(args, "plot", None) and Path(args.plot).suffix.lower() not in SAVE_FORMATS:
         raise CovermoveError(f"--plot: {args.plot}: unsupported figure format (use {', '.join(SAVE_FORMATS)})")
+    if getattr(args, "animate", None):
+        from covermove.animation import check_animation_path
+
+        try:
+            check_animation_path(args.animate)
+        except CovermoveError as exc:
+            raise CovermoveError(f"--animate: {exc}") from None
 
 
 def _method_options(args: argparse.Namespace, spec: str) -> dict[str, Any]:
@@ -472,6 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
     def output_args(p: argparse.ArgumentParser) -> None:
         p.add_argument("--json", action="store_true", help="print one JSON object (docs/model.md §8)")
         p.add_argument("--plot", metavar="FILE", help="write the trajectory figure (png, pdf or svg)")
+        p.add_argument("--animate", metavar="FILE", help="write the crossing as an animation (gif; mp4 needs ffmpeg)")
 
     def method_option_args(p: argparse.ArgumentParser) -> None:
         for option in all_options().values():

@@ -1,0 +1,171 @@
+"""Animated crossings (covermove.animation, ``--animate``): frames, what they show, file formats and atomic writes.
+
+The plan used throughout is M1 with two robots (zone [13, 37] around z = 25, tent f(s) = 12 − |s − 25|, β = 0.6,
+vmax = 3): four steps at full speed to s = 12, then robot 1 slows into the zone's edge and waits there guarding
+while robot 2 crosses. Its numbers are worked out by hand below (docs/model.md §1.5):
+
+    step 5: s' = (13, 15), v = (1, 3): α₁ = 1 − 0.6·2/3 = 0.6, α₂ = 1 (full speed) → G = 0.6,  risk 0.6·(0 + 2) = 1.2
+    step 6: s' = (13, 18), v = (0, 3): α₁ = 0.4                                   → G = 0.4,  risk 0.4·(0 + 5) = 2.0
+    step 7: s' = (13, 18), v = (0, 0): both guard at speed 0                      → G = 0.16, risk 0.16·5   = 0.8
+"""
+
+from __future__ import annotations
+
+import pytest
+from PIL import Image  # Pillow ships with matplotlib
+
+from covermove import animation
+from covermove.cli import main
+from covermove.errors import CovermoveError
+from covermove.scenario import load_scenario
+from covermove.trajectory import replay
+
+SPEEDS = [[3, 3]] * 4 + [[1, 3], [0, 3], [0, 0]]
+GUARDS = [[-1, -1]] * 4 + [[0, 0], [0, 0], [0, 0]]
+SPEEDS_ARG = ";".join(",".join(map(str, row)) for row in SPEEDS)
+GUARDS_ARG = ";".join(",".join(map(str, row)) for row in GUARDS)
+
+
+@pytest.fixture(scope="module")
+def plan():
+    scenario = load_scenario("M1", n_robots=2)
+    return scenario, replay(scenario, [25], SPEEDS, GUARDS)
+
+
+def leftovers(folder) -> list[str]:
+    return sorted(p.name for p in folder.iterdir() if p.name.startswith(".") or ".tmp" in p.name)
+
+
+def test_guard_discounts_are_the_hand_computed_products(plan):
+    scenario, trajectory = plan
+    discounts = animation.guard_discounts(scenario, trajectory)
+    assert discounts.shape == (7, 1)
+    assert discounts[:4, 0].tolist() == [1.0, 1.0, 1.0, 1.0]  # outside the zone: unguarded
+    assert discounts[4:, 0] == pytest.approx([0.6, 0.4, 0.16])
+    assert trajectory.risk[4:] == pytest.approx([1.2, 2.0, 0.8])  # the replayed cost agrees with the hand values
+
+
+def test_only_guards_that_lower_g_count(plan):
+    scenario, trajectory = plan
+    effective = animation.effective_guards(scenario, trajectory)
+    # robot 2 "guards" at full speed in steps 5 and 6 (factor 1): drawn hollow, no arrow
+    assert effective.tolist() == [[False, False]] * 4 + [[True, False], [True, False], [True, True]]
+
+
+def _frame(plan, t: int):
+    scenario, trajectory = plan
+    drawing = animation._Drawing(animation._matplotlib(), scenario, animation._frames(scenario, trajectory), "title")
+    drawing.frame(t)
+    return drawing
+
+
+def test_a_frame_shows_positions_guards_discount_and_cost_so_far(plan):
+    drawing = _frame(plan, 6)  # after step 6: robot 1 waits at 13 guarding, robot 2 crosses at 18
+    texts = [t.get_text() for t in drawing.fig.texts]
+    assert any("step 6 of 7" in t and "J so far = 15.20" in t and "this step 4.00" in t for t in texts)
+    assert any("G = 0.40" in t.get_text() and "robot 1" in t.get_text() for t in drawing.risk_ax.texts)
+    arrows = [a for a in drawing.lane_ax.texts if getattr(a, "arrow_patch", None) is not None]
+    guard_arrows = [a for a in arrows if a.arrow_patch.get_arrowstyle().__class__.__name__ == "CurveFilledB"]
+    assert [(a.xyann, a.xy) for a in guard_arrows] == [((13.0, 1), (25.0, 2 - 0.18))]  # robot 1 → the adversary
+    robots = [line for line in drawing.lane_ax.lines if line.get_marker() == "o"]
+    assert [line.get_xdata()[0] for line in robots] == [13.0, 18.0]
+    assert [line.get_markerfacecolor() for line in robots] == ["tab:red", "white"]  # robot 1 filled, robot 2 hollow
+
+
+def test_the_start_frame_has_no_guards_and_zero_cost(plan):
+    drawing = _frame(plan, 0)
+    assert any(t.get_text().startswith("start: step 0 of 7") for t in drawing.fig.texts)
+    assert any("G = 1" in t.get_text() and "unguarded" in t.get_text() for t in drawing.risk_ax.texts)
+
+
+def test_simulate_writes_a_gif_with_one_frame_per_step(plan, tmp_path, capsys):
+    out = tmp_path / "crossing.gif"
+    args = ["simulate", "M1", "--robots", "2", "--speeds", SPEEDS_ARG, f"--guards={GUARDS_ARG}", "--animate", str(out)]
+    rc = main(args)
+    assert rc == 0, capsys.readouterr().err
+    with Image.open(out) as gif:
+        assert gif.format == "GIF"
+        assert gif.n_frames == len(SPEEDS) + 1  # the start and one frame per step
+        width, height = gif.size
+        durations = []
+        for k in range(gif.n_frames):
+            gif.seek(k)
+            durations.append(gif.info["duration"])
+    assert width <= 800 and height <= 600
+    step_ms = 1000 / animation.FPS  # GIF stores centiseconds
+    assert all(abs(d - step_ms) <= 10 for d in durations[:-1])
+    assert abs(durations[-1] - step_ms - 1000 * animation.HOLD_SECONDS) <= 10  # the last frame is held
+    assert out.stat().st_size < 400_000
+    assert leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("name", ["crossing.png", "crossing", "crossing.GIFF"])
+def test_a_bad_suffix_is_refused_before_solving(tmp_path, capsys, monkeypatch, name):
+    import covermove.solvers
+
+    def never(*args, **kwargs):
+        raise AssertionError("solved before the path was checked")
+
+    monkeypatch.setattr(covermove.solvers, "solve", never)
+    out = tmp_path / name
+    assert main(["solve", "M1", "--method", "full-speed", "--animate", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("covermove: error: --animate: ")
+    assert "unsupported animation format" in err and ".gif or .mp4" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_mp4_without_ffmpeg_is_one_clear_error(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(animation, "_ffmpeg_available", lambda: False)
+    out = tmp_path / "crossing.mp4"
+    assert main(["solve", "M1", "--method", "full-speed", "--animate", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err == f"covermove: error: --animate: {out}: writing MP4 needs ffmpeg, which is not installed here " \
+        "(install it, or use .gif)\n"
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(CovermoveError, match="needs ffmpeg"):
+        animation.check_animation_path(out)
+
+
+def test_mp4_is_accepted_where_ffmpeg_is(monkeypatch, tmp_path):
+    monkeypatch.setattr(animation, "_ffmpeg_available", lambda: True)
+    assert animation.check_animation_path(tmp_path / "a.MP4").name == "a.MP4"
+
+
+def test_a_failed_write_leaves_no_partial_file_and_keeps_the_old_one(plan, tmp_path, monkeypatch):
+    scenario, trajectory = plan
+    out = tmp_path / "crossing.gif"
+    out.write_bytes(b"the previous animation")
+
+    def disk_full(self, fp, *args, **kwargs):  # the GIF writer gets halfway, then the disk is full
+        with open(fp, "wb") as handle:
+            handle.write(b"GIF89a half a file")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(Image.Image, "save", disk_full)
+    with pytest.raises(OSError, match="No space left"):
+        animation.save_animation(scenario, trajectory, out)
+    assert out.read_bytes() == b"the previous animation"
+    assert leftovers(tmp_path) == []
+
+
+def test_an_error_while_drawing_leaves_no_file(plan, tmp_path, monkeypatch):
+    scenario, trajectory = plan
+    out = tmp_path / "crossing.gif"
+    original = animation._Drawing.frame
+
+    def fail_at_frame_3(self, t):
+        if t == 3:
+            raise RuntimeError("drawing failed")
+        original(self, t)
+
+    monkeypatch.setattr(animation._Drawing, "frame", fail_at_frame_3)
+    with pytest.raises(RuntimeError, match="drawing failed"):
+        animation.save_animation(scenario, trajectory, out)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_unfinished_episode_says_so(plan):
+    scenario, _ = plan
+    trajectory = replay(scenario, [25], SPEEDS[:2])
+    assert "unfinished after 2 steps" in animation._title(scenario, trajectory, "plan")
