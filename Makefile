@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 
-.PHONY: setup demo test bench lint clean
+.PHONY: setup demo test docs bench lint clean
 
 $(BIN)/covermove: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -17,9 +17,14 @@ setup: $(BIN)/covermove
 demo: setup
 	$(BIN)/covermove reproduce --quick --out results/reproduce
 
+# The tests include tests/test_docs.py, which builds the documentation as `make docs` does.
 test: setup
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/python -m pytest
+
+# The documentation site (mkdocs.yml, docs/) into site/, warnings as errors.
+docs: setup
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 
 bench: setup
 	$(BIN)/python benchmarks/vector_env.py
@@ -27,4 +32,4 @@ bench: setup
 	$(BIN)/python benchmarks/cli_startup.py
 
 clean:
-	rm -rf $(VENV) results
+	rm -rf $(VENV) results site
