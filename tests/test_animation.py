@@ -63,7 +63,7 @@ def test_a_frame_shows_positions_guards_discount_and_cost_so_far(plan):
     drawing = _frame(plan, 6)  # after step 6: robot 1 waits at 13 guarding, robot 2 crosses at 18
     texts = [t.get_text() for t in drawing.fig.texts]
     assert any("step 6 of 7" in t and "J so far = 15.20" in t and "this step 4.00" in t for t in texts)
-    assert any("G = 0.40" in t.get_text() and "robot 1" in t.get_text() for t in drawing.risk_ax.texts)
+    assert any("G = 0.4 " in t.get_text() and "robot 1" in t.get_text() for t in drawing.risk_ax.texts)
     arrows = [a for a in drawing.lane_ax.texts if getattr(a, "arrow_patch", None) is not None]
     guard_arrows = [a for a in arrows if a.arrow_patch.get_arrowstyle().__class__.__name__ == "CurveFilledB"]
     assert [(a.xyann, a.xy) for a in guard_arrows] == [((13.0, 1), (25.0, 2 - 0.18))]  # robot 1 → the adversary
@@ -95,7 +95,7 @@ def test_simulate_writes_a_gif_with_one_frame_per_step(plan, tmp_path, capsys):
     step_ms = 1000 / animation.FPS  # GIF stores centiseconds
     assert all(abs(d - step_ms) <= 10 for d in durations[:-1])
     assert abs(durations[-1] - step_ms - 1000 * animation.HOLD_SECONDS) <= 10  # the last frame is held
-    assert out.stat().st_size < 400_000
+    assert out.stat().st_size < 200_000
     assert leftovers(tmp_path) == []
 
 
@@ -169,3 +169,30 @@ def test_an_unfinished_episode_says_so(plan):
     scenario, _ = plan
     trajectory = replay(scenario, [25], SPEEDS[:2])
     assert "unfinished after 2 steps" in animation._title(scenario, trajectory, "plan")
+
+
+def test_the_caption_notes_an_adversary_that_moves_and_the_arrival():
+    scenario = load_scenario("M1", n_robots=1)
+    trajectory = replay(scenario, [[25]] * 3 + [[22]] * 14, [[3]] * 17)  # 17 steps at full speed: 51 → L = 50
+    assert trajectory.finished
+    drawing = _frame((scenario, trajectory), 4)  # step 4 is the first at z = 22
+    notes = [t.get_text() for t in drawing.fig.texts if t.get_visible()]
+    assert "red moved 25 → 22" in notes
+    drawing.frame(3)
+    assert not any("moved" in t.get_text() for t in drawing.fig.texts if t.get_visible())
+    drawing.frame(17)
+    assert "every robot at L" in [t.get_text() for t in drawing.fig.texts if t.get_visible()]
+
+
+def test_guarding_robots_are_named_in_ranges():
+    assert [animation._ranges(k) for k in ([2], [1, 2], [1, 2, 3, 5], [1, 3, 4, 5, 6, 8])] == [
+        "2", "1, 2", "1–3, 5", "1, 3–6, 8"
+    ]
+
+
+@pytest.mark.skipif(not animation._ffmpeg_available(), reason="ffmpeg is not installed")
+def test_mp4_where_ffmpeg_is(plan, tmp_path):
+    scenario, trajectory = plan
+    out = animation.save_animation(scenario, trajectory, tmp_path / "crossing.mp4")
+    assert out.read_bytes()[4:8] == b"ftyp"  # an MP4 container
+    assert leftovers(tmp_path) == []

@@ -37,6 +37,8 @@ FPS = 3  # frames (steps) per second
 HOLD_SECONDS = 2.0  # the last frame stays this long before the GIF loops
 DPI = 90
 WIDTH = 8.0  # inches
+FILL_ALPHA = 0.45  # the risk panel's fills
+TEXT_COLOURS = ("white", "black", "0.1", "0.15", "0.25", "0.35", "0.45", "0.75", "0.9")  # kept exact in a GIF
 TOP_INCHES = 0.72  # title and key above the panels
 BOTTOM_INCHES = 0.68  # axis label and caption below them
 
@@ -180,22 +182,53 @@ def save_animation(
     animation = animate_trajectory(scenario, trajectory, method, fps=fps, hold_seconds=0.0 if gif else HOLD_SECONDS)
     from matplotlib.animation import FFMpegWriter
 
-    writer = _gif_writer(fps, HOLD_SECONDS) if gif else FFMpegWriter(fps=fps, codec="h264")
+    if gif:
+        colours = adversary_colours(scenario)
+        writer = _gif_writer(fps, HOLD_SECONDS, [*TEXT_COLOURS, *colours, *_fill_colours(colours)])
+    else:
+        writer = FFMpegWriter(fps=fps, codec="h264")
     _save_atomically(path, lambda tmp: animation.save(tmp, writer=writer, dpi=DPI))
     return path
 
 
-def _gif_writer(fps: float, hold_seconds: float) -> Any:
-    """Matplotlib's Pillow writer, with the last frame shown ``hold_seconds`` longer (no repeated frames)."""
+def _fill_colours(colours: list[str]) -> list[tuple[float, float, float]]:
+    """The colours of the risk panel's fills on white, alone and where two overlap (later over earlier)."""
+    from matplotlib.colors import to_rgb
+
+    rgb = [np.array(to_rgb(c)) for c in colours]
+    alone = [FILL_ALPHA * c + (1 - FILL_ALPHA) for c in rgb]
+    pairs = [FILL_ALPHA * rgb[k] + (1 - FILL_ALPHA) * alone[j] for j in range(len(rgb)) for k in range(j + 1, len(rgb))]
+    return [tuple(float(v) for v in c) for c in alone + pairs]
+
+
+def _gif_writer(fps: float, hold_seconds: float, key_colours: list[Any]) -> Any:
+    """Matplotlib's Pillow writer, with one palette for all frames and the last frame shown ``hold_seconds`` longer.
+
+    One palette keeps colours steady from frame to frame, the file small and the conversion fast: the exact
+    ``key_colours`` (text, robots, adversaries) plus a median-cut palette of the first, middle and last frames. The
+    held frame is one frame with a longer duration, not repeated frames.
+    """
     from matplotlib.animation import PillowWriter
+    from matplotlib.colors import to_rgb
+    from PIL import Image
+
+    keys = [round(255 * c) for colour in key_colours[:64] for c in to_rgb(colour)]
 
     class HoldingPillowWriter(PillowWriter):
         def finish(self) -> None:
-            durations = [round(1000 / self.fps)] * len(self._frames)
+            frames = [frame.convert("RGB") for frame in self._frames]
+            sample = [frames[0], frames[len(frames) // 2], frames[-1]]
+            width, height = frames[0].size
+            sheet = Image.new("RGB", (width, height * len(sample)))
+            for k, frame in enumerate(sample):
+                sheet.paste(frame, (0, k * height))
+            free = 256 - len(keys) // 3
+            palette = Image.new("P", (1, 1))
+            palette.putpalette(sheet.quantize(free, method=Image.Quantize.MEDIANCUT).getpalette()[: 3 * free] + keys)
+            indexed = [frame.quantize(palette=palette, dither=Image.Dither.NONE) for frame in frames]
+            durations = [round(1000 / self.fps)] * len(indexed)
             durations[-1] += round(1000 * hold_seconds)
-            self._frames[0].save(
-                self.outfile, save_all=True, append_images=self._frames[1:], duration=durations, loop=0
-            )
+            indexed[0].save(self.outfile, save_all=True, append_images=indexed[1:], duration=durations, loop=0)
 
     return HoldingPillowWriter(fps=fps)
 
@@ -269,6 +302,7 @@ class _Drawing:
         self.top = max((_peak_risk(scenario, j) for j in range(m)), default=1.0) or 1.0
         lanes_height = 0.42 * n + 0.55
         height = TOP_INCHES + 1.45 + lanes_height + BOTTOM_INCHES
+        height = (2 * round(height * DPI / 2) + 1e-3) / DPI  # an even number of pixels, as H.264 needs
         fig = self.fig = mpl.figure.Figure(figsize=(WIDTH, height), dpi=DPI)
         grid = fig.add_gridspec(2, 1, height_ratios=(1.45, lanes_height), hspace=0.08)
         fig.subplots_adjust(left=0.115, right=0.975, top=1 - TOP_INCHES / height, bottom=BOTTOM_INCHES / height)
@@ -277,6 +311,7 @@ class _Drawing:
         fig.text(0.015, 1 - 0.08 / height, title, fontsize=11, ha="left", va="top")
         fig.text(0.015, 1 - 0.33 / height, KEY, fontsize=8, ha="left", va="top", color="0.35")
         self.caption_y = 0.08 / height
+        self.note_y = 0.3 / height  # beside the axis label
 
         self.columns = max(1, min(m, LABEL_COLUMNS))
         label_rows = -(-m // self.columns)
@@ -289,14 +324,30 @@ class _Drawing:
         length = scenario.route_length
         self.lane_y = n - 1 - np.arange(n)  # robot i's lane: robot 1 on top, under the adversaries' row
         self.adversary_y = n
-        for y in self.lane_y:
-            lane_ax.axhline(y, color="0.75", lw=0.6, zorder=1)
         lane_ax.set_xlim(0, length)
         lane_ax.set_ylim(-0.6, n + 0.6)
         lane_ax.set_yticks([*self.lane_y, self.adversary_y], [f"robot {i + 1}" for i in range(n)] + ["adversary"])
         lane_ax.tick_params(axis="y", length=0, pad=13)  # clear of a robot at s = 0
         lane_ax.set_xlabel("position on route", labelpad=1)
         lane_ax.spines[["left"]].set_visible(False)
+        self._freeze_background()
+
+    def _freeze_background(self) -> None:
+        """Draw what never changes (axes, ticks, labels, title, key) once, as an image behind every frame.
+
+        Text is most of the drawing time, and most of the text never changes; each frame then draws only what
+        moves. The image has the figure's own pixel size, which is also what the movie writers save.
+        """
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        canvas = FigureCanvasAgg(self.fig)
+        canvas.draw()
+        background = np.asarray(canvas.buffer_rgba()).copy()
+        for ax in (self.risk_ax, self.lane_ax):
+            ax.set_axis_off()  # its frame, ticks and labels are in the image; what moves still draws in it
+        for text in self.fig.texts:
+            text.set_visible(False)
+        self.fig.figimage(background, origin="upper", zorder=-10)
 
     def frame(self, t: int) -> None:
         """Draw frame ``t``: the positions after step ``t`` with the guards and discounts of that step."""
@@ -319,11 +370,13 @@ class _Drawing:
             curve = np.where(inside, raw[:, j], np.nan)
             keep(self.risk_ax.plot(grid, curve, color=colours[j], lw=1.0, ls=(0, (4, 2)), alpha=0.9)[0])
             colour = colours[j]
-            keep(self.risk_ax.fill_between(grid, discounts[j] * curve, where=inside, color=colour, alpha=0.45, lw=0))
+            fill = self.risk_ax.fill_between(grid, discounts[j] * curve, where=inside, color=colour, lw=0)
+            fill.set_alpha(FILL_ALPHA)
+            keep(fill)
             by = [i + 1 for i in range(n) if targets[i] == j]
             name = _label(adversary.name, 16)
             label = (
-                f"{name}: G = {discounts[j]:.2f}  (robot{'s' if len(by) > 1 else ''} {_ranges(by)})"
+                f"{name}: G = {discounts[j]:.3g}  (robot{'s' if len(by) > 1 else ''} {_ranges(by)})"
                 if by
                 else f"{name}: G = 1  (unguarded)"
             )
@@ -354,6 +407,8 @@ class _Drawing:
                 zorder=0,
             )
         )
+        for y in self.lane_y:
+            keep(lane_ax.axhline(y, color="0.75", lw=0.6, zorder=1))
         for j in range(scenario.n_adversaries):
             keep(lane_ax.plot(z[j], self.adversary_y, marker="v", ms=11, color=colours[j], mec="0.15", mew=0.6)[0])
         for i in range(n):
@@ -404,6 +459,7 @@ class _Drawing:
                     )
                 )
 
+        notes = []  # what happened this step, at the right of the caption
         if step < 0:
             caption = f"start: step 0 of {steps}"
         else:
@@ -412,15 +468,17 @@ class _Drawing:
                 f"{data.time[t]:.2f});  this step {data.step_cost[step]:.2f}"
             )
             if step >= 1:
-                moved = [
+                notes += [
                     f"{_label(a.name, 16)} moved {data.placement[step - 1, j]:g} → {z[j]:g}"
                     for j, a in enumerate(scenario.adversaries)
                     if data.placement[step - 1, j] != z[j]
                 ]
-                caption += "".join(f";  {text}" for text in moved)
             if t == steps and np.all(data.positions[t] >= scenario.route_length):
-                caption += ";  every robot at L"
+                notes.append("every robot at L")
         keep(self.fig.text(0.115, self.caption_y, caption, fontsize=10.5, ha="left", va="bottom", fontweight="bold"))
+        if notes:
+            note = "  ·  ".join(notes)
+            keep(self.fig.text(0.975, self.note_y, note, fontsize=9.5, ha="right", va="bottom", color="0.1"))
 
     def _view(self, z: np.ndarray) -> Any:
         """For one placement: route points, risk ``η·f_j`` and zone membership there ``(P, m)``, the zone band.
