@@ -196,3 +196,18 @@ def test_mp4_where_ffmpeg_is(plan, tmp_path):
     out = animation.save_animation(scenario, trajectory, tmp_path / "crossing.mp4")
     assert out.read_bytes()[4:8] == b"ftyp"  # an MP4 container
     assert leftovers(tmp_path) == []
+
+
+def test_a_failing_ffmpeg_is_one_error_and_leaves_no_file(plan, tmp_path, monkeypatch):
+    import matplotlib
+
+    scenario, trajectory = plan
+    fake = tmp_path / "bin" / "ffmpeg"
+    fake.parent.mkdir()
+    fake.write_text("#!/bin/sh\ncat > /dev/null\nexit 1\n")
+    fake.chmod(0o755)
+    monkeypatch.setitem(matplotlib.rcParams, "animation.ffmpeg_path", str(fake))
+    out = tmp_path / "crossing.mp4"
+    with pytest.raises(CovermoveError, match="ffmpeg failed"):
+        animation.save_animation(scenario, trajectory, out)
+    assert leftovers(tmp_path) == [] and not out.exists()

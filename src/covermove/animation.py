@@ -15,6 +15,7 @@ atomically: to a temporary file in the same folder, then renamed.
 from __future__ import annotations
 
 import os
+import subprocess
 import tempfile
 import warnings
 from dataclasses import dataclass
@@ -187,7 +188,10 @@ def save_animation(
         writer = _gif_writer(fps, HOLD_SECONDS, [*TEXT_COLOURS, *colours, *_fill_colours(colours)])
     else:
         writer = FFMpegWriter(fps=fps, codec="h264")
-    _save_atomically(path, lambda tmp: animation.save(tmp, writer=writer, dpi=DPI))
+    try:
+        _save_atomically(path, lambda tmp: animation.save(tmp, writer=writer, dpi=DPI))
+    except subprocess.CalledProcessError as exc:  # ffmpeg itself failed
+        raise CovermoveError(f"{path}: ffmpeg failed (exit status {exc.returncode})") from None
     return path
 
 
