@@ -32,6 +32,13 @@ def plan():
     return scenario, replay(scenario, [25], SPEEDS, GUARDS)
 
 
+@pytest.fixture(scope="module")
+def short(plan):
+    """The first two steps of the plan: three frames, for the tests of how files are written."""
+    scenario, _ = plan
+    return scenario, replay(scenario, [25], SPEEDS[:2], GUARDS[:2])
+
+
 def leftovers(folder) -> list[str]:
     return sorted(p.name for p in folder.iterdir() if p.name.startswith(".") or ".tmp" in p.name)
 
@@ -132,8 +139,8 @@ def test_mp4_is_accepted_where_ffmpeg_is(monkeypatch, tmp_path):
     assert animation.check_animation_path(tmp_path / "a.MP4").name == "a.MP4"
 
 
-def test_a_failed_write_leaves_no_partial_file_and_keeps_the_old_one(plan, tmp_path, monkeypatch):
-    scenario, trajectory = plan
+def test_a_failed_write_leaves_no_partial_file_and_keeps_the_old_one(short, tmp_path, monkeypatch):
+    scenario, trajectory = short
     out = tmp_path / "crossing.gif"
     out.write_bytes(b"the previous animation")
 
@@ -149,17 +156,17 @@ def test_a_failed_write_leaves_no_partial_file_and_keeps_the_old_one(plan, tmp_p
     assert leftovers(tmp_path) == []
 
 
-def test_an_error_while_drawing_leaves_no_file(plan, tmp_path, monkeypatch):
-    scenario, trajectory = plan
+def test_an_error_while_drawing_leaves_no_file(short, tmp_path, monkeypatch):
+    scenario, trajectory = short
     out = tmp_path / "crossing.gif"
     original = animation._Drawing.frame
 
-    def fail_at_frame_3(self, t):
-        if t == 3:
+    def fail_at_the_last_frame(self, t):
+        if t == trajectory.steps:
             raise RuntimeError("drawing failed")
         original(self, t)
 
-    monkeypatch.setattr(animation._Drawing, "frame", fail_at_frame_3)
+    monkeypatch.setattr(animation._Drawing, "frame", fail_at_the_last_frame)
     with pytest.raises(RuntimeError, match="drawing failed"):
         animation.save_animation(scenario, trajectory, out)
     assert list(tmp_path.iterdir()) == []
@@ -191,17 +198,17 @@ def test_guarding_robots_are_named_in_ranges():
 
 
 @pytest.mark.skipif(not animation._ffmpeg_available(), reason="ffmpeg is not installed")
-def test_mp4_where_ffmpeg_is(plan, tmp_path):
-    scenario, trajectory = plan
+def test_mp4_where_ffmpeg_is(short, tmp_path):
+    scenario, trajectory = short
     out = animation.save_animation(scenario, trajectory, tmp_path / "crossing.mp4")
     assert out.read_bytes()[4:8] == b"ftyp"  # an MP4 container
     assert leftovers(tmp_path) == []
 
 
-def test_a_failing_ffmpeg_is_one_error_and_leaves_no_file(plan, tmp_path, monkeypatch):
+def test_a_failing_ffmpeg_is_one_error_and_leaves_no_file(short, tmp_path, monkeypatch):
     import matplotlib
 
-    scenario, trajectory = plan
+    scenario, trajectory = short
     fake = tmp_path / "bin" / "ffmpeg"
     fake.parent.mkdir()
     fake.write_text("#!/bin/sh\ncat > /dev/null\nexit 1\n")
