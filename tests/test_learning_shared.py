@@ -47,7 +47,7 @@ def agent_for(scenario, algo: str = "hppo", critic: str = "central", radius: flo
     agent = SharedAgent(scenario, speed_head(algo, scenario.max_speed, 0.3, True), 16, critic, radius).eval()
     if sharp:
         with torch.no_grad():
-            for layer in (agent.speed_out, agent.guard_out):
+            for layer in (agent.speed_out, agent.guard_query):
                 layer.weight.mul_(300.0)
     return agent
 
@@ -67,7 +67,7 @@ def outputs(agent: SharedAgent, robots: np.ndarray, adversaries: np.ndarray):
     obs, context = agent.observe(robots, adversaries)
     with torch.no_grad():
         _, value = agent(obs)
-        speed, guard = agent.policy(*obs, agent.observe_radius)
+        speed, guard = agent.policy(obs.actor)
     speeds, guards = agent.robot_actions(agent.act(obs), context)
     return speed, guard, speeds, guards, value
 
@@ -100,7 +100,7 @@ def test_co_located_robots_act_as_a_set():
     robots, adversaries = states(scenario, 128, seed=3, distinct=False)
     robots[:16] = 0.0  # everyone at the start
     perm = np.array([2, 0, 3, 1])
-    _, _, speeds_a, guards_a, _ = outputs(agent, robots, adversaries)
+    params, _, speeds_a, guards_a, _ = outputs(agent, robots, adversaries)
     _, _, speeds_b, guards_b, _ = outputs(agent, robots[:, perm], adversaries)
     for row in range(len(robots)):
         for s in np.unique(robots[row]):
@@ -108,8 +108,9 @@ def test_co_located_robots_act_as_a_set():
             mask = robots[row, perm] == s
             here_b = sorted(zip(speeds_b[row][mask].round(4), guards_b[row][mask], strict=True))
             assert here_a == here_b
-    # And co-located robots can act differently (the symmetry is broken by their index order).
-    assert any(len(set(zip(speeds_a[r].round(6), guards_a[r], strict=True))) > 1 for r in range(16))
+    # And co-located robots are told apart (the symmetry is broken by their index order): their heads differ.
+    for r in range(16):
+        assert all(not torch.allclose(params[r, i], params[r, k]) for i in range(4) for k in range(i))
 
 
 def test_parameters_do_not_depend_on_the_team_size_or_the_adversaries():
@@ -174,7 +175,7 @@ def exported(tmp_path_factory):
                          eval_placements=1, torch_threads=1, hidden=16)  # fmt: skip
     Trainer(config, folder / "run", log=lambda line: None).train(progress_bar=False)
     state = torch.load(folder / "run" / "model.pt", weights_only=True)
-    for key in ("speed_out.weight", "guard_out.weight"):
+    for key in ("speed_out.weight", "guard_query.weight"):
         state[key] = state[key] * 300.0
     runs.save_torch(folder / "run" / "model.pt", state)
     return folder / "run", export_onnx(folder / "run", folder / "team.onnx")

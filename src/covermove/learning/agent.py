@@ -93,13 +93,18 @@ class TeamAgent(nn.Module):
             self.scenario.dt,
         )
 
+    def value(self, obs: Any) -> torch.Tensor:
+        """The critic alone: ``(B,)`` (or ``(B, n)`` per robot)."""
+        raise NotImplementedError
+
     @torch.no_grad()
-    def sample(self, obs: Any) -> tuple[Action, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """A roll-out step: ``(action, speed log-prob (B, n), guard log-prob (B, n), value)``."""
-        dist, value = self(obs)
+    def sample(self, obs: Any) -> tuple[Action, torch.Tensor, torch.Tensor]:
+        """A roll-out step: ``(action, speed log-prob (B, n), guard log-prob (B, n))`` (the values of a roll-out's
+        states are computed afterwards, all at once)."""
+        dist, _ = self(obs, critic=False)
         action = dist.sample()
         speed, guard = dist.head_log_probs(action)
-        return action, speed, guard, value
+        return action, speed, guard
 
     @torch.no_grad()
     def act(self, obs: Any, deterministic: bool = True) -> Action:

@@ -57,5 +57,7 @@ class CentralAgent(TeamAgent):
         split = self.n * self.head.params
         speed = out[:, :split].reshape(-1, self.n, self.head.params)
         guard = out[:, split:].reshape(-1, self.n, self.m)
-        value = self.critic(obs).squeeze(-1) if critic else None
-        return ActionDistribution(self.head, speed, guard), value
+        return ActionDistribution(self.head, speed, guard), self.value(obs) if critic else None
+
+    def value(self, obs: Any) -> torch.Tensor:
+        return self.critic(obs).squeeze(-1)

@@ -33,7 +33,8 @@ class DeterministicActor(nn.Module):
 
     def forward(self, robots: torch.Tensor, adversaries: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         agent, scenario = self.agent, self.agent.scenario
-        speed_params, guard_scores = agent.policy(robots, adversaries, agent.observe_radius)
+        view = agent.actor_encoder.view(robots, adversaries, agent.observe_radius)
+        speed_params, guard_scores = agent.policy(view)
         action = ActionDistribution(agent.head, speed_params, guard_scores).deterministic()
         edge = None
         if getattr(agent.head, "atoms", False):

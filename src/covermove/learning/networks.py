@@ -19,13 +19,17 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-Activation = nn.Tanh
-"""The hidden activation of every MLP (actors, critics, encoders)."""
-
-
 def activate(x: torch.Tensor) -> torch.Tensor:
-    """The functional form of :data:`Activation`."""
-    return torch.tanh(x)
+    """The hidden activation of every network (actors, critics, encoders): ``tanh``, taken in place — it always
+    follows a layer or a sum whose output serves nothing else (the same numbers, one buffer fewer)."""
+    return x.tanh_()
+
+
+class Activation(nn.Module):
+    """:func:`activate` as a module, for :func:`mlp`."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return activate(x)
 
 
 def linear(inputs: int, outputs: int, gain: float = math.sqrt(2), bias: bool = True) -> nn.Linear:
@@ -92,7 +96,7 @@ class SparseLinear(nn.Module):
     """``nn.Linear(in_features, out_features)`` whose input may be a :class:`SparseObs`.
 
     The weights are stored as one table ``(in_features + 1, out_features)``, a row per input cell and a last row
-    of biases, so that a sparse row is a weighted gather-sum of the rows it names, bias row included
+    of biases, so that a sparse row is a weighted gather-sum of the rows it names plus the bias row
     (``embedding_bag(mode="sum", per_sample_weights=…)``): the dense layer ``x·W + b``, the same function and the
     same gradients up to float rounding. Its gradient is another gather (:class:`_WeightedGather`), not a scatter
     into a table of zeros.
@@ -119,18 +123,16 @@ class SparseLinear(nn.Module):
         if torch.onnx.is_in_onnx_export():  # ONNX has no weighted bag: scatter into the dense row
             return self(x.weight.new_zeros((x.index.shape[0], self.in_features)).scatter_add(1, x.index, x.weight))
         index, weight = x.index, x.weight
-        rows = index.shape[0]
-        index = torch.cat([index, index.new_full((rows, 1), self.in_features)], dim=1)  # every bag takes the bias
-        weight = torch.cat([weight, weight.new_ones((rows, 1))], dim=1)
+        rows, cells = index.shape[0], self.table[:-1]
         if torch.is_grad_enabled():
             keep = weight != 0
             if int(keep.sum()) <= ZERO_DROP * keep.numel():  # zeros add nothing: leave them out (same sums)
                 offsets = index.new_zeros(rows + 1)
                 torch.cumsum(keep.sum(dim=1), dim=0, out=offsets[1:])
-                return _WeightedGather.apply(self.table, index[keep], offsets, weight[keep])
+                return _WeightedGather.apply(cells, index[keep], offsets, weight[keep]) + self.table[-1]
         width = index.shape[1]
         offsets = torch.arange(0, rows * width + 1, width, dtype=index.dtype, device=index.device)
-        return _WeightedGather.apply(self.table, index.reshape(-1), offsets, weight.reshape(-1))
+        return _WeightedGather.apply(cells, index.reshape(-1), offsets, weight.reshape(-1)) + self.table[-1]
 
     def extra_repr(self) -> str:
         return f"in_features={self.in_features}, out_features={self.out_features}"
@@ -198,6 +200,13 @@ def pool(x: torch.Tensor, mask: torch.Tensor | None, dim: int) -> torch.Tensor:
     axis (Deep Sets; the mean carries fractions, which extrapolate across set sizes, the maximum "is there any").
     ``mask`` (``x.shape[:-1]``, bool) marks the members; an empty set pools to zeros."""
     if mask is None:
+        size = x.shape[dim]
+        if size <= 8:  # a few members (adversaries): pairwise maxima are far cheaper than amax and its backward
+            members = x.unbind(dim)
+            peak = members[0]
+            for member in members[1:]:
+                peak = torch.maximum(peak, member)
+            return torch.cat([x.mean(dim=dim), peak], dim=-1)
         return torch.cat([x.mean(dim=dim), x.amax(dim=dim)], dim=-1)
     weight = mask.unsqueeze(-1).to(x.dtype)
     count = weight.sum(dim=dim).clamp_min(1.0)

@@ -10,6 +10,7 @@ environment (docs/model.md §2.4).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -24,8 +25,7 @@ from covermove.learning.distributions import Action
 class GroupBatch:
     """One roll-out of the worlds of one team size, flattened to the steps that count (reset-only steps dropped)."""
 
-    robots: np.ndarray  # (N, n) float64: robot positions at the step (the network's input is rebuilt from them)
-    adversaries: np.ndarray  # (N, m) float64
+    obs: Any  # N rows of the network's input (the agent's observation of the positions at the step)
     action: Action  # (N, n) the stored samples, in the network's slot order
     speed_log_prob: torch.Tensor  # (N, n) under the policy that acted
     guard_log_prob: torch.Tensor  # (N, n)
@@ -35,13 +35,12 @@ class GroupBatch:
     ret: torch.Tensor  # like value
 
     def __len__(self) -> int:
-        return len(self.robots)
+        return len(self.value)
 
     def rows(self, index: torch.Tensor) -> GroupBatch:
-        picks = index.numpy()
         return GroupBatch(
-            self.robots[picks], self.adversaries[picks], self.action[index], self.speed_log_prob[index],
-            self.guard_log_prob[index], self.acting[index], self.value[index], self.advantage[index], self.ret[index],
+            self.obs[index], self.action[index], self.speed_log_prob[index], self.guard_log_prob[index],
+            self.acting[index], self.value[index], self.advantage[index], self.ret[index],
         )  # fmt: skip
 
 
@@ -106,8 +105,7 @@ def _terms(agent: TeamAgent, batch: GroupBatch, value_clip: float | None) -> tup
     """Per unit (a world, or a robot): the ratio, its log, the advantage, the unit's weight (1, or 0 for a robot
     that had finished) and entropy; and the value loss per value unit (clipped around the old value by
     ``value_clip``, as PPO does, unless it is ``None``)."""
-    obs, _ = agent.observe(batch.robots, batch.adversaries)
-    log_prob, entropy, value = agent.evaluate_actions(obs, batch.action)
+    log_prob, entropy, value = agent.evaluate_actions(batch.obs, batch.action)
     acting = batch.acting.to(log_prob.dtype)
     old = batch.speed_log_prob + batch.guard_log_prob
     if agent.joint_ratio:  # the team's joint action: one unit per world
@@ -133,8 +131,7 @@ def _head_kl(agent: TeamAgent, groups: list[GroupBatch]) -> tuple[float, float]:
     """``E_old[log π_old − log π_new]`` of each head over the robots that acted."""
     totals, count = np.zeros(2), 0.0
     for group in groups:
-        obs, _ = agent.observe(group.robots, group.adversaries)
-        dist, _ = agent(obs, critic=False)
+        dist, _ = agent(group.obs, critic=False)
         speed, guard = dist.head_log_probs(group.action)
         acting = group.acting.float()
         totals += [

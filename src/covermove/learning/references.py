@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -45,9 +46,8 @@ def estimate_seconds(method: str, scenario: Scenario) -> float | None:
     try:
         if method == "exact":
             from covermove.solvers import exact
-            from covermove.solvers.lattice import default_levels
 
-            size = exact.problem_size(scenario, default_levels(scenario))
+            size = exact.problem_size(scenario, lattice_levels(scenario) or int(scenario.max_speed))
             seconds = getattr(size, "seconds", None)
             if seconds is None:  # an older solver without its own estimate
                 seconds = size.transitions * 2e-7
@@ -97,15 +97,14 @@ def compute(
             cached = _cache_get(scenario, method, placement)
             if cached is None:
                 try:
-                    cost = solve(scenario, method, adversary_positions=placement).cost
+                    cost = solve(scenario, method, adversary_positions=placement, **_options(method, scenario)).cost
                     cached = {"method": method, "cost": cost}
                 except CovermoveError as exc:
                     if log is not None:
                         log(f"{method} refused {placement}: {exc}; using the baseline there")
-                    cached = {
-                        "method": "baseline",
-                        "cost": solve(scenario, "baseline", adversary_positions=placement).cost,
-                    }
+                    options = _options("baseline", scenario)
+                    fallback = solve(scenario, "baseline", adversary_positions=placement, **options)
+                    cached = {"method": "baseline", "cost": fallback.cost}
                 _cache_put(scenario, method, placement, cached)
             out.append(cached)
             if bar is not None:
@@ -114,6 +113,25 @@ def compute(
         if bar is not None:
             bar.close()
     return out
+
+
+def lattice_levels(scenario: Scenario) -> int | None:
+    """The speed lattice of the lattice references: ``None`` (the integer speeds) where ``vmax`` is an integer,
+    else the fewest intervals ``K ≥ ⌈vmax⌉`` whose speed step ``vmax/K`` is a short decimal (so that positions on
+    the lattice are exact after snapping, docs/model.md §2.2): ``K = 4`` for ``vmax = 2.5``."""
+    vmax = float(scenario.max_speed)
+    if vmax.is_integer():
+        return None
+    for levels in range(math.ceil(vmax), 100 * math.ceil(vmax)):
+        step = vmax / levels * 1e6
+        if abs(step - round(step)) < 1e-6:
+            return levels
+    return math.ceil(vmax)
+
+
+def _options(method: str, scenario: Scenario) -> dict[str, Any]:
+    levels = lattice_levels(scenario)
+    return {"speed_levels": levels} if levels is not None and method in ("exact", "baseline") else {}
 
 
 def describe(method: str) -> str:

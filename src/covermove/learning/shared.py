@@ -9,10 +9,11 @@ Robot ``i`` sees (:class:`RobotEncoder`):
   same position with a lower robot index has a cell of its own: co-located robots are otherwise indistinguishable,
   and a deterministic shared policy could never send one ahead while another waits and guards;
 * the adversaries as a set: for each adversary ``j`` its offset ``s_i − z_j`` (weighted-hot, the relative code) and
-  its zone and peak (which tell heterogeneous adversaries apart), embedded and pooled.
+  its zone and peak (which tell heterogeneous adversaries apart), embedded and pooled by their mean.
 
 It outputs its own speed (the speed head of :mod:`~covermove.learning.distributions`) and its guard as a pointer over
-the adversaries: one score per adversary from the robot's state and its view of that adversary. Neither ``n`` nor
+the adversaries: one score per adversary, the dot product of a query from the robot's state with its view of that
+adversary. Neither ``n`` nor
 ``m`` is built into the network: its parameters do not depend on them, and permuting the robots permutes the actions
 (robots at one position act as a set). Each robot's action depends on its own observation only (decentralised
 execution).
@@ -24,7 +25,9 @@ reward is the environment's.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -78,12 +81,11 @@ class RobotEncoder(nn.Module):
         self.robot_dense = linear(2, hidden)  # finished, log(1 + visible teammates)
         self.pair_in = SparseLinear(self.offsets, hidden)
         self.adversary_kind = linear(descriptor_size, hidden, bias=False)
-        self.body = nn.Sequential(linear(3 * hidden, hidden), Activation(), linear(hidden, hidden), Activation())
+        self.body = nn.Sequential(linear(2 * hidden, hidden), Activation(), linear(hidden, hidden), Activation())
 
-    def forward(
-        self, robots: torch.Tensor, adversaries: torch.Tensor, descriptors: torch.Tensor, radius: float | None
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        batch, n, m = robots.shape[0], robots.shape[-1], adversaries.shape[-1]
+    def view(self, robots: torch.Tensor, adversaries: torch.Tensor, radius: float | None) -> RobotView:
+        """What each robot sees, from the positions alone (no parameters): computed once per batch, read by every
+        pass of the network."""
         s = robots.float()
         finished = (robots >= self.route_length).float()
         # Teammates: offset s_k − s_i of teammate k in row i, the co-located lower-index ones in their own cell.
@@ -95,31 +97,65 @@ class RobotEncoder(nn.Module):
         if radius is not None:
             visible = visible & (offset.abs() <= radius)
         count = visible.sum(-1, keepdim=True).float()  # (B, n, 1)
-        share = visible.float() / count.clamp_min(1.0)  # each visible teammate's weight in the mean
+        share = (visible.float() / count.clamp_min(1.0)).unsqueeze(-1)  # each visible teammate's weight in the mean
         own_index, own_weight = _cells(s, self.cells, self.own_start)  # (B, n, 2)
         off_index, off_weight = _cells(offset + self.span, self.offsets, self.offset_start)  # (B, n, n, 2)
         off_index = torch.where(colocated.unsqueeze(-1), torch.full_like(off_index, self.colocated), off_index)
-        off_weight = torch.where(
-            colocated.unsqueeze(-1), torch.stack([torch.ones_like(offset), torch.zeros_like(offset)], -1), off_weight
-        )
+        one_hot = torch.stack([torch.ones_like(offset), torch.zeros_like(offset)], -1)
+        off_weight = torch.where(colocated.unsqueeze(-1), one_hot, off_weight)
         pos_index, pos_weight = _cells(s, self.cells, self.position_start)  # (B, n, 2): teammate k's position
         pos_index = pos_index.unsqueeze(-3).expand(off_index.shape)
         pos_weight = pos_weight.unsqueeze(-3).expand(off_weight.shape)
-        mates = share.unsqueeze(-1)
         row_index = torch.cat([own_index, off_index.flatten(-2), pos_index.flatten(-2)], dim=-1)
-        row_weight = torch.cat([own_weight, (off_weight * mates).flatten(-2), (pos_weight * mates).flatten(-2)], -1)
-        width = row_index.shape[-1]
-        rows = self.robot_in(SparseObs(row_index.reshape(-1, width), row_weight.reshape(-1, width)))
+        row_weight = torch.cat([own_weight, (off_weight * share).flatten(-2), (pos_weight * share).flatten(-2)], -1)
         dense = torch.stack([finished, torch.log1p(count.squeeze(-1))], dim=-1)
-        own = activate(rows.reshape(batch, n, -1) + self.robot_dense(dense))
-        # Adversaries: offset s_i − z_j (the relative code) and the adversary's kind.
-        pair_index, pair_weight = _cells(
-            s.unsqueeze(-1) - adversaries.float().unsqueeze(-2) + self.span, self.offsets, 0
-        )
-        pairs = self.pair_in(SparseObs(pair_index.reshape(-1, 2), pair_weight.reshape(-1, 2)))
+        relative = s.unsqueeze(-1) - adversaries.float().unsqueeze(-2) + self.span  # s_i − z_j, the relative code
+        pair_index, pair_weight = _cells(relative, self.offsets, 0)
+        return RobotView(row_index, row_weight, dense, pair_index, pair_weight)
+
+    def forward(self, view: RobotView, descriptors: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        batch, n, width = view.row_index.shape
+        m = view.pair_index.shape[-2]
+        rows = self.robot_in(SparseObs(view.row_index.reshape(-1, width), view.row_weight.reshape(-1, width)))
+        own = activate(rows.reshape(batch, n, -1) + self.robot_dense(view.dense))
+        pairs = self.pair_in(SparseObs(view.pair_index.reshape(-1, 2), view.pair_weight.reshape(-1, 2)))
         pair = activate(pairs.reshape(batch, n, m, -1) + self.adversary_kind(descriptors))
-        state = self.body(torch.cat([own, pool(pair, None, dim=-2)], dim=-1))
+        state = self.body(torch.cat([own, pair.mean(dim=-2)], dim=-1))  # the adversaries pooled by their mean
         return state, pair
+
+
+@dataclass
+class RobotView:
+    """Each robot's observation in the encoder's compact form, ``(B, n, …)``: its row of weighted-hot entries (its
+    position, its visible teammates' offsets and positions), its dense features (finished, teammates seen) and its
+    robot–adversary pairs."""
+
+    row_index: torch.Tensor  # (B, n, K) long
+    row_weight: torch.Tensor  # (B, n, K)
+    dense: torch.Tensor  # (B, n, 2)
+    pair_index: torch.Tensor  # (B, n, m, 2) long
+    pair_weight: torch.Tensor  # (B, n, m, 2)
+
+    def __getitem__(self, rows: Any) -> RobotView:
+        return RobotView(*(getattr(self, f.name)[rows] for f in dataclasses.fields(self)))
+
+
+@dataclass
+class SharedObs:
+    """A batch of team states as the shared agent reads them: the actor's view (within the observation radius),
+    the critic's (the whole team, for a centralised critic) and each team's count of unfinished robots."""
+
+    actor: RobotView
+    critic: RobotView
+    unfinished: torch.Tensor  # (B, 1): log(1 + robots still on the route)
+
+    def __getitem__(self, rows: Any) -> SharedObs:
+        actor = self.actor[rows]
+        critic = actor if self.critic is self.actor else self.critic[rows]
+        return SharedObs(actor, critic, self.unfinished[rows])
+
+    def __len__(self) -> int:
+        return self.unfinished.shape[0]
 
 
 def _cells(x: torch.Tensor, cells: int, start: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -153,41 +189,40 @@ class SharedAgent(TeamAgent):
         self.speed_out = linear(hidden, head.params, 0.01)
         with torch.no_grad():
             self.speed_out.bias += head.init_bias()
-        self.guard_query = linear(hidden, hidden, bias=False)
-        self.guard_key = linear(hidden, hidden)
-        self.guard_out = linear(hidden, 1, 0.01)
+        self.guard_query = linear(hidden, hidden, 0.01 / math.sqrt(hidden))
         self.critic_encoder = RobotEncoder(length, hidden)
         team = 2 * hidden + 1 if critic == "central" else hidden
         self.value_out = nn.Sequential(linear(team, hidden), Activation(), linear(hidden, 1, 1.0))
 
     def observe(self, robots: np.ndarray, adversaries: np.ndarray) -> tuple[Any, Context]:
         device = self.device
-        obs = (
-            torch.as_tensor(np.asarray(robots, dtype=np.float64), device=device),
-            torch.as_tensor(np.asarray(adversaries, dtype=np.float64), device=device),
-        )
+        r = torch.as_tensor(np.asarray(robots, dtype=np.float64), device=device)
+        z = torch.as_tensor(np.asarray(adversaries, dtype=np.float64), device=device)
         edge = self.edge_speeds(robots, adversaries) if getattr(self.head, "atoms", False) else None
-        return obs, Context(None, edge)
+        return self.views(r, z), Context(None, edge)
 
-    def policy(
-        self, robots: torch.Tensor, adversaries: torch.Tensor, radius: float | None
-    ) -> tuple[torch.Tensor, torch.Tensor]:
+    def views(self, robots: torch.Tensor, adversaries: torch.Tensor) -> SharedObs:
+        """The actor's and the critic's views of positions (the critic sees everyone unless it is per robot)."""
+        actor = self.actor_encoder.view(robots, adversaries, self.observe_radius)
+        central = self.critic_kind == "central" and self.observe_radius is not None
+        critic = self.critic_encoder.view(robots, adversaries, None) if central else actor
+        unfinished = torch.log1p((robots < self.scenario.route_length).sum(-1, keepdim=True).float())
+        return SharedObs(actor, critic, unfinished)
+
+    def policy(self, view: RobotView) -> tuple[torch.Tensor, torch.Tensor]:
         """The speed head's parameters ``(B, n, P)`` and the guard scores ``(B, n, m)`` of every robot."""
-        state, pair = self.actor_encoder(robots, adversaries, self.descriptors, radius)
-        guard = self.guard_out(activate(self.guard_query(state).unsqueeze(-2) + self.guard_key(pair))).squeeze(-1)
+        state, pair = self.actor_encoder(view, self.descriptors)
+        guard = (pair * self.guard_query(state).unsqueeze(-2)).sum(-1)  # a pointer: the robot's query · each pair
         return self.speed_out(state), guard
 
-    def forward(self, obs: Any, critic: bool = True) -> tuple[ActionDistribution, torch.Tensor | None]:
-        robots, adversaries = obs
-        speed, guard = self.policy(robots, adversaries, self.observe_radius)
-        value = self.value(robots, adversaries) if critic else None
+    def forward(self, obs: SharedObs, critic: bool = True) -> tuple[ActionDistribution, torch.Tensor | None]:
+        speed, guard = self.policy(obs.actor)
+        value = self.value(obs) if critic else None
         return ActionDistribution(self.head, speed, guard), value
 
-    def value(self, robots: torch.Tensor, adversaries: torch.Tensor) -> torch.Tensor:
+    def value(self, obs: SharedObs) -> torch.Tensor:
         """The team's value ``(B,)`` (centralised critic) or each robot's ``(B, n)`` (per-robot critic)."""
+        state, _ = self.critic_encoder(obs.critic, self.descriptors)
         if self.critic_kind == "robot":
-            state, _ = self.critic_encoder(robots, adversaries, self.descriptors, self.observe_radius)
             return self.value_out(state).squeeze(-1)
-        state, _ = self.critic_encoder(robots, adversaries, self.descriptors, None)
-        unfinished = torch.log1p((robots < self.scenario.route_length).sum(-1, keepdim=True).float())
-        return self.value_out(torch.cat([pool(state, None, dim=-2), unfinished], dim=-1)).squeeze(-1)
+        return self.value_out(torch.cat([pool(state, None, dim=-2), obs.unfinished], dim=-1)).squeeze(-1)

@@ -382,8 +382,8 @@ class Trainer:
                 store.robots[t], store.adversaries[t] = robots, adversaries
                 store.valid[t] = ~envs.autoreset_mask
                 obs, context = agent.observe(robots, adversaries)
-                action, speed_lp, guard_lp, value = agent.sample(obs)
-                store.keep(t, action, speed_lp, guard_lp, value, _slot_acting(robots, context.order, group.scenario))
+                action, speed_lp, guard_lp = agent.sample(obs)
+                store.keep(t, action, speed_lp, guard_lp, _slot_acting(robots, context.order, group.scenario))
                 speeds, guards = agent.robot_actions(action, context)
                 _, reward, term, trunc, info = envs.step({"speed": speeds, "guard": guards})
                 cost = -reward
@@ -406,7 +406,7 @@ class Trainer:
         for group, store in zip(self.groups, stores, strict=True):
             with torch.no_grad():
                 obs, _ = agent.observe(group.envs.robot_positions, group.envs.adversary_positions)
-                _, next_value = agent(obs)
+                next_value = agent.value(obs)
             batches.append(store.batch(next_value.cpu(), config))
         return batches, episodes
 
@@ -542,19 +542,20 @@ class _Rollout:
         self.actions: list[Action] = []
         self.speed_lp: list[torch.Tensor] = []
         self.guard_lp: list[torch.Tensor] = []
-        self.values: list[torch.Tensor] = []
         self.acting = np.zeros((steps, worlds, n), dtype=bool)
 
-    def keep(self, t: int, action: Action, speed_lp: torch.Tensor, guard_lp: torch.Tensor, value: torch.Tensor,
-             acting: np.ndarray) -> None:  # fmt: skip
+    def keep(self, t: int, action: Action, speed_lp: torch.Tensor, guard_lp: torch.Tensor, acting: np.ndarray) -> None:
         self.actions.append(action)
         self.speed_lp.append(speed_lp.cpu())
         self.guard_lp.append(guard_lp.cpu())
-        self.values.append(value.cpu())
         self.acting[t] = acting
 
     def batch(self, next_value: torch.Tensor, config: TrainConfig) -> GroupBatch:
-        values = torch.stack(self.values)  # (T, B) or (T, B, n)
+        n, m = self.robots.shape[-1], self.adversaries.shape[-1]
+        obs, _ = self.agent.observe(self.robots.reshape(-1, n), self.adversaries.reshape(-1, m))  # every state
+        with torch.no_grad():  # the critic over the whole roll-out at once
+            values = self.agent.value(obs).cpu()
+        values = values.reshape(self.steps, self.worlds, *values.shape[1:])  # (T, B) or (T, B, n)
         extra = (slice(None), slice(None)) + ((None,) if values.dim() == 3 else ())
 
         def per_unit(array: np.ndarray) -> torch.Tensor:
@@ -578,10 +579,8 @@ class _Rollout:
             flat([a.guard for a in self.actions]),
             None if modes[0] is None else flat(modes),  # type: ignore[arg-type]
         )
-        n = self.robots.shape[-1]
         return GroupBatch(
-            robots=self.robots.reshape(-1, n)[keep],
-            adversaries=self.adversaries.reshape(-1, self.adversaries.shape[-1])[keep],
+            obs=obs[index.to(device)],
             action=action,
             speed_log_prob=flat(self.speed_lp),
             guard_log_prob=flat(self.guard_lp),
