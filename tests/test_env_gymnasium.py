@@ -446,3 +446,26 @@ def test_vector_env_render():
     frames = envs.render()
     assert len(frames) == 2 and frames[0].ndim == 3 and frames[0].dtype == np.uint8
     envs.close()
+
+
+@pytest.mark.parametrize("action_mode", ["hybrid", "discrete"])
+def test_info_has_the_same_keys_at_reset_and_step(action_mode):
+    """Wrappers build their specs from reset's info (TorchRL, BenchMARL): reset's info has every key a step's has,
+    with no cost yet (0) and no guard (-1)."""
+    env = RouteEnv("M2", action_mode=action_mode)
+    _, first = env.reset(seed=1)
+    _, _, _, _, info = env.step(env.action_space.sample())
+    assert set(first) == set(info) == {"robot_positions", "adversary_positions", "risk", "time_penalty", "guards"}
+    assert first["risk"] == 0.0 and first["time_penalty"] == 0.0 and first["guards"].tolist() == [-1, -1, -1]
+    assert info["time_penalty"] == 3.0  # M2: p = 1, three robots short of L after the first step
+    for key in first:
+        assert np.shape(first[key]) == np.shape(info[key]), key
+
+    vector = RouteVectorEnv(4, "M2", action_mode=action_mode)
+    _, first = vector.reset(seed=1)
+    _, _, _, _, info = vector.step(vector.action_space.sample())
+    assert set(first) == set(info) == {"robot_positions", "adversary_positions", "risk", "time_penalty", "reset_only"}
+    assert first["risk"].tolist() == first["time_penalty"].tolist() == [0.0] * 4
+    assert first["reset_only"].dtype == bool and not first["reset_only"].any()
+    for key in first:
+        assert np.shape(first[key]) == np.shape(info[key]) and first[key].dtype == info[key].dtype, key

@@ -135,3 +135,21 @@ def test_reset_positions_move_adversaries_and_render():
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
     env.close()
+
+
+@pytest.mark.parametrize("action_mode", ["hybrid", "discrete"])
+def test_infos_have_the_same_keys_at_reset_and_step(action_mode):
+    """TorchRL's PettingZooWrapper (BenchMARL's path) builds its info spec from reset's infos: every key of a
+    step's infos is there at reset, with no cost yet (0) and no guard (-1)."""
+    env = parallel_env(scenario="M2", action_mode=action_mode)
+    _, first = env.reset(seed=0)
+    actions = {a: env.action_space(a).sample() for a in env.agents}
+    _, _, _, _, infos = env.step(actions)
+    keys = {"robot_positions", "adversary_positions", "risk", "time_penalty", "guards"}
+    for agent in env.possible_agents:
+        assert set(first[agent]) == set(infos[agent]) == keys
+        assert first[agent]["risk"] == 0.0 and first[agent]["time_penalty"] == 0.0
+        assert first[agent]["guards"].tolist() == [-1, -1, -1]
+        for key in keys:
+            assert np.shape(first[agent][key]) == np.shape(infos[agent][key]), key
+    assert infos["robot_0"]["time_penalty"] == 3.0  # p = 1, three robots short of L

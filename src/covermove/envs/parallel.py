@@ -31,10 +31,10 @@ class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
     - Every live agent is truncated when ``max_steps`` steps have been taken.
     - Actions of agents that are no longer live are ignored; a live agent without an action is an error.
 
-    ``infos[agent]`` holds ``robot_positions``, ``adversary_positions`` and, after a step, ``risk``,
-    ``time_penalty`` and ``guards`` (-1 where no guard counted). ``reset(options={"adversary_positions": [...]})``
-    fixes the
-    adversaries for the episode; :meth:`move_adversaries` moves them mid-episode (effective from the next step).
+    ``infos[agent]`` holds the same keys at reset and step: ``robot_positions``, ``adversary_positions``,
+    ``risk`` and ``time_penalty`` (0 at reset) and ``guards`` (-1 where no guard counted; all -1 at reset).
+    ``reset(options={"adversary_positions": [...]})`` fixes the adversaries for the episode;
+    :meth:`move_adversaries` moves them mid-episode (effective from the next step).
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -134,7 +134,7 @@ class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
         terminations = {a: bool(done[self._index[a]]) for a in acting}
         truncations = {a: truncate and not terminations[a] for a in acting}
         rewards = {a: -(risk + time_penalty) for a in acting}
-        infos = {a: self._info(risk=risk, time_penalty=time_penalty, guards=self._guards.copy()) for a in acting}
+        infos = {a: self._info(risk, time_penalty) for a in acting}
         observations = {a: observation.copy() for a in acting}
         self.agents = [a for a in acting if not (terminations[a] or truncations[a])]
         return observations, rewards, terminations, truncations, infos
@@ -190,10 +190,16 @@ class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
             raise CovermoveError(f"a discrete speed is an integer index, got {speed_value:g}")
         return speed_value, int(guard_value)
 
-    def _info(self, **extra: Any) -> dict[str, Any]:
-        info = {"robot_positions": self._positions.copy(), "adversary_positions": self._adversaries.copy()}
-        info.update(extra)
-        return info
+    def _info(self, risk: float = 0.0, time_penalty: float = 0.0) -> dict[str, Any]:
+        """The same keys at reset and step (TorchRL's ``PettingZooWrapper``, which BenchMARL uses, builds its info
+        spec from ``reset``'s infos): at reset no cost yet and no guards."""
+        return {
+            "robot_positions": self._positions.copy(),
+            "adversary_positions": self._adversaries.copy(),
+            "risk": risk,
+            "time_penalty": time_penalty,
+            "guards": self._guards.copy(),
+        }
 
 
 def parallel_env(

@@ -254,10 +254,11 @@ class RouteEnv(gym.Env[np.ndarray, Any]):
     - ``adversary_positions``: fix the adversary positions for every episode.
     - ``render_mode``: ``None`` or ``"rgb_array"`` (the route, shaded zones and robots, coloured by guard).
 
-    ``info`` (reset and step) holds ``robot_positions`` ``(n,)`` and ``adversary_positions`` ``(m,)``; a step's
-    also ``risk`` and ``time_penalty`` (the step cost's parts) and ``guards`` (the guard each robot applied, -1
-    where none counted). ``env.unwrapped.move_adversaries([z1, …])`` moves the adversaries mid-episode (the
-    paper's adaptation experiment): the next step's cost and observation use the new positions.
+    ``info`` holds the same keys at reset and step: ``robot_positions`` ``(n,)``, ``adversary_positions``
+    ``(m,)``, ``risk`` and ``time_penalty`` (the step cost's parts; 0 at reset) and ``guards`` (the guard each
+    robot applied, -1 where none counted; all -1 at reset). ``env.unwrapped.move_adversaries([z1, …])`` moves
+    the adversaries mid-episode (the paper's adaptation experiment): the next step's cost and observation use the
+    new positions.
 
     ## Version History
 
@@ -314,8 +315,7 @@ class RouteEnv(gym.Env[np.ndarray, Any]):
         self._episode_cost += risk + time_penalty
         terminated = bool(np.all(self._positions >= self.core.length))
         truncated = not terminated and self._steps >= self.scenario.max_steps
-        info = self._info()
-        info.update(risk=risk, time_penalty=time_penalty, guards=self._guards.copy())
+        info = self._info(risk, time_penalty)
         return self._observation(), -(risk + time_penalty), terminated, truncated, info
 
     def move_adversaries(self, positions: Sequence[float]) -> None:
@@ -351,8 +351,16 @@ class RouteEnv(gym.Env[np.ndarray, Any]):
     def _observation(self) -> np.ndarray:
         return self.core.encode(self._positions, self._adversaries)
 
-    def _info(self) -> dict[str, Any]:
-        return {"robot_positions": self._positions.copy(), "adversary_positions": self._adversaries.copy()}
+    def _info(self, risk: float = 0.0, time_penalty: float = 0.0) -> dict[str, Any]:
+        """The same keys at reset and step (at reset: no cost yet, no guards), as wrappers that build their specs
+        from ``reset``'s info expect (TorchRL's, BenchMARL's)."""
+        return {
+            "robot_positions": self._positions.copy(),
+            "adversary_positions": self._adversaries.copy(),
+            "risk": risk,
+            "time_penalty": time_penalty,
+            "guards": self._guards.copy(),
+        }
 
 
 class RouteVectorEnv(gym.vector.VectorEnv):
@@ -365,9 +373,10 @@ class RouteVectorEnv(gym.vector.VectorEnv):
     per sub-environment from ``self.np_random`` at every reset and autoreset (unless fixed by
     ``adversary_positions=``). A finished robot's action is ignored, as in every environment (docs/model.md §2).
 
-    ``info`` is a dict of arrays: ``robot_positions`` ``(B, n)``, ``adversary_positions`` ``(B, m)`` and, after a
-    step, ``risk`` and ``time_penalty`` ``(B,)`` and ``reset_only`` ``(B,)`` (the rows that step only reset;
-    :attr:`autoreset_mask` tells the same before the step). ``reset(options=...)`` accepts
+    ``info`` is a dict of arrays with the same keys at reset and step: ``robot_positions`` ``(B, n)``,
+    ``adversary_positions`` ``(B, m)``, ``risk`` and ``time_penalty`` ``(B,)`` (zeros at reset) and
+    ``reset_only`` ``(B,)`` (the rows that step only reset, all false at reset; :attr:`autoreset_mask` tells the
+    same before the step). ``reset(options=...)`` accepts
     ``adversary_positions`` (``(m,)`` or
     ``(B, m)``) and Gymnasium's ``reset_mask`` ``(B,)``; :meth:`move_adversaries` moves adversaries mid-episode.
     ``max_episode_steps`` (passed by ``make_vec`` when the spec has one) shortens the horizon.
@@ -455,9 +464,7 @@ class RouteVectorEnv(gym.vector.VectorEnv):
         if self.render_mode is not None:
             self._guards = out.guards.copy()
             self._guards[reset_rows] = cost.NO_GUARD
-        info = self._info()
-        info["risk"], info["time_penalty"] = risk, time_penalty
-        info["reset_only"] = reset_only
+        info = self._info(risk, time_penalty, reset_only)
         return self.core.encode(self._positions, self._adversaries), rewards, terminated, truncated, info
 
     @property
@@ -543,5 +550,18 @@ class RouteVectorEnv(gym.vector.VectorEnv):
             done &= self._positions[:, k] >= length
         return done
 
-    def _info(self) -> dict[str, Any]:
-        return {"robot_positions": self._positions.copy(), "adversary_positions": self._adversaries.copy()}
+    def _info(
+        self,
+        risk: np.ndarray | None = None,
+        time_penalty: np.ndarray | None = None,
+        reset_only: np.ndarray | None = None,
+    ) -> dict[str, Any]:
+        """The same keys at reset and step: at reset no cost yet (zeros) and no row that only reset."""
+        zeros = np.zeros(self.num_envs)
+        return {
+            "robot_positions": self._positions.copy(),
+            "adversary_positions": self._adversaries.copy(),
+            "risk": zeros if risk is None else risk,
+            "time_penalty": zeros.copy() if time_penalty is None else time_penalty,
+            "reset_only": np.zeros(self.num_envs, dtype=bool) if reset_only is None else reset_only,
+        }
