@@ -138,6 +138,13 @@ def test_short_horizon_and_bad_input():
     assert result.finished and result.steps == 17
     assert result.cost < solve(m1, "full-speed").cost - 1.0
     assert "not given to SCIP" in result.details["warm_start_note"]
+    # SCIP's bound holds for crossings of at most 17 steps only (it lies above the certified optimum 111.92); the
+    # lower bound is the least time penalty of a longer crossing: 18+ steps for the last robot (17 paid), 17+ for
+    # each other one (16 paid each): 17 + 16 + 16 = 49.
+    assert result.details["scip_dual_bound"] > M1_OPTIMUM
+    assert result.lower_bound == pytest.approx(49.0) and result.lower_bound <= M1_OPTIMUM
+    assert result.gap == pytest.approx((result.cost - 49.0) / result.cost)
+    assert "longer than the horizon" in result.details["bound_over"]
     with pytest.raises(CovermoveError, match="shorter than the fastest crossing"):
         solve(m1, "minlp", horizon=16)
     with pytest.raises(CovermoveError, match="exceeds max_steps"):
@@ -166,3 +173,32 @@ def test_cli_solve_with_minlp():
         timeout=120,
     )
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "warm_start" in proc.stderr
+
+
+def test_longer_crossing_bound_by_hand(make_scenario):
+    m1 = load_scenario("M1")  # L = 50, vmax·dt = 3: each robot needs 17 steps, 16 of them short of L
+    assert minlp.longer_crossing_bound(m1, 17) == 17 + 16 + 16
+    assert minlp.longer_crossing_bound(m1, 40) == 40 + 32
+    assert minlp.longer_crossing_bound(m1, 100) == float("inf")  # max_steps: no crossing is longer
+    # dt = 0.5, p = 2: dt·p = 1 per robot-step; robots start at 0 and 5 of L = 6 with reach 1 (waits 5 and 0).
+    tiny = make_scenario([TRIANGLE], route_length=6, max_speed=2.0, n_robots=2, dt=0.5, time_penalty=2.0,
+                         start=[0, 5], max_steps=20)  # fmt: skip
+    assert minlp.longer_crossing_bound(tiny, 6) == 6 + 0
+    bound, why = minlp.crossing_bound(tiny, 6, dual=10.0, plan_cost=12.0)
+    assert bound == 6.0 and "longer than the horizon" in why
+    bound, why = minlp.crossing_bound(tiny, 6, dual=4.0, plan_cost=12.0)
+    assert bound == 4.0 and why.startswith("every crossing: SCIP's bound 4")
+
+
+def test_time_limit_above_scips_maximum_is_refused_in_one_line():
+    for limit in ("1e21", "1e300"):
+        proc = subprocess.run(
+            [sys.executable, "-m", "covermove.cli", "solve", "M1", "--method", "minlp", "--time-limit", limit],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+        assert "at most 1e+20 seconds" in proc.stderr and "Traceback" not in proc.stderr
+    with pytest.raises(CovermoveError, match="at most 1e"):
+        solve(load_scenario("M1"), "minlp", time_limit=1e21)

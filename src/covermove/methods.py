@@ -231,10 +231,21 @@ register(
     )
 )
 
+MAX_TIME_LIMIT = 1e20
+"""The largest time limit (seconds): SCIP's ``limits/time`` takes no more."""
+
+
+def _time_limit(value: Any) -> float:
+    seconds = positive_number("time_limit")(value)
+    if seconds > MAX_TIME_LIMIT:
+        raise CovermoveError(f"time_limit must be at most {MAX_TIME_LIMIT:g} seconds (SCIP's largest), got {value!r}")
+    return seconds
+
+
 TIME_LIMIT = Option(
     "time_limit",
     parse_float("--time-limit"),
-    positive_number("time_limit"),
+    _time_limit,
     "wall-clock limit of an optimiser in seconds (minlp default 600, the paper's protocol; surrogate 60, checked "
     "between trials)",
     "SECONDS",

@@ -517,17 +517,6 @@ def _trim(scenario: Scenario, speeds: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- the method
 
 
-def cost_horizon(scenario: Scenario, upper_bound: float) -> float:
-    """The most steps a crossing cheaper than ``upper_bound`` can take: the robot that arrives last pays ``dt·p``
-    on every step but its last, each other robot on every step before it can arrive. ``inf`` when ``p = 0``."""
-    per_step = scenario.dt * scenario.time_penalty
-    if per_step <= 0:
-        return math.inf
-    reach = scenario.max_speed * scenario.dt
-    waits = [max(0, math.ceil((scenario.route_length - s0) / reach - 1e-9) - 1) for s0 in scenario.start]
-    return math.floor(upper_bound / per_step + 1e-9) + 1 - (sum(waits) - max(waits))
-
-
 def default_horizon(scenario: Scenario, warm_steps: int | None) -> int:
     """``n ×`` the fastest crossing, at least the warm start's length, at most ``max_steps``.
 
@@ -562,8 +551,9 @@ def plan(
     start and the model build count; SCIP gets what is left, at least a twentieth of the limit).
 
     ``warm_start`` (``none``, ``baseline``, ``exact``) gives SCIP that method's plan as a first solution. The
-    lower bound is SCIP's dual bound, a bound over every crossing of at most ``horizon`` steps; ``details`` says
-    whether it bounds every crossing (when no crossing longer than the horizon can be cheaper than the plan).
+    lower bound bounds every crossing within ``max_steps`` (:func:`crossing_bound`): SCIP's dual bound, which holds
+    for the crossings of at most ``horizon`` steps, or the least time penalty of a longer crossing where that is
+    lower; ``details["bound_over"]`` says which.
     """
     from covermove.methods import TIME_LIMIT, WARM_START
 
@@ -640,12 +630,36 @@ def plan(
     lower_bound = None
     if dual is not None:
         details["scip_dual_bound"] = dual
-        lower_bound = min(dual, best_cost)  # above the replay only by SCIP's tolerances
-        longest = cost_horizon(scenario, best_cost)
-        details["bound_over"] = (
-            "every crossing (none longer than the horizon can cost less than this plan)"
-            if longest <= steps or steps >= scenario.max_steps
-            else f"crossings of at most {steps} steps with speeds in [0, vmax] (a crossing cheaper than this plan "
-            f"may take up to {min(longest, scenario.max_steps):.0f} steps)"
-        )
+        lower_bound, details["bound_over"] = crossing_bound(scenario, steps, dual, best_cost)
+    else:
+        details["bound_over"] = "none: SCIP has no finite dual bound (stopped before its root relaxation was solved)"
     return Plan(speeds=best_speeds, guards=None, lower_bound=lower_bound, details=details)
+
+
+def longer_crossing_bound(scenario: Scenario, horizon: int) -> float:
+    """The least cost of a crossing longer than ``horizon`` steps (``inf`` where none fits in ``max_steps``): its last
+    robot pays ``dt·p`` on at least ``horizon`` steps, every other robot on each step before it can arrive."""
+    if horizon >= scenario.max_steps:
+        return math.inf
+    reach = scenario.max_speed * scenario.dt
+    waits = [max(0, math.ceil((scenario.route_length - s0) / reach - 1e-9) - 1) for s0 in scenario.start]
+    return scenario.dt * scenario.time_penalty * (horizon + sum(waits) - max(waits))
+
+
+def crossing_bound(scenario: Scenario, horizon: int, dual: float, plan_cost: float) -> tuple[float, str]:
+    """A lower bound on every crossing within ``max_steps`` (docs/model.md §6.5), and what it rests on.
+
+    SCIP's ``dual`` bounds only the crossings of at most ``horizon`` steps; a longer crossing costs at least
+    :func:`longer_crossing_bound`. The smaller of the two bounds them all; ``plan_cost``, a crossing's cost, caps
+    it (SCIP's bound lies above its own plan only by its tolerances)."""
+    longer = longer_crossing_bound(scenario, horizon)
+    bound = min(dual, plan_cost, longer)
+    scip = f"SCIP's bound {dual:.6g} over the crossings of at most {horizon} steps"
+    if horizon >= scenario.max_steps:
+        return bound, f"every crossing: {scip}, and max_steps = {scenario.max_steps}"
+    if bound < min(dual, plan_cost):
+        return bound, (
+            f"every crossing, by the time penalty of those longer than the horizon ({longer:.6g}): {scip} does not "
+            "bound the longer ones (a longer --horizon gives a tighter bound)"
+        )
+    return bound, f"every crossing: {scip}, and a longer crossing costs at least {longer:.6g}"
