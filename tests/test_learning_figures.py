@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -107,6 +108,41 @@ def test_run_label_and_group_runs(tmp_path, groups):
     assert figures.run_label(no_shaping) == "H-PPO, no shaping"
     grouped = figures.group_runs([*groups["H-PPO"], no_shaping, *groups["D-PPO"]])
     assert grouped == {"H-PPO": groups["H-PPO"], "H-PPO, no shaping": [no_shaping], "D-PPO": groups["D-PPO"]}
+
+
+def test_runs_of_different_scenarios_team_sizes_or_settings_are_different_curves(tmp_path, groups):
+    from covermove.scenario import load_scenario, save_scenario
+
+    m2 = write_run(tmp_path / "m2", [0.1], [1, 2], scenario="M2")
+    four = write_run(tmp_path / "four", [0.1], [1, 2], n_robots=4)
+    slow = write_run(tmp_path / "slow", [0.1], [1, 2], learning_rate=1e-4, seed=1)
+    # An M1 and an M2 run are never two seeds of one curve, nor 3 and 4 robots; the label names the scenario.
+    grouped = figures.group_runs([groups["H-PPO"][0], m2, four, groups["H-PPO"][1]])
+    assert grouped == {"H-PPO on M1": groups["H-PPO"], "H-PPO on M2": [m2], "H-PPO on M1, 4 robots": [four]}
+    assert "H-PPO on M2 (1 seed)" in legend_texts(figures.plot_training_curves(grouped))
+    # Another learning rate is another setting: the labels say what differs.
+    grouped = figures.group_runs([*groups["H-PPO"], slow])
+    assert grouped == {"H-PPO (learning_rate 0.0003)": groups["H-PPO"], "H-PPO (learning_rate 0.0001)": [slow]}
+    # The saved scenario is what is compared: the same name with another team size is another scenario.
+    a, b = write_run(tmp_path / "a", [0.1], [1, 2], seed=0), write_run(tmp_path / "b", [0.1], [1, 2], seed=1)
+    save_scenario(load_scenario("M1"), a / "scenario.toml")
+    save_scenario(load_scenario("M1", n_robots=2), b / "scenario.toml")
+    assert figures.group_runs([a, b]) == {"H-PPO on M1, 3 robots": [a], "H-PPO on M1, 2 robots": [b]}
+    save_scenario(load_scenario("M1"), b / "scenario.toml")
+    assert figures.group_runs([a, b]) == {"H-PPO": [a, b]}
+
+
+def test_a_run_given_twice_counts_once_and_a_copy_is_refused(tmp_path, groups):
+    a0, a1 = groups["H-PPO"]
+    grouped = figures.group_runs([a0, a1, a0, Path(str(a0) + "/"), a0 / ".." / a0.name])
+    assert grouped == {"H-PPO": [a0, a1]}
+    assert "H-PPO (2 seeds)" in legend_texts(figures.plot_training_curves(grouped))
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    for name in (runs.CONFIG, runs.METRICS):
+        (copy / name).write_bytes((a0 / name).read_bytes())
+    with pytest.raises(CovermoveError, match="the same setting and the same seed"):
+        figures.group_runs([a0, copy])
 
 
 def test_reference_cost_is_the_mean_optimum(tmp_path):
@@ -275,6 +311,22 @@ def break_run(run: Path, how: str) -> tuple[object, str]:
     if how == "bad config":
         (run / runs.CONFIG).write_text('{"algo": "xppo"}')
         return lambda: figures.run_label(run), f"{run / runs.CONFIG}: training config: algo must be one of"
+    if how == "binary metrics":
+        metrics.write_bytes(bytes(range(256)) * 8)
+        return lambda: figures.read_metrics(run), f"{metrics}: unreadable (UnicodeDecodeError)"
+    if how == "garbage metrics":
+        metrics.write_bytes(b"\x00update,\"env_steps\n\x00\x00,,\r\r\n" * 50)
+        return lambda: figures.read_metrics(run), f"{metrics}: "
+    if how == "metrics is a FIFO":  # reading it would wait for a writer for ever
+        metrics.unlink()
+        os.mkfifo(metrics)
+        return lambda: figures.read_metrics(run), f"{metrics}: not a regular file"
+    if how == "config of the wrong shape":
+        (run / runs.CONFIG).write_text('[{"algo": "hppo"}]')
+        return lambda: figures.run_label(run), f"{run / runs.CONFIG}: expected a JSON object"
+    if how == "config with a setting of the wrong type":
+        (run / runs.CONFIG).write_text('{"hidden": [256], "shaping": "yes"}')
+        return lambda: figures.group_runs([run]), f"{run / runs.CONFIG}: training config: hidden must be"
     if how == "bad references":
         (run / runs.REFERENCES).write_text('{"optima": [{"method": "exact"}]}')
         return lambda: figures.reference_cost(run), f"{run / runs.REFERENCES}: expected 'optima'"
@@ -285,7 +337,8 @@ def break_run(run: Path, how: str) -> tuple[object, str]:
     "how",
     [
         "missing metrics", "wrong header", "header lacks a column", "empty file", "header only", "not a number",
-        "ragged row", "steps decrease", "missing config", "bad config", "bad references",
+        "ragged row", "steps decrease", "missing config", "bad config", "bad references", "binary metrics",
+        "garbage metrics", "metrics is a FIFO", "config of the wrong shape", "config with a setting of the wrong type",
     ],
 )  # fmt: skip
 def test_bad_run_folders_raise_one_line_naming_the_file(tmp_path, how):
@@ -318,3 +371,29 @@ def test_bad_arguments_raise_one_line(groups, call, expected):
 def test_a_single_run_folder_may_stand_for_its_group(groups):
     fig = figures.plot_training_curves({"D-PPO": groups["D-PPO"][0]})
     assert "D-PPO (1 seed)" in legend_texts(fig)
+
+
+@pytest.mark.parametrize("how", ["binary metrics", "metrics is a FIFO", "config of the wrong shape"])
+def test_cli_curves_refuses_a_bad_run_folder_in_one_line(tmp_path, how):
+    run = write_run(tmp_path / "run", [0.5, 0.3, 0.1], [100, 90, 85, 80, 75, 70])
+    _, expected = break_run(run, how)
+    proc = subprocess.run(
+        [sys.executable, "-m", "covermove.cli", "curves", str(run), "-o", str(tmp_path / "c.png")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2 and proc.stderr.startswith("covermove: error: ") and expected in proc.stderr
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+    assert not (tmp_path / "c.png").exists()
+
+
+def test_cli_curves_names_its_own_flag_for_a_bad_figure_name(tmp_path, groups):
+    proc = subprocess.run(
+        [sys.executable, "-m", "covermove.cli", "curves", str(groups["D-PPO"][0]), "-o", str(tmp_path / "x.txt")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1
+    assert "--out/-o: " in proc.stderr and "--plot" not in proc.stderr and "unsupported figure format" in proc.stderr

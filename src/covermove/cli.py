@@ -146,11 +146,17 @@ def _report(result: Any, args: argparse.Namespace) -> None:
 
 
 def _check_plot_path(args: argparse.Namespace) -> None:
+    if getattr(args, "plot", None):
+        _check_figure_path(args.plot, "--plot")
+
+
+def _check_figure_path(path: str, flag: str) -> None:
+    """A figure file's name must end in a format matplotlib writes; the error names the flag that gave it."""
     from covermove.errors import CovermoveError
     from covermove.plots import SAVE_FORMATS
 
-    if getattr(args, "plot", None) and Path(args.plot).suffix.lower() not in SAVE_FORMATS:
-        raise CovermoveError(f"--plot: {args.plot}: unsupported figure format (use {', '.join(SAVE_FORMATS)})")
+    if Path(path).suffix.lower() not in SAVE_FORMATS:
+        raise CovermoveError(f"{flag}: {path}: unsupported figure format (use {', '.join(SAVE_FORMATS)})")
 
 
 def _method_options(args: argparse.Namespace, spec: str) -> dict[str, Any]:
@@ -375,7 +381,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_curves(args: argparse.Namespace) -> int:
     from covermove.learning.figures import group_runs, plot_ablation, plot_training_curves
 
-    _check_plot_path(argparse.Namespace(plot=args.out))
+    _check_figure_path(args.out, "--out/-o")
     groups = group_runs(args.run_dirs)
     if args.ablation:
         fig = plot_ablation(groups, x=args.x)

@@ -32,6 +32,7 @@ if TYPE_CHECKING:
 RunDir = str | os.PathLike[str]
 
 METRICS_FILE, CONFIG_FILE, REFERENCES_FILE = "metrics.csv", "config.json", "references.json"
+SCENARIO_FILE = "scenario.toml"
 REQUIRED_COLUMNS = (
     "update", "env_steps", "wall_seconds", "episodes", "episode_cost", "episodes_finished",
     "eval_mean_gap", "eval_finished",
@@ -56,12 +57,21 @@ def _one_line(text: object) -> str:
     return " ".join(str(text).split())
 
 
+def _regular_file(path: Path) -> None:
+    """Refuse a missing file, and one that is not a regular file (a FIFO would block the read for ever)."""
+    if not path.exists():
+        raise CovermoveError(f"{path}: missing")
+    if not path.is_file():
+        raise CovermoveError(f"{path}: not a regular file")
+
+
 def read_metrics(run_dir: RunDir) -> dict[str, np.ndarray]:
     """The columns of ``run_dir/metrics.csv`` as float arrays (one entry per update, NaN for an empty cell).
 
     A last line without its newline and with too few cells (a row being written) is ignored.
     """
     path = Path(run_dir) / METRICS_FILE
+    _regular_file(path)
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -105,8 +115,7 @@ def read_metrics(run_dir: RunDir) -> dict[str, np.ndarray]:
 def read_config(run_dir: RunDir) -> TrainConfig:
     """The :class:`TrainConfig` of ``run_dir/config.json``."""
     path = Path(run_dir) / CONFIG_FILE
-    if not path.is_file():
-        raise CovermoveError(f"{path}: missing")
+    _regular_file(path)
     try:
         return TrainConfig.load(path)
     except CovermoveError as exc:
@@ -128,18 +137,100 @@ def run_label(run_dir: RunDir) -> str:
     return ", ".join(parts)
 
 
+PER_RUN_SETTINGS = ("seed", "scenario", "n_robots", "device", "torch_threads", "checkpoint_seconds", "eval_every")
+"""Config settings that do not make two runs different settings: the seed, where and how often it was saved or
+evaluated, and the scenario's name (the scenario itself, team size included, is compared instead)."""
+
+
+@dataclass(frozen=True)
+class _Setting:
+    """What makes runs seeds of one curve: everything but :data:`PER_RUN_SETTINGS`, and the same scenario."""
+
+    label: str  # run_label
+    scenario: str  # "M1, 3 robots" (or "M1" where the team size is the scenario's and unknown here)
+    scenario_key: str  # the scenario trained on (its saved TOML), or its name and team size
+    settings: dict[str, str]  # the other settings, as JSON text
+    seed: object
+
+    @property
+    def key(self) -> tuple:
+        return (self.scenario_key, tuple(sorted(self.settings.items())))
+
+
+def _setting(run_dir: Path) -> _Setting:
+    config = read_config(run_dir)
+    data = config.to_json()
+    saved = run_dir / SCENARIO_FILE
+    if saved.is_file():
+        from covermove.scenario import loads
+
+        try:
+            text = saved.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise CovermoveError(f"{saved}: unreadable ({type(exc).__name__})") from None
+        scenario = loads(text, str(saved))
+        name, robots, key = scenario.name, scenario.n_robots, text
+    else:  # a run folder without its scenario: compare the config's scenario and team size
+        name, robots = Path(config.scenario).stem, config.n_robots
+        key = json.dumps([config.scenario, config.n_robots])
+    where = name if robots is None else f"{name}, {robots} robot{'s' if robots != 1 else ''}"
+    settings = {k: json.dumps(v, sort_keys=True) for k, v in data.items() if k not in PER_RUN_SETTINGS}
+    return _Setting(run_label(run_dir), where, key, settings, config.seed)
+
+
 def group_runs(run_dirs: Iterable[RunDir]) -> dict[str, list[Path]]:
-    """Run folders grouped by :func:`run_label`, in order of first appearance (the seeds of one setting)."""
-    groups: dict[str, list[Path]] = {}
+    """Run folders grouped into the seeds of one setting, in order of first appearance.
+
+    Runs are seeds of one curve only where they trained on the same scenario (team size included) with the same
+    settings (all but :data:`PER_RUN_SETTINGS`). A group is named by :func:`run_label`, with the scenario where
+    the runs span several, and with the settings that tell two groups apart where that is not enough. A folder
+    given twice counts once; two folders of one setting and one seed are refused (a copy of one run would count
+    it twice).
+    """
+    seen: set[Path] = set()
+    members: dict[tuple, list[tuple[Path, _Setting]]] = {}
     for run_dir in run_dirs:
-        groups.setdefault(run_label(run_dir), []).append(Path(run_dir))
-    return groups
+        path = Path(run_dir)
+        real = path.resolve()
+        if real in seen:
+            continue
+        seen.add(real)
+        setting = _setting(path)
+        group = members.setdefault(setting.key, [])
+        twin = next((other for other, s in group if s.seed == setting.seed), None)
+        if twin is not None:
+            raise CovermoveError(
+                f"{twin} and {path}: the same setting and the same seed ({setting.seed}); a curve's runs are "
+                "different seeds (give each run once)"
+            )
+        group.append((path, setting))
+    groups = list(members.values())
+    return {label: [path for path, _ in group] for label, group in zip(_labels(groups), groups, strict=True)}
+
+
+def _labels(groups: Sequence[list[tuple[Path, _Setting]]]) -> list[str]:
+    """One distinct name per group: the run label, the scenario where there are several, then what differs."""
+    firsts = [group[0][1] for group in groups]
+    several = len({s.scenario_key for s in firsts}) > 1
+    labels = [s.label + (f" on {s.scenario}" if several else "") for s in firsts]
+    for label in set(labels):
+        same = [k for k, other in enumerate(labels) if other == label]
+        if len(same) < 2:
+            continue
+        names = sorted({name for k in same for name in firsts[k].settings})
+        differ = [n for n in names if len({firsts[k].settings.get(n) for k in same}) > 1]
+        for k in same:
+            # no setting differs: scenarios of one name and team size that differ; name the group by its first run
+            shown = ", ".join(f"{n} {firsts[k].settings.get(n, '–')}" for n in differ) or f"as {groups[k][0][0]}"
+            labels[k] = f"{label} ({shown})"
+    return labels
 
 
 def reference_cost(run_dir: RunDir) -> float:
     """The mean reference cost over the run's evaluation placements (``references.json``: the certified optimum,
     or the baseline where the exact solver refused) — a level for the ``optimum`` line of the cost panel."""
     path = Path(run_dir) / REFERENCES_FILE
+    _regular_file(path)
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
