@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import os
+import signal
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -315,19 +317,31 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from covermove.learning import require_torch
 
     require_torch()
+    from covermove.errors import CovermoveError
     from covermove.reproduction import PROTOCOLS, reproduce
 
     name = "full" if args.full else "quick"
-    changes = {
-        "scenarios": [s for s in args.scenarios.split(",") if s] if args.scenarios else None,
-        "n_robots": args.robots,
-        "seeds": args.seeds,
-        "train_minutes": args.train_minutes,
-    }
+    scenarios = None
+    if args.scenarios is not None:
+        scenarios = [item.strip() for item in args.scenarios.split(",")]
+        if "" in scenarios:
+            given = _quote(args.scenarios)
+            raise CovermoveError(f"--scenarios: expected comma-separated presets or TOML files, got {given}")
+        twice = next((item for k, item in enumerate(scenarios) if item in scenarios[:k]), None)
+        if twice is not None:
+            raise CovermoveError(f"--scenarios: {twice} is given twice")
+    if args.out is not None and not args.out.strip():
+        raise CovermoveError("--out: an empty folder name")
+    changes = {"scenarios": scenarios, "n_robots": args.robots, "seeds": args.seeds}
+    changes["train_minutes"] = args.train_minutes
     protocol = PROTOCOLS[name].with_changes(**{k: v for k, v in changes.items() if v is not None})
     out = Path(args.out or f"reproduce-{name}")
     say = lambda line: print(line, file=sys.stderr)  # noqa: E731
-    done = reproduce(out, protocol, workers=args.workers, ray=args.ray, progress=not args.quiet, log=say)
+    try:
+        done = reproduce(out, protocol, workers=args.workers, ray=args.ray, progress=not args.quiet, log=say)
+    except KeyboardInterrupt:
+        say(f"reproduce: stopped; the finished jobs are kept in {out}: rerun the same command to resume")
+        raise
     from covermove.reproduction.table import summary_table
 
     print(summary_table(done.table, list(dict.fromkeys(c.scenario for c in done.table))))
@@ -585,7 +599,33 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+EXIT_BROKEN_PIPE = 141
+"""The exit status when stdout is a pipe that closed early: 128 + SIGPIPE, what a shell reports for a command that
+SIGPIPE ended (``yes | head -1``)."""
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit status.
+
+    0: done; 1: a reproduction with failed jobs; 2: bad input (one line ``covermove: error: …`` on stderr); 130 or
+    143: interrupted by SIGINT or SIGTERM. Output into a pipe whose reader has gone (``covermove scenarios | head
+    -1``) ends quietly with :data:`EXIT_BROKEN_PIPE` (141), as Python's documentation recommends for SIGPIPE:
+    stdout is pointed at ``/dev/null`` so that the final flush cannot fail again.
+    """
+    try:
+        code = _main(argv)
+        sys.stdout.flush()  # a reader that has gone shows here, not in the interpreter's flush at exit
+        return code
+    except BrokenPipeError:
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError):  # stdout is not a file descriptor (an embedding program captured it)
+            pass
+        return EXIT_BROKEN_PIPE
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -602,15 +642,18 @@ def main(argv: list[str] | None = None) -> int:
     except CovermoveError as exc:
         print(f"covermove: error: {_one_line(str(exc))}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:
+        raise  # stdout's reader has gone: main() ends quietly
     except OSError as exc:
         print(f"covermove: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except (RecursionError, MemoryError) as exc:
         print(f"covermove: error: input too large or nested too deeply ({type(exc).__name__})", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("covermove: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM where a command turns it into this (reproduce)
+        signum = getattr(exc, "signum", signal.SIGINT)
+        print(f"covermove: interrupted ({signal.Signals(signum).name})", file=sys.stderr)
+        return 128 + signum
 
 
 def _malformed_values(args: argparse.Namespace) -> str | None:

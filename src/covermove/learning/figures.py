@@ -281,18 +281,34 @@ def _load_groups(groups: Mapping[str, Sequence[RunDir]], x: str) -> list[tuple[s
         for run_dir in run_dirs:
             path = Path(run_dir)
             metrics = read_metrics(path)
-            column = metrics[x]
-            if not len(column):
-                raise CovermoveError(f"{path / METRICS_FILE}: no rows yet")
-            if not np.all(np.isfinite(column)):
-                line = int(np.flatnonzero(~np.isfinite(column))[0]) + 2
-                raise CovermoveError(f"{path / METRICS_FILE}: line {line}: {x} is empty")
-            if np.any(np.diff(column) < 0):
-                line = int(np.flatnonzero(np.diff(column) < 0)[0]) + 3
-                raise CovermoveError(f"{path / METRICS_FILE}: line {line}: {x} decreases")
-            runs.append(_Run(path, metrics, column))
+            runs.append(_Run(path, metrics, _x_column(path, metrics, x)))
         loaded.append((str(name), runs))
     return loaded
+
+
+def _x_column(path: Path, metrics: dict[str, np.ndarray], x: str) -> np.ndarray:
+    """The x column of a run's metrics: rows, every value given and none below the one before it."""
+    column = metrics[x]
+    if not len(column):
+        raise CovermoveError(f"{path / METRICS_FILE}: no rows yet")
+    if not np.all(np.isfinite(column)):
+        line = int(np.flatnonzero(~np.isfinite(column))[0]) + 2
+        raise CovermoveError(f"{path / METRICS_FILE}: line {line}: {x} is empty or not finite")
+    if np.any(np.diff(column) < 0):
+        line = int(np.flatnonzero(np.diff(column) < 0)[0]) + 3
+        raise CovermoveError(f"{path / METRICS_FILE}: line {line}: {x} decreases")
+    return column
+
+
+def check_run(run_dir: RunDir) -> None:
+    """Raise the one-line error the figures would raise on this run folder (its config, its metrics on either x
+    axis, its references); return quietly where every figure can draw it."""
+    path = Path(run_dir)
+    read_config(path)
+    metrics = read_metrics(path)
+    for x in X_AXES:
+        _x_column(path, metrics, x)
+    reference_cost(path)
 
 
 def _interp(grid: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
@@ -644,6 +660,7 @@ def plot_ablation(
 
 
 __all__ = [
+    "check_run",
     "group_runs",
     "plot_ablation",
     "plot_training_curves",

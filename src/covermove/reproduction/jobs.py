@@ -67,6 +67,8 @@ def _train(job: Job, out: Path) -> dict[str, Any]:
     run_dir = out / RUNS / job.id
     config = TrainConfig(scenario=job.scenario, n_robots=job.n_robots, torch_threads=1, **job.train)
     resume = (run_dir / "checkpoint.pt").is_file()
+    if not resume:  # a start interrupted before its first checkpoint: nothing to resume, start again
+        discard_run(out, job)
     summary = Trainer(config, run_dir, resume=resume).train(progress_bar=False)
     scenario = load_scenario(job.scenario, n_robots=job.n_robots)
     result = solve(scenario, f"policy:{run_dir}")
@@ -81,6 +83,17 @@ def _train(job: Job, out: Path) -> dict[str, Any]:
         "placements": summary.get("placements"),
         "placements_finished": summary.get("finished"),
     }
+
+
+def discard_run(out: Path, job: Job) -> None:
+    """Remove a training job's run folder (its own, inside the reproduction's folder) so that it starts afresh."""
+    import shutil
+
+    run_dir = out / RUNS / job.id
+    if run_dir.is_symlink() or run_dir.is_file():
+        run_dir.unlink()
+    elif run_dir.exists():
+        shutil.rmtree(run_dir)
 
 
 def _result_fields(result: Any) -> dict[str, Any]:

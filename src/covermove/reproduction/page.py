@@ -10,10 +10,9 @@ from typing import Any
 
 from covermove.io import write_text_atomic
 from covermove.reproduction.jobs import FIGURES, RUNS
-from covermove.reproduction.protocol import LEARNERS, PAPER_TABLE, ROWS, Protocol
+from covermove.reproduction.protocol import Protocol
+from covermove.reproduction.rows import ABLATIONS, BASE_LEARNER, FIGURE_ROWS, LEARNERS, PAPER_TABLE
 from covermove.reproduction.table import Cell, scenario_table, summary_table
-
-TRAJECTORY_ROWS = ("exact", "exact (half-integer)", "MINLP", "surrogate", "H-PPO", "D-PPO", "baseline")
 
 
 def draw_figures(out: Path, records: Sequence[dict[str, Any]], scenarios: dict[str, Any]) -> dict[str, list[str]]:
@@ -25,14 +24,15 @@ def draw_figures(out: Path, records: Sequence[dict[str, Any]], scenarios: dict[s
         path = Path(FIGURES) / f"{key}_environment.png"
         save_figure(plot_environment(scenario), out / path)
         drawn["environment"].append(str(path))
-        learners = {row: _runs(out, records, key, row, table=True) for row in LEARNERS}
-        learners = {row: runs for row, runs in learners.items() if runs}
+        learners = {row.label: _runs(out, records, key, row.label, table=True) for row in LEARNERS}
+        learners = {label: runs for label, runs in learners.items() if runs}
         if learners:
             drawn["training"].append(_curves(out, key, learners, scenario.name))
-        ablation = {row: _runs(out, records, key, row, table=False) for row in ("no shaping", "scalar encoding")}
-        ablation = {row: runs for row, runs in ablation.items() if runs}
-        if ablation and learners.get("H-PPO"):
-            drawn["ablation"].append(_ablation(out, key, {"H-PPO": learners["H-PPO"], **ablation}, scenario.name))
+        ablation = {group.label: _runs(out, records, key, group.label, table=False) for group in ABLATIONS}
+        ablation = {label: runs for label, runs in ablation.items() if runs}
+        base = BASE_LEARNER.label
+        if ablation and learners.get(base):
+            drawn["ablation"].append(_ablation(out, key, {base: learners[base], **ablation}, scenario.name))
     return drawn
 
 
@@ -115,7 +115,7 @@ def _image(path: str, width: int) -> str:
 def _figure_grid(out: Path, records: Sequence[dict[str, Any]], key: str) -> str:
     """Each method's trajectory at the reference placement (a learner's first seed), two per line."""
     chosen = []
-    for row in TRAJECTORY_ROWS:
+    for row in FIGURE_ROWS:
         mine = sorted((r for r in records if r["scenario"] == key and r["row"] == row and r.get("table", True)),
                       key=lambda r: r["id"])  # fmt: skip
         first = next((r for r in mine if (out / FIGURES / f"{r['id']}.png").is_file()), None)
@@ -133,7 +133,7 @@ def _protocol_text(p: Protocol) -> str:
         f"Protocol `{p.name}`: {p.n_robots or 'the preset number of'} robots, reference placements; D-PPO and "
         f"H-PPO {p.seeds} seed{'s' if p.seeds > 1 else ''} × {train} of training each on one core; SCIP's MINLP "
         f"stopped at {p.minlp_time_limit:g} s; the surrogate optimiser {p.surrogate_budget} evaluations or "
-        f"{p.surrogate_time_limit:g} s; ablation (no shaping, scalar encoding; {p.ablation_seeds} seed"
+        f"{p.surrogate_time_limit:g} s; ablation ({', '.join(g.label for g in ABLATIONS)}; {p.ablation_seeds} seed"
         f"{'s' if p.ablation_seeds != 1 else ''}) on {ablation}."
         + (" **A quick run is a preview: its learners are far from converged.**" if p.name == "quick" else "")
     )
@@ -194,4 +194,4 @@ def _files_text() -> str:
     )
 
 
-__all__ = ["ROWS", "draw_figures", "write_report"]
+__all__ = ["draw_figures", "write_report"]

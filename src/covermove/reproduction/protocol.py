@@ -13,25 +13,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from covermove.errors import CovermoveError
+from covermove.reproduction.rows import ABLATIONS, BASE_LEARNER, LEARNERS, SOLVERS
 from covermove.scenario import Scenario
 
-PAPER_TABLE: dict[str, dict[str, tuple[float, float | None] | None]] = {
-    "D-PPO": {"M1": (-5.80, 0.2), "M2": (-8.63, 0.7), "M3": (-40.13, 8.5)},
-    "H-PPO": {"M1": (-5.78, 0.0), "M2": (-8.22, 0.4), "M3": (-26.87, 2.0)},
-    "baseline": {"M1": (-9.94, None), "M2": (-20.18, None), "M3": (-44.70, None)},
-    "MINLP": {"M1": (-5.78, None), "M2": (-8.03, None), "M3": (-30.32, None)},  # BONMIN, stopped at 10 min
-    "surrogate": {"M1": (-6.11, None), "M2": None, "M3": None},  # MATLAB surrogateopt: N/A beyond M1
-}
-"""The paper's Table I: mean reward (and its ± over seeds) on the paper's scale, −J/20, per row and preset."""
-
-PAPER_SCALE = 20.0
-"""The paper reports rewards −J/20 (its reshaped reward's scale, docs/model.md §6.2)."""
-
-ROWS = ("baseline", "D-PPO", "H-PPO", "MINLP", "surrogate", "exact", "exact (half-integer)")
-"""Table I's rows, in order; the exact rows are what the paper could not report."""
-
-RULER = "exact"
-"""The row every gap is measured against: the certified optimum over integer speeds."""
+PROTOCOL_FILE = "protocol.json"
 
 
 @dataclass(frozen=True)
@@ -88,28 +73,120 @@ FULL = Protocol(name="full")
 PROTOCOLS = {"quick": QUICK, "full": FULL}
 
 
+RESERVED_TRAIN_OPTIONS = ("scenario", "n_robots", "algo", "seed", "minutes", "total_steps")
+"""Training settings the protocol sets itself (per row, seed and budget): not allowed in ``train_options``."""
+MAX_TRAIN_STEPS = 10**15
+
+
+def _integer(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _names(value: Any) -> bool:
+    return isinstance(value, list | tuple) and all(isinstance(item, str) for item in value)
+
+
+FIELD_RULES: dict[str, tuple[Any, str]] = {
+    "name": (lambda v: isinstance(v, str) and v != "", "must be a non-empty string"),
+    "scenarios": (_names, "must be a list of preset names or scenario files"),
+    "n_robots": (lambda v: v is None or (_integer(v) and v >= 1), "must be null or a positive integer"),
+    "seeds": (_integer, "must be an integer"),
+    "train_minutes": (lambda v: v is None or _number(v), "must be null or a number"),
+    "train_steps": (_integer, "must be an integer"),
+    "train_options": (lambda v: isinstance(v, dict), "must be an object of training settings"),
+    "minlp_time_limit": (_number, "must be a number"),
+    "surrogate_budget": (_integer, "must be an integer"),
+    "surrogate_time_limit": (_number, "must be a number"),
+    "half_integer": (lambda v: isinstance(v, bool), "must be true or false"),
+    "ablation_scenarios": (_names, "must be a list of preset names or scenario files"),
+    "ablation_seeds": (_integer, "must be an integer"),
+}
+"""The JSON type of every :class:`Protocol` setting (``protocol.json``); :func:`check` then checks the ranges."""
+
+
+def protocol_from_json(data: Any, source: str) -> Protocol:
+    """The protocol a ``protocol.json`` holds, or a one-line error naming ``source``, the key and the rule."""
+    if not isinstance(data, dict):
+        raise CovermoveError(f"{source}: expected a JSON object of reproduction settings")
+    names = [f.name for f in dataclasses.fields(Protocol)]
+    assert set(names) == set(FIELD_RULES), "every Protocol field has its rule"
+    for key in data:
+        if key not in FIELD_RULES:
+            raise CovermoveError(f"{source}: {key}: unknown setting (the settings: {', '.join(names)})")
+    for key in names:
+        if key not in data:
+            raise CovermoveError(f"{source}: {key}: missing")
+        rule, text = FIELD_RULES[key]
+        if not rule(data[key]):
+            raise CovermoveError(f"{source}: {key}: {text}")
+    values = {**data, "scenarios": tuple(data["scenarios"]), "ablation_scenarios": tuple(data["ablation_scenarios"])}
+    try:
+        return check(Protocol(**values))
+    except CovermoveError as exc:
+        raise CovermoveError(f"{source}: {exc}") from None
+
+
 def check(protocol: Protocol) -> Protocol:
     """The protocol itself, or a one-line error naming the first bad setting."""
-
-    def positive(value: Any) -> bool:
-        return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and value > 0
-
     p = protocol
+    if not isinstance(p, Protocol):
+        raise CovermoveError(f"a protocol is a Protocol or one of the names {', '.join(PROTOCOLS)}")
+    for key, (rule, text) in FIELD_RULES.items():
+        if not rule(getattr(p, key)):
+            raise CovermoveError(f"{key.replace('_', ' ')} {text}, got {getattr(p, key)!r}")
     if not p.scenarios:
         raise CovermoveError("reproduce needs at least one scenario")
-    if not (isinstance(p.seeds, int) and 1 <= p.seeds <= 100):
+    if "" in p.scenarios:
+        raise CovermoveError("scenarios: an empty name; give preset names or scenario files")
+    twice = _duplicate(p.scenarios)
+    if twice is not None:
+        raise CovermoveError(f"scenarios: {twice!r} is given twice (each scenario is one column of the table)")
+    if not 1 <= p.seeds <= 100:
         raise CovermoveError(f"seeds must be an integer in 1..100, got {p.seeds!r}")
-    if not (isinstance(p.ablation_seeds, int) and 0 <= p.ablation_seeds <= 100):
+    if not 0 <= p.ablation_seeds <= 100:
         raise CovermoveError(f"ablation seeds must be an integer in 0..100, got {p.ablation_seeds!r}")
-    if p.train_minutes is not None and not positive(p.train_minutes):
+    if p.train_minutes is not None and not p.train_minutes > 0:
         raise CovermoveError(f"train minutes must be a positive number, got {p.train_minutes!r}")
-    for name in ("train_steps", "minlp_time_limit", "surrogate_budget", "surrogate_time_limit"):
-        if not positive(getattr(p, name)):
+    if not 1 <= p.train_steps <= MAX_TRAIN_STEPS:
+        raise CovermoveError(f"train steps must be an integer in 1..{MAX_TRAIN_STEPS:.0e}, got {p.train_steps!r}")
+    for name in ("minlp_time_limit", "surrogate_budget", "surrogate_time_limit"):
+        if not getattr(p, name) > 0:
             raise CovermoveError(f"{name.replace('_', ' ')} must be positive, got {getattr(p, name)!r}")
     stray = [s for s in p.ablation_scenarios if s not in p.scenarios]
     if stray:
         raise CovermoveError(f"ablation scenario {stray[0]!r} is not one of the scenarios {', '.join(p.scenarios)}")
+    twice = _duplicate(p.ablation_scenarios)
+    if twice is not None:
+        raise CovermoveError(f"ablation scenarios: {twice!r} is given twice")
+    reserved = [key for key in p.train_options if key in RESERVED_TRAIN_OPTIONS]
+    if reserved:
+        raise CovermoveError(f"train options: {reserved[0]} is set by the protocol, not by train options")
+    from covermove.learning.config import TrainConfig
+
+    try:
+        TrainConfig(**p.train_options)
+    except TypeError as exc:  # an unknown setting
+        raise CovermoveError(f"train options: {' '.join(str(exc).split())}") from None
+    except CovermoveError as exc:
+        raise CovermoveError(f"train options: {exc}") from None
     return p
+
+
+def _duplicate(names: tuple[str, ...]) -> str | None:
+    """The first scenario given twice: by name, or a file given by two paths."""
+    from pathlib import Path
+
+    seen: set[str] = set()
+    for name in names:
+        key = str(Path(name).resolve()) if name.endswith(".toml") else name
+        if key in seen:
+            return name
+        seen.add(key)
+    return None
 
 
 @dataclass(frozen=True)
@@ -135,43 +212,32 @@ class Job:
         return cls(**data)
 
 
-LEARNERS = {"D-PPO": "dppo", "H-PPO": "hppo"}
-ABLATIONS = {"no shaping": {"shaping": False}, "scalar encoding": {"encoding": "scalar"}}
-
-
 def build_jobs(protocol: Protocol, scenarios: dict[str, tuple[str, Scenario]]) -> list[Job]:
-    """Every job of ``protocol``; ``scenarios`` maps each of its scenarios to its column name (a file-safe stem)
-    and the loaded scenario."""
+    """Every job of ``protocol``, from Table I's rows (:mod:`covermove.reproduction.rows`); ``scenarios`` maps each
+    of its scenarios to its column name (a file-safe stem) and the loaded scenario."""
     p = protocol
     jobs: list[Job] = []
     for scenario in p.scenarios:
         key, loaded = scenarios[scenario]
-
-        half = 2 * loaded.max_speed
-        solvers: list[tuple[str, str, float, dict[str, Any]]] = [
-            ("baseline", "baseline", 2.0, {}),
-            ("exact", "exact", 5.0, {}),
-            ("MINLP", "minlp", p.minlp_time_limit + 10, {"time_limit": p.minlp_time_limit}),
-            ("surrogate", "surrogate", p.surrogate_time_limit + 5,
-             {"budget": p.surrogate_budget, "time_limit": p.surrogate_time_limit}),
-        ]  # fmt: skip
-        if p.half_integer and float(half).is_integer():  # speeds 0, 0.5, 1, …, vmax
-            solvers.insert(2, ("exact (half-integer)", "exact", 40.0, {"speed_levels": int(half)}))
-        for row, method, estimate, options in solvers:
-            slug = row.replace(" (half-integer)", "-half").replace(" ", "-")
-            job = Job(f"{key}-{slug}", row, scenario, key, p.n_robots, method, options, estimate_seconds=estimate)
+        for row in SOLVERS:
+            options = row.options(p, loaded)
+            if options is None:  # the row does not apply here
+                continue
+            assert row.method is not None
+            job = Job(f"{key}-{row.stem}", row.label, scenario, key, p.n_robots, row.method, options,
+                      estimate_seconds=row.estimate(p))  # fmt: skip
             jobs.append(job)
-        train_seconds = 60 * p.train_minutes if p.train_minutes else 600.0
-        for row, algo in LEARNERS.items():
+        for row in LEARNERS:
             for seed in range(p.seeds):
-                settings = {**p.train_options, "algo": algo, "seed": seed}
-                jobs.append(_train_job(p, scenario, key, row, f"{key}-{algo}-seed{seed}", settings, train_seconds))
+                settings = {**p.train_options, "algo": row.algo, "seed": seed}
+                jobs.append(_train_job(p, scenario, key, row.label, f"{key}-{row.stem}-seed{seed}", settings,
+                                       row.estimate(p)))  # fmt: skip
         if scenario in p.ablation_scenarios:
-            for group, change in ABLATIONS.items():
+            for group in ABLATIONS:
                 for seed in range(p.ablation_seeds):
-                    settings = {**p.train_options, "algo": "hppo", "seed": seed, **change}
-                    slug = group.replace(" ", "-")
-                    job = _train_job(p, scenario, key, group, f"{key}-hppo-{slug}-seed{seed}", settings, train_seconds)
+                    settings = {**p.train_options, "algo": BASE_LEARNER.algo, "seed": seed, **group.changes}
+                    job_id = f"{key}-{group.stem}-seed{seed}"
+                    job = _train_job(p, scenario, key, group.label, job_id, settings, BASE_LEARNER.estimate(p))
                     jobs.append(dataclasses.replace(job, table=False))
     return jobs
 
@@ -180,4 +246,4 @@ def _train_job(
     p: Protocol, scenario: str, key: str, row: str, job_id: str, settings: dict[str, Any], seconds: float
 ) -> Job:
     train = {**settings, "minutes": p.train_minutes, "total_steps": p.train_steps}
-    return Job(job_id, row, scenario, key, p.n_robots, train=train, estimate_seconds=seconds + 20)
+    return Job(job_id, row, scenario, key, p.n_robots, train=train, estimate_seconds=seconds)

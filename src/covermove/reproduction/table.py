@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from covermove.reproduction.protocol import PAPER_SCALE, PAPER_TABLE, ROWS, RULER
+from covermove.reproduction.rows import PAPER_SCALE, PAPER_TABLE, PRESETS, ROWS, RULER
 
 
 @dataclass(frozen=True)
@@ -97,7 +97,7 @@ def _note(record: dict[str, Any]) -> str:
 
 def _preset(scenario: str) -> str:
     """The paper's column for a scenario key (presets only; ``M2-5`` is not the paper's M2)."""
-    return scenario if scenario in ("M1", "M2", "M3") else ""
+    return scenario if scenario in PRESETS else ""
 
 
 # --------------------------------------------------------------------------- formatting
