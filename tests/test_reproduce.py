@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -147,6 +148,26 @@ def test_an_interrupted_reproduction_resumes_where_it_stopped(tiny, tmp_path, mo
 
     again = reproduce(out, p, workers=1, progress=False)  # everything done: nothing runs, the table is the same
     assert again.ran == 0 and comparable(again.table) == comparable(done.table)
+
+    # A recorded job whose files are gone, or whose run folder the figures cannot read (metrics written by two
+    # processes at once: wall_seconds decreases), runs again; the others stay done.
+    (out / "solutions" / "tiny-exact.json").unlink()
+    metrics = out / "runs" / "tiny-hppo-seed0" / "metrics.csv"
+    lines = metrics.read_text().splitlines()
+    metrics.write_text("\n".join([lines[0], *lines[2:], lines[1]]) + "\n")
+    said: list[str] = []
+    resumed.clear()
+    fixed = reproduce(out, p, workers=1, progress=False, log=said.append)
+    assert sorted(resumed) == ["tiny-exact", "tiny-hppo-seed0"] and fixed.ran == 2
+    assert any(line.startswith("tiny-exact: runs again: its solution") for line in said)
+    assert any("tiny-hppo-seed0: runs again: its run folder is unusable" in line and "decreases" in line
+               for line in said)  # fmt: skip
+    assert comparable([c for c in fixed.table if c.row == "exact"]) == comparable(
+        [c for c in done.table if c.row == "exact"]
+    )
+    shutil.rmtree(out / "runs" / "tiny-dppo-seed0")
+    resumed.clear()
+    assert reproduce(out, p, workers=1, progress=False).ran == 1 and resumed == ["tiny-dppo-seed0"]
 
 
 def test_a_folder_of_another_protocol_or_other_files_is_refused(tiny, tmp_path):

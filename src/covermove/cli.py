@@ -314,10 +314,10 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from covermove.learning import require_torch
+    import importlib.util
 
-    require_torch()
     from covermove.errors import CovermoveError
+    from covermove.learning import INSTALL
     from covermove.reproduction import PROTOCOLS, reproduce
 
     name = "full" if args.full else "quick"
@@ -335,6 +335,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     changes = {"scenarios": scenarios, "n_robots": args.robots, "seeds": args.seeds}
     changes["train_minutes"] = args.train_minutes
     protocol = PROTOCOLS[name].with_changes(**{k: v for k, v in changes.items() if v is not None})
+    if importlib.util.find_spec("torch") is None:  # the training jobs import it (in the workers), not this process
+        raise CovermoveError(INSTALL)
     out = Path(args.out or f"reproduce-{name}")
     say = lambda line: print(line, file=sys.stderr)  # noqa: E731
     try:
