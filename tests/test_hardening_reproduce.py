@@ -293,9 +293,10 @@ def test_kill_9_of_the_parent_stops_its_workers(tmp_path, tiny):
 
 
 @linux_only
-def test_sigterm_stops_the_workers_and_leaves_the_folder_resumable(tmp_path, tiny):
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_sigterm_or_sigint_stops_the_workers_and_leaves_the_folder_resumable(tmp_path, tiny, signum):
     proc, out, workers = _start_solving(tmp_path, tiny)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(signum)  # to the parent alone (Ctrl-C in a terminal reaches the workers too; they ignore it)
     try:
         proc.wait(timeout=15)  # the parent stops its workers (SIGTERM, SIGKILL after 10 s), then exits
         assert _gone(workers, 1), "workers outlived their parent"
@@ -304,11 +305,11 @@ def test_sigterm_stops_the_workers_and_leaves_the_folder_resumable(tmp_path, tin
             if _alive(pid):
                 os.kill(pid, signal.SIGKILL)
         _, stderr = proc.communicate(timeout=30)
-    assert proc.returncode == 128 + signal.SIGTERM, stderr
+    assert proc.returncode == 128 + signum, stderr
     lines = stderr.strip().splitlines()
     assert lines[-2:] == [
         f"reproduce: stopped; the finished jobs are kept in {out}: rerun the same command to resume",
-        "covermove: interrupted (SIGTERM)",
+        f"covermove: interrupted ({signal.Signals(signum).name})",
     ]
     assert "Traceback" not in stderr
     _assert_resumable(out)
