@@ -60,9 +60,14 @@ def test_minlp_proves_the_lattice_optimum_on_tiny_instances(make_scenario, key):
     assert result.details["status"] == "optimal"
     assert result.finished
     assert result.cost == pytest.approx(exact.cost, abs=1e-6)
-    assert result.lower_bound is not None and result.lower_bound <= exact.cost + 1e-6
-    assert result.gap is not None and result.gap <= 1e-6
     assert result.details["scip_objective"] == pytest.approx(exact.cost, abs=1e-5)
+    # SCIP proves the optimum over the crossings of at most T steps; a longer crossing's robots pay the time
+    # penalty on T steps (the last one) and on 2 steps each (the others: L = 6 needs 3 steps at vmax·dt = 2), so
+    # the bound over every crossing is the smaller of the two.
+    assert result.details["scip_dual_bound"] == pytest.approx(exact.cost, abs=1e-5)
+    longer = scenario.dt * scenario.time_penalty * (exact.steps + (scenario.n_robots - 1) * 2)
+    assert result.lower_bound == pytest.approx(min(exact.cost, longer), abs=1e-5)
+    assert result.gap == pytest.approx((result.cost - result.lower_bound) / result.cost, abs=1e-6)
 
 
 def test_model_objective_at_a_plan_is_its_replayed_cost(make_scenario):
