@@ -147,7 +147,13 @@ def test_a_run_given_twice_counts_once_and_a_copy_is_refused(tmp_path, groups):
 
 def test_reference_cost_is_the_mean_optimum(tmp_path):
     run = write_run(tmp_path / "r", [0.1], [1, 2])
-    runs.write_json(run / runs.REFERENCES, {"placements": [[20], [25]], "optima": [{"cost": 64}, {"cost": 70}]})
+    runs.write_json(
+        run / runs.REFERENCES,
+        {
+            "placements": [[20], [25]],
+            "references": {"3": [{"method": "exact", "cost": 64}, {"method": "exact", "cost": 70}]},
+        },
+    )
     assert figures.reference_cost(run) == 67.0
 
 
@@ -310,12 +316,12 @@ def break_run(run: Path, how: str) -> tuple[object, str]:
         return lambda: figures.run_label(run), f"{run / runs.CONFIG}: missing"
     if how == "bad config":
         (run / runs.CONFIG).write_text('{"algo": "xppo"}')
-        return lambda: figures.run_label(run), f"{run / runs.CONFIG}: training config: algo must be one of"
+        return lambda: figures.run_label(run), f"{run / runs.CONFIG}: algo must be one of"
     if how == "binary metrics":
         metrics.write_bytes(bytes(range(256)) * 8)
         return lambda: figures.read_metrics(run), f"{metrics}: unreadable (UnicodeDecodeError)"
     if how == "garbage metrics":
-        metrics.write_bytes(b"\x00update,\"env_steps\n\x00\x00,,\r\r\n" * 50)
+        metrics.write_bytes(b'\x00update,"env_steps\n\x00\x00,,\r\r\n' * 50)
         return lambda: figures.read_metrics(run), f"{metrics}: "
     if how == "metrics is a FIFO":  # reading it would wait for a writer for ever
         metrics.unlink()
@@ -326,10 +332,10 @@ def break_run(run: Path, how: str) -> tuple[object, str]:
         return lambda: figures.run_label(run), f"{run / runs.CONFIG}: expected a JSON object"
     if how == "config with a setting of the wrong type":
         (run / runs.CONFIG).write_text('{"hidden": [256], "shaping": "yes"}')
-        return lambda: figures.group_runs([run]), f"{run / runs.CONFIG}: training config: hidden must be"
+        return lambda: figures.group_runs([run]), f"{run / runs.CONFIG}: hidden must be"
     if how == "bad references":
-        (run / runs.REFERENCES).write_text('{"optima": [{"method": "exact"}]}')
-        return lambda: figures.reference_cost(run), f"{run / runs.REFERENCES}: expected 'optima'"
+        (run / runs.REFERENCES).write_text('{"references": {"3": [{"method": "exact"}]}}')
+        return lambda: figures.reference_cost(run), f"{run / runs.REFERENCES}: expected 'references'"
     raise AssertionError(how)
 
 

@@ -419,7 +419,7 @@ def _evaluation_line(summary: dict[str, Any]) -> str:
     head = f"evaluation at {summary['placements']} placement(s): {summary['finished']} finished"
     if summary.get("mean_gap") is not None:
         return (f"{head}, mean gap {100 * summary['mean_gap']:.2f} %, worst {100 * summary['worst_gap']:.2f} % "
-                f"(against {describe(summary.get('reference', 'exact'))})")  # fmt: skip
+                f"(against {describe(summary['reference'])})")  # fmt: skip
     return head + " (unfinished episodes have no cost)"
 
 
@@ -453,6 +453,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         else:
             rows = np.array([each.reference_positions], dtype=np.float64)
         method = args.reference
+        if method not in ("auto", *references.PREFERENCE):
+            known = ", ".join(("auto", *references.PREFERENCE))
+            raise CovermoveError(f"--reference must be one of {known}, got {_quote(method)}")
         if method == "auto":
             method, note = references.choose_method(each, len(rows), references.EVALUATE_SECONDS)
             print(f"references for {n} robots: {note}", file=sys.stderr)
@@ -708,8 +711,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-placements", type=_count, default=256, metavar="P", help="sample size where D is larger")
     p.add_argument("--observe-radius", type=_radius, metavar="R",
                    help="shared policy: hide teammates farther than R (default: the run's)")  # fmt: skip
-    p.add_argument("--reference", choices=("auto", "exact", "groups", "baseline"), default="auto",
-                   help="what gaps are measured against (auto: the exact optimum where it is quick)")  # fmt: skip
+    p.add_argument("--reference", default="auto", metavar="METHOD",
+                   help="what gaps are measured against: auto (the certified optimum where it is quick, else the "
+                   "next reference, docs/model.md §6.8) or one of the reference methods")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="torch device (default cpu)")
     p.set_defaults(func=cmd_evaluate)

@@ -21,3 +21,16 @@ class PlanError(CovermoveError):
 
 class ProblemTooLarge(CovermoveError):
     """A solver refused an instance whose estimated size exceeds its limits."""
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """A training run stopped on SIGINT or SIGTERM after writing its checkpoint; ``--resume`` continues it.
+
+    A :class:`KeyboardInterrupt`, so that code which catches errors (a reproduction's job runner) lets it through."""
+
+    def __init__(self, signum: int, update: int, run_dir: object) -> None:
+        import signal
+
+        self.signum, self.update, self.run_dir = signum, update, run_dir
+        name = signal.Signals(signum).name
+        super().__init__(f"{name}: stopped after update {update}, checkpoint written; continue with --resume")

@@ -129,10 +129,12 @@ def run_label(run_dir: RunDir) -> str:
     """A name for a run from its config: ``H-PPO`` or ``D-PPO``, plus ``no shaping`` and the encoding where it is not
     the default (``scalar encoding``, ``weighted-hot encoding``)."""
     config = read_config(run_dir)
-    parts = [ALGO_NAMES.get(config.algo, config.algo)]
+    parts = [("shared " if config.policy == "shared" else "") + ALGO_NAMES.get(config.algo, config.algo)]
+    if config.policy == "shared" and isinstance(config.n_robots, tuple):
+        parts.append(f"{'/'.join(map(str, config.n_robots))} robots")
     if not config.shaping:
         parts.append("no shaping")
-    if config.encoding != TrainConfig.encoding:  # name the encoding where it is not the default
+    if config.policy == "central" and config.encoding != TrainConfig.encoding:  # an encoding other than the default
         parts.append(f"{config.encoding} encoding")
     return ", ".join(parts)
 
@@ -174,7 +176,12 @@ def _setting(run_dir: Path) -> _Setting:
         name, robots = Path(config.scenario).stem, config.n_robots
         key = json.dumps([config.scenario, config.n_robots])
     where = name if robots is None else f"{name}, {robots} robot{'s' if robots != 1 else ''}"
-    settings = {k: json.dumps(v, sort_keys=True) for k, v in data.items() if k not in PER_RUN_SETTINGS}
+    mixture = isinstance(data.get("n_robots"), list)  # a shared policy's team sizes are a setting of their own
+    settings = {
+        k: json.dumps(v, sort_keys=True)
+        for k, v in data.items()
+        if k not in PER_RUN_SETTINGS or (k == "n_robots" and mixture)
+    }
     return _Setting(run_label(run_dir), where, key, settings, config.seed)
 
 
@@ -227,8 +234,9 @@ def _labels(groups: Sequence[list[tuple[Path, _Setting]]]) -> list[str]:
 
 
 def reference_cost(run_dir: RunDir) -> float:
-    """The mean reference cost over the run's evaluation placements (``references.json``: the certified optimum,
-    or the baseline where the exact solver refused) — a level for the ``optimum`` line of the cost panel."""
+    """The mean reference cost over the run's evaluation placements and team sizes (``references.json``: the
+    certified optimum, or the reference that stood in for it, docs/model.md §6.8) — a level for the ``optimum``
+    line of the cost panel."""
     path = Path(run_dir) / REFERENCES_FILE
     _regular_file(path)
     try:
@@ -238,11 +246,14 @@ def reference_cost(run_dir: RunDir) -> float:
     except (OSError, ValueError, RecursionError) as exc:
         raise CovermoveError(f"{path}: unreadable ({type(exc).__name__})") from None
     try:
-        costs = np.array([float(row["cost"]) for row in data["optima"]], dtype=np.float64)
-    except (KeyError, TypeError, ValueError):
-        raise CovermoveError(f"{path}: expected 'optima': a list of objects with a numeric 'cost'") from None
+        rows = [row for entries in data["references"].values() for row in entries]
+        costs = np.array([float(row["cost"]) for row in rows], dtype=np.float64)
+    except (AttributeError, KeyError, TypeError, ValueError):
+        raise CovermoveError(
+            f"{path}: expected 'references': for each team size a list of objects with a numeric 'cost'"
+        ) from None
     if not len(costs) or not np.all(np.isfinite(costs)):
-        raise CovermoveError(f"{path}: 'optima' must be a non-empty list of finite costs")
+        raise CovermoveError(f"{path}: 'references' must hold a non-empty list of finite costs")
     return float(costs.mean())
 
 

@@ -19,6 +19,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+
 def activate(x: torch.Tensor) -> torch.Tensor:
     """The hidden activation of every network (actors, critics, encoders): ``tanh``, taken in place — it always
     follows a layer or a sum whose output serves nothing else (the same numbers, one buffer fewer)."""

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from covermove.envs.route import RouteVectorEnv
-from covermove.errors import CovermoveError
+from covermove.errors import CovermoveError, TrainingInterrupted
 from covermove.learning import evaluation, references, runs
 from covermove.learning.advantages import compute_gae
 from covermove.learning.agent import TeamAgent
@@ -48,15 +48,6 @@ METRIC_FIELDS = (
 )  # fmt: skip
 STEPS_PER_SECOND_GUESS = 15_000
 """For a step budget, the reference work is weighed against the budget's time at about this rate."""
-
-
-class TrainingInterrupted(Exception):
-    """Training stopped on SIGINT or SIGTERM after writing its checkpoint; ``--resume`` continues it."""
-
-    def __init__(self, signum: int, update: int, run_dir: Path) -> None:
-        self.signum, self.update, self.run_dir = signum, update, run_dir
-        name = signal.Signals(signum).name
-        super().__init__(f"{name}: stopped after update {update}, checkpoint written; continue with --resume")
 
 
 @dataclass

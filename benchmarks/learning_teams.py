@@ -1,0 +1,392 @@
+"""Benchmark: one shared policy for any team size, measured against the certified optimum at every size.
+
+Trains the runs of the protocol (each a ``covermove train`` run for a wall-clock budget, one torch thread, in its own
+worker process), then evaluates every final deterministic policy at every placement of ``D``:
+
+* team runs (the shared policy on a mixture of sizes): at every size 2 … 16 on M1 — against the exact optimum where
+  it can be computed (n ≤ 5), beside the paper's baseline at every placement and the group planner (``groups``,
+  K = 3) at the reference placement;
+* ``n = 3`` runs of the shared and the centralised learner on M1, M2, M3: against the exact optimum;
+* partial observation: the team runs trained and evaluated with ``--observe-radius R``, at n = 3, 4.
+
+Writes ``benchmarks/results/learning_teams.md`` and the figures ``learning_teams.png`` (mean gap against the team
+size) and ``learning_teams_radius.png`` (gap against the observation radius).
+
+    python benchmarks/learning_teams.py                          # the protocol below (hours on 2 cores)
+    python benchmarks/learning_teams.py --jobs M1:dppo:shared:2-4:1:5 --sizes 2-8   # a short look
+    python benchmarks/learning_teams.py --report-only            # evaluate and write from the existing runs
+
+A job is ``SCENARIO:ALGO:POLICY:SIZES:SEEDS:MINUTES[:RADIUS]``; runs already trained (a finished run folder under
+``--out``) are not trained again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results" / "learning_teams.md"
+FIGURE = HERE / "results" / "learning_teams.png"
+RADIUS_FIGURE = HERE / "results" / "learning_teams_radius.png"
+PROTOCOL = ",".join(
+    [
+        "M1:dppo:shared:2-4:3:20",
+        "M1:hppo:shared:2-4:3:20",
+        "M1:hppo:shared:3:3:10", "M2:hppo:shared:3:2:30", "M3:hppo:shared:3:2:30",
+        "M1:hppo:central:3:3:10", "M2:hppo:central:3:2:30", "M3:hppo:central:3:2:30",
+        "M1:dppo:shared:2-4:1:20:20", "M1:dppo:shared:2-4:1:20:10", "M1:dppo:shared:2-4:1:20:5",
+        "M1:dppo:shared:5:1:20", "M1:dppo:shared:8:1:20",
+    ]
+)  # fmt: skip
+EXACT_UP_TO = 5
+"""Team sizes whose references are the certified optimum (the exact solver's reach on M1 in minutes)."""
+
+
+@dataclass(frozen=True)
+class Job:
+    scenario: str
+    algo: str
+    policy: str
+    sizes: tuple[int, ...]
+    seed: int
+    minutes: float
+    radius: float | None
+
+    @property
+    def name(self) -> str:
+        sizes = f"{self.sizes[0]}-{self.sizes[-1]}" if len(self.sizes) > 1 else str(self.sizes[0])
+        radius = "" if self.radius is None else f"-R{self.radius:g}"
+        return f"{self.scenario}-{self.policy}-{self.algo}-n{sizes}{radius}-seed{self.seed}-{self.minutes:g}min"
+
+
+def parse_jobs(text: str) -> list[Job]:
+    from covermove.learning.config import parse_team_sizes
+
+    jobs = []
+    for spec in text.split(","):
+        parts = spec.split(":")
+        scenario, algo, policy, sizes, seeds, minutes = parts[:6]
+        radius = float(parts[6]) if len(parts) > 6 else None
+        parsed = parse_team_sizes(sizes)
+        sizes_tuple = (parsed,) if isinstance(parsed, int) else parsed
+        for seed in range(int(seeds)):
+            jobs.append(Job(scenario, algo, policy, sizes_tuple, seed, float(minutes), radius))
+    return jobs
+
+
+def train_job(job: Job, out: str) -> str:
+    """Train one run (in a worker process); a finished run is left as it is, an interrupted one resumed."""
+    os.environ["OMP_NUM_THREADS"] = "1"
+    from covermove.learning.config import TrainConfig
+    from covermove.learning.trainer import Trainer
+
+    run_dir = Path(out) / job.name
+    sizes = job.sizes if len(job.sizes) > 1 else job.sizes[0]
+    config = TrainConfig(scenario=job.scenario, algo=job.algo, policy=job.policy, n_robots=sizes, seed=job.seed,
+                         minutes=job.minutes, total_steps=10**12, observe_radius=job.radius, torch_threads=1)  # fmt: skip
+    resume = (run_dir / "checkpoint.pt").exists()
+    trainer = Trainer(config, run_dir, resume=resume, log=lambda line: None)
+    if resume and trainer._budget_spent(trainer.progress.wall_seconds):
+        trainer.close()
+        return str(run_dir)
+    trainer.train(progress_bar=False)
+    return str(run_dir)
+
+
+def evaluate_run(run_dir: Path, sizes: list[int], radius: float | None = None) -> dict:
+    """Every size's per-placement costs, references (exact ≤ EXACT_UP_TO), baseline and, at the reference placement
+    beyond, the group planner."""
+    import torch
+
+    from covermove.learning import evaluation, references
+    from covermove.learning.runs import load_agent
+    from covermove.methods import METHODS
+
+    torch.set_num_threads(2)
+    agent, config = load_agent(run_dir)
+    if radius is not None:
+        agent.observe_radius = radius
+    out: dict[str, dict] = {}
+    for n in sizes:
+        scenario = agent.scenario.with_overrides(n_robots=n)
+        if agent.accepts(scenario) is not None:
+            continue
+        rows = evaluation.placements(scenario, 256)
+        rollout = evaluation.roll_out(agent, scenario, rows)
+        baseline = references.compute(scenario, rows, "baseline")
+        exact = references.compute(scenario, rows, "exact") if n <= EXACT_UP_TO else None
+        reference = [list(map(float, scenario.reference_positions))]
+        groups = None
+        if n > EXACT_UP_TO and "groups" in METHODS:
+            groups = references.compute(scenario, np.array(reference), "groups")[0]["cost"]
+        ref_index = next(k for k, z in enumerate(rows.tolist()) if z == reference[0])
+        cost = [float(c) if f else None for c, f in zip(rollout.cost, rollout.finished, strict=True)]
+        out[str(n)] = {
+            "placements": rows.tolist(),
+            "cost": cost,
+            "finished": int(rollout.finished.sum()),
+            "baseline": [b["cost"] for b in baseline],
+            "exact": None if exact is None else [e["cost"] for e in exact],
+            "exact_method": None if exact is None else sorted({e["method"] for e in exact}),
+            "groups_at_reference": groups,
+            "reference_index": ref_index,
+        }
+    return {"run": str(run_dir), "config": config.to_json(), "sizes": out, "radius": radius}
+
+
+def _gap(cost: float | None, best: float | None) -> float | None:
+    return None if cost is None or best is None else (cost - best) / abs(best)
+
+
+def size_summary(result: dict, n: int) -> dict | None:
+    data = result["sizes"].get(str(n))
+    if data is None:
+        return None
+    costs, k = data["cost"], data["reference_index"]
+    summary: dict = {"finished": data["finished"], "placements": len(costs)}
+    if data["exact"] is not None:
+        gaps = [_gap(c, e) for c, e in zip(costs, data["exact"], strict=True)]
+        summary["mean_gap"] = float(np.mean(gaps)) if all(g is not None for g in gaps) else None
+        summary["gap_at_reference"] = gaps[k]
+    below = [c is not None and c < b - 1e-9 for c, b in zip(costs, data["baseline"], strict=True)]
+    summary["below_baseline"] = int(sum(below))
+    summary["baseline_gap_mean"] = float(np.mean([_gap(c, b) for c, b in zip(costs, data["baseline"], strict=True)])) \
+        if all(c is not None for c in costs) else None  # fmt: skip
+    if data["groups_at_reference"] is not None:
+        summary["groups_gap_at_reference"] = _gap(costs[k], data["groups_at_reference"])
+    return summary
+
+
+def _pct(value: float | None) -> str:
+    return "–" if value is None else f"{100 * value:+.2f} %"
+
+
+def _mean_pct(values: list[float | None]) -> str:
+    if not values or any(v is None for v in values):
+        return f"{sum(v is None for v in values)} of {len(values)} unfinished" if values else "–"
+    return f"{100 * np.mean(values):+.2f} %" + (f" ({', '.join(_pct(v) for v in values)})" if len(values) > 1 else "")
+
+
+def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started: str, argv: str) -> str:
+    from covermove.learning.figures import read_metrics
+
+    lines = [
+        "## One shared policy for any team size",
+        "",
+        f"Started {started}; {os.cpu_count()} cores ({platform.processor() or platform.machine()}), two training "
+        f"processes at once, one torch thread each. `python benchmarks/learning_teams.py {argv}`. Every number is the "
+        "final deterministic policy at every placement of `D`. Gaps are against the certified optimum over integer "
+        f"speeds where it was computed (n ≤ {EXACT_UP_TO}); beyond, the cost is compared with the paper's baseline "
+        "at every placement and with the group planner (`groups`, K = 3, an upper bound on the optimum) at the "
+        "reference placement.",
+        "",
+        "### Runs",
+        "",
+        "| run | minutes | env-steps | steps/s (with updates) | final mean gap over D (trained sizes) |",
+        "|---|---|---|---|---|",
+    ]
+    for job in jobs:
+        result = results.get(job.name)
+        if result is None:
+            continue
+        metrics = read_metrics(result["run"])
+        steps, wall = metrics["env_steps"][-1], metrics["wall_seconds"][-1]
+        trained = [size_summary(result, n) for n in job.sizes]
+        gaps = [s.get("mean_gap") for s in trained if s is not None]
+        lines.append(f"| {job.name} | {job.minutes:g} | {steps:,.0f} | {steps / wall:,.0f} | {_mean_pct(gaps)} |")
+    # Team runs over sizes.
+    groups: dict[tuple, list[Job]] = {}
+    for job in jobs:
+        if job.name in results:
+            groups.setdefault((job.scenario, job.algo, job.policy, job.sizes, job.minutes, job.radius), []).append(job)
+    for (scenario, algo, policy, trained, minutes, radius), members in groups.items():
+        if len(trained) < 2 or radius is not None:
+            continue
+        lines += [
+            "",
+            f"### {scenario}, shared {algo.upper().replace('PPO', '-PPO')}, trained on n ∈ {{{', '.join(map(str, trained))}}}, "
+            f"{len(members)} seed(s) × {minutes:g} min",
+            "",
+            "| n | trained? | finished | mean gap over D (exact) | gap at reference (exact) | below baseline | "
+            "gap to the group planner at reference |",
+            "|---|---|---|---|---|---|---|",
+        ]  # fmt: skip
+        for n in sizes:
+            per_seed = [size_summary(results[j.name], n) for j in members]
+            if any(s is None for s in per_seed):
+                continue
+            finished = f"{sum(s['finished'] for s in per_seed)}/{sum(s['placements'] for s in per_seed)}"
+            below = f"{sum(s['below_baseline'] for s in per_seed)}/{sum(s['placements'] for s in per_seed)}"
+            mean_gap = _mean_pct([s.get("mean_gap") for s in per_seed]) if "mean_gap" in per_seed[0] else "–"
+            ref_gap = _mean_pct([s.get("gap_at_reference") for s in per_seed]) if "gap_at_reference" in per_seed[0] else "–"
+            groups_gap = (_mean_pct([s.get("groups_gap_at_reference") for s in per_seed])
+                          if "groups_gap_at_reference" in per_seed[0] else "–")  # fmt: skip
+            mark = "trained" if n in trained else "held out"
+            lines.append(f"| {n} | {mark} | {finished} | {mean_gap} | {ref_gap} | {below} | {groups_gap} |")
+    # n = 3, shared against central.
+    lines += ["", "### n = 3: the shared policy beside the centralised learner", "",
+              "| scenario | learner | seeds × minutes | gap at reference | mean gap over D |", "|---|---|---|---|---|"]  # fmt: skip
+    for (scenario, algo, policy, trained, minutes, radius), members in groups.items():
+        if trained != (3,) or radius is not None:
+            continue
+        per_seed = [size_summary(results[j.name], 3) for j in members]
+        name = f"{policy} {algo}"
+        lines.append(
+            f"| {scenario} | {name} | {len(members)} × {minutes:g} | "
+            f"{_mean_pct([s.get('gap_at_reference') for s in per_seed])} | {_mean_pct([s.get('mean_gap') for s in per_seed])} |"
+        )  # fmt: skip
+    # Partial observation.
+    radius_rows = []
+    for (scenario, algo, policy, trained, minutes, radius), members in groups.items():
+        if len(trained) < 2:
+            continue
+        for n in (3, 4):
+            per_seed = [size_summary(results[j.name], n) for j in members]
+            if all(s is not None for s in per_seed):
+                radius_rows.append((radius, n, algo, [s.get("mean_gap") for s in per_seed]))
+    if radius_rows:
+        lines += ["", "### Partial observation: each robot sees only the teammates within R", "",
+                  "| R | n | learner | mean gap over D |", "|---|---|---|---|"]  # fmt: skip
+        for radius, n, algo, gaps in sorted(radius_rows, key=lambda r: (r[2], -(r[0] or 1e9), r[1])):
+            lines.append(f"| {'∞' if radius is None else f'{radius:g}'} | {n} | shared {algo} | {_mean_pct(gaps)} |")
+    return "\n".join(lines) + "\n"
+
+
+def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from covermove.plots import save_figure
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    styles = {"dppo": ("tab:blue", "o"), "hppo": ("tab:red", "s")}
+    trained_sizes: set[int] = set()
+    for algo, (colour, marker) in styles.items():
+        members = [j for j in jobs if j.name in results and j.algo == algo and len(j.sizes) > 1 and j.radius is None]
+        if not members:
+            continue
+        trained_sizes |= set(members[0].sizes)
+        xs, ys, lows, highs, kinds = [], [], [], [], []
+        for n in sizes:
+            values = []
+            kind = "exact"
+            for job in members:
+                s = size_summary(results[job.name], n)
+                if s is None:
+                    continue
+                if "mean_gap" in s and s["mean_gap"] is not None:
+                    values.append(s["mean_gap"])
+                elif s.get("groups_gap_at_reference") is not None:
+                    values.append(s["groups_gap_at_reference"])
+                    kind = "groups"
+            if values:
+                xs.append(n)
+                ys.append(100 * np.mean(values))
+                lows.append(100 * np.min(values))
+                highs.append(100 * np.max(values))
+                kinds.append(kind)
+        ys_arr = np.array(ys)
+        ax.plot(xs, ys, color=colour, lw=1.5, label=f"shared {algo.upper()[:1]}-PPO trained on {min(trained_sizes)}–{max(trained_sizes)}")
+        ax.fill_between(xs, lows, highs, color=colour, alpha=0.15, lw=0)
+        for x, y, kind in zip(xs, ys_arr, kinds, strict=True):
+            ax.plot(x, y, marker=marker, color=colour, mfc=colour if kind == "exact" else "white", ms=6)
+    alone = [j for j in jobs if j.name in results and len(j.sizes) == 1 and j.policy == "shared" and j.scenario == "M1"
+             and j.radius is None]  # fmt: skip
+    for job in alone:
+        s = size_summary(results[job.name], job.sizes[0])
+        if s is not None:
+            value = s.get("mean_gap") if s.get("mean_gap") is not None else s.get("groups_gap_at_reference")
+            if value is not None:
+                ax.plot(job.sizes[0], 100 * value, marker="*", color="black", ms=11, ls="none")
+    ax.plot([], [], marker="*", color="black", ls="none", label="shared policy trained at that size alone")
+    ax.plot([], [], marker="o", color="grey", mfc="grey", ls="none", label=f"gap to the exact optimum (n ≤ {EXACT_UP_TO}), mean over D")
+    ax.plot([], [], marker="o", color="grey", mfc="white", ls="none", label="gap to the group planner (K = 3), reference placement")
+    if trained_sizes:
+        ax.axvspan(min(trained_sizes) - 0.5, max(trained_sizes) + 0.5, color="grey", alpha=0.12, lw=0)
+        ax.text(np.mean(sorted(trained_sizes)), ax.get_ylim()[1], "trained sizes", ha="center", va="top", fontsize=8)
+    ax.axhline(0, color="black", lw=0.8)
+    ax.set_xlabel("team size n")
+    ax.set_ylabel("gap (%)")
+    ax.set_title("M1: one shared policy, every team size (held-out sizes zero-shot)")
+    ax.legend(fontsize=7, loc="upper left")
+    save_figure(fig, FIGURE)
+    # The radius figure.
+    radius_jobs = [j for j in jobs if j.name in results and len(j.sizes) > 1 and j.algo == "dppo"]
+    if len({j.radius for j in radius_jobs}) > 1:
+        fig, ax = plt.subplots(figsize=(6, 3.8))
+        for n, colour in ((3, "tab:blue"), (4, "tab:green")):
+            points = {}
+            for job in radius_jobs:
+                s = size_summary(results[job.name], n)
+                if s is not None and s.get("mean_gap") is not None:
+                    points.setdefault(job.radius, []).append(s["mean_gap"])
+            order = sorted(points, key=lambda r: 1e9 if r is None else r)
+            labels = ["∞" if r is None else f"{r:g}" for r in order]
+            ax.plot(range(len(order)), [100 * np.mean(points[r]) for r in order], marker="o", color=colour, label=f"n = {n}")
+            ax.set_xticks(range(len(order)), labels)
+        ax.set_xlabel("observation radius R")
+        ax.set_ylabel("mean gap over D to the optimum (%)")
+        ax.set_title("M1, shared D-PPO trained on n = 2–4 with radius R")
+        ax.legend(fontsize=8)
+        save_figure(fig, RADIUS_FIGURE)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--jobs", default=PROTOCOL)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=HERE / "runs-teams")
+    parser.add_argument("--sizes", default="2-16", help="team sizes the team runs are evaluated at")
+    parser.add_argument("--report-only", action="store_true", help="evaluate and report the runs already trained")
+    args = parser.parse_args()
+    from covermove.learning.config import parse_team_sizes
+
+    parsed = parse_team_sizes(args.sizes)
+    sizes = [parsed] if isinstance(parsed, int) else list(parsed)
+    jobs = parse_jobs(args.jobs)
+    started = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    if not args.report_only:
+        with ProcessPoolExecutor(max_workers=args.workers) as pool:
+            for name in pool.map(train_job, jobs, [str(args.out)] * len(jobs)):
+                print("trained", name, flush=True)
+    results: dict[str, dict] = {}
+    cache = args.out / "evaluations.json"
+    stored = json.loads(cache.read_text()) if cache.exists() else {}
+    for job in jobs:
+        run_dir = args.out / job.name
+        if not (run_dir / "model.pt").exists():
+            continue
+        key = f"{job.name}@{(run_dir / 'model.pt').stat().st_mtime_ns}"
+        if key not in stored:
+            evaluate_at = sizes if len(job.sizes) > 1 and job.scenario == "M1" and job.radius is None else list(job.sizes)
+            if job.radius is not None:
+                evaluate_at = [n for n in (3, 4) if n in sizes or n in job.sizes]
+            stored[key] = evaluate_run(run_dir, evaluate_at, job.radius)
+            from covermove.io import write_text_atomic
+
+            write_text_atomic(cache, json.dumps(stored))
+            print("evaluated", job.name, flush=True)
+        results[job.name] = stored[key]
+    from covermove.io import write_text_atomic
+
+    argv = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in (("jobs", args.jobs), ("sizes", args.sizes))
+                    if v != parser.get_default(k))  # fmt: skip
+    text = report(jobs, results, sizes, started, argv)
+    write_text_atomic(RESULTS, text)
+    print(text)
+    figures(jobs, results, sizes)
+
+
+if __name__ == "__main__":
+    main()
