@@ -105,7 +105,8 @@ def test_table_rows_are_declared_once():
     assert len({row.stem for row in TABLE_I}) == len(TABLE_I)
     jobs = build_jobs(QUICK.with_changes(scenarios=("M1",)), {"M1": ("M1", load_scenario("M1", n_robots=3))})
     assert {job.row for job in jobs if job.table} == set(ROWS)
-    assert {job.id for job in jobs} >= {"M1-exact", "M1-exact-half", "M1-MINLP", "M1-hppo-seed0", "M1-dppo-seed1"}
+    assert {job.id for job in jobs} >= {"M1-exact", "M1-exact-half", "M1-MINLP", "M1-hppo-seed0", "M1-dppo-seed0"}
+    assert {job.shipped for job in jobs if job.row in ("D-PPO", "H-PPO")} == {"M1-dppo-seed0", "M1-hppo-seed0"}
     minlp = next(job for job in jobs if job.row == "MINLP")
     assert minlp.method == "minlp" and minlp.options == {"time_limit": QUICK.minlp_time_limit}
 

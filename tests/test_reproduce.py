@@ -51,7 +51,7 @@ def protocol(tiny: str, **changes):
         scenarios=(tiny,), n_robots=2, seeds=2, train_minutes=None, train_steps=32 * 16 * 3,
         train_options={"num_envs": 32, "rollout_steps": 16, "eval_every": 2, "checkpoint_seconds": 1e9},
         minlp_time_limit=20.0, surrogate_budget=8, surrogate_time_limit=20.0,
-        ablation_scenarios=(tiny,), ablation_seeds=1,
+        ablation_scenarios=(tiny,), ablation_seeds=1, shipped_runs=False,
     )  # fmt: skip
     settings.update(changes)
     return QUICK.with_changes(**settings)
@@ -223,3 +223,47 @@ def test_cli_reproduce_runs_and_rejects_bad_input(tiny, tmp_path):
         run = subprocess.run([*exe, *bad], capture_output=True, text=True, timeout=60, cwd=tmp_path)
         assert run.returncode == 2, (bad, run.stderr)
         assert message in run.stderr and len(run.stderr.strip().splitlines()) == 1 and "Traceback" not in run.stderr
+
+
+def test_shipped_runs_are_evaluated_not_retrained_and_the_report_says_so(tiny, tmp_path, monkeypatch):
+    """With shipped runs, the learners' rows are the shipped runs (their actor alone, in half precision), copied and
+    evaluated, not retrained; the ablation's base is trained here; the report names each row's source."""
+    from covermove.learning.config import TrainConfig
+    from covermove.learning.runs import load_agent, save_policy
+    from covermove.learning.trainer import Trainer
+    from covermove.reproduction import jobs as jobs_module
+
+    shipped = tmp_path / "shipped"
+    for algo in ("dppo", "hppo"):
+        work = tmp_path / "train" / algo
+        config = TrainConfig(scenario=tiny, n_robots=2, algo=algo, total_steps=32 * 16 * 3, num_envs=32, rollout_steps=16,
+                             eval_every=2, torch_threads=1)  # fmt: skip
+        Trainer(config, work, log=lambda line: None).train(progress_bar=False)
+        target = shipped / f"tiny-{algo}-seed0"
+        target.mkdir(parents=True)
+        for name in ("config.json", "scenario.toml", "references.json", "metrics.csv", "evaluation.json"):
+            shutil.copy(work / name, target / name)
+        agent, _ = load_agent(work)
+        save_policy(agent, target / "policy.pt")
+        (target / "provenance.json").write_text(json.dumps({"command": "test", "commit": "abc", "date": "today"}))
+        assert (target / "policy.pt").stat().st_size < (work / "model.pt").stat().st_size / 2
+    monkeypatch.setattr(jobs_module, "shipped_runs", lambda: shipped)
+    out = tmp_path / "out"
+    p = protocol(tiny, seeds=1, shipped_runs=True)
+    done = reproduce(out, p, workers=1, progress=False)
+    assert done.failed == 0
+    by_id = {r["id"]: r for r in done.records}
+    for algo in ("dppo", "hppo"):
+        record = by_id[f"tiny-{algo}-seed0"]
+        assert record["source"] == "shipped" and record["provenance"]["commit"] == "abc"
+        assert not (out / "runs" / f"tiny-{algo}-seed0" / "checkpoint.pt").exists()  # evaluated, not trained
+        solved = solve(load_scenario(tiny, n_robots=2), f"policy:{out / 'runs' / f'tiny-{algo}-seed0'}")
+        assert record["cost"] == pytest.approx(solved.cost) if solved.finished else record["cost"] is None
+    assert by_id["tiny-hppo-here-seed0"]["table"] is False and "train_seconds" in by_id["tiny-hppo-here-seed0"]
+    report = (out / "report.md").read_text()
+    assert "a run shipped with covermove, evaluated here, not retrained" in report
+    assert "trained in this run" in report
+    monkeypatch.setattr(jobs_module, "shipped_runs", lambda: tmp_path / "nothing")
+    missing = reproduce(tmp_path / "out2", p, workers=1, progress=False)
+    refused = [r for r in missing.records if r["id"] == "tiny-dppo-seed0"][0]
+    assert "no shipped run tiny-dppo-seed0" in refused["refused"]

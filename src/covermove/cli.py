@@ -341,6 +341,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     except TrainingInterrupted as exc:
         print(f"covermove: {out}: {exc}", file=sys.stderr)
         return 128 + exc.signum
+    for size, part in summary.get("sizes", {}).items():
+        print(f"{size} robots: {_evaluation_line(part)}")
     print(_evaluation_line(summary))
     return 0
 
@@ -457,7 +459,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             known = ", ".join(("auto", *references.PREFERENCE))
             raise CovermoveError(f"--reference must be one of {known}, got {_quote(method)}")
         if method == "auto":
-            method, note = references.choose_method(each, len(rows), references.EVALUATE_SECONDS)
+            method, note = references.choose_method(each, rows, references.EVALUATE_SECONDS)
             print(f"references for {n} robots: {note}", file=sys.stderr)
         say = lambda line: print(line, file=sys.stderr)  # noqa: E731
         refs = references.compute(each, rows, method, progress=not args.json, log=say)

@@ -46,6 +46,8 @@ class TeamAgent(nn.Module):
     head: SpeedHead
     joint_ratio: bool = True
     value_per_robot: bool = False
+    ACTOR: tuple[str, ...] = ()
+    """The submodules of the actor alone: what acting needs (``policy.pt`` of a shipped run holds just these)."""
 
     def __init__(self, scenario: Scenario, head: SpeedHead) -> None:
         super().__init__()
@@ -56,6 +58,10 @@ class TeamAgent(nn.Module):
     @property
     def device(self) -> torch.device:
         return next(self.parameters()).device
+
+    def actor_state_dict(self) -> dict[str, torch.Tensor]:
+        """The actor's weights alone (the critic only trains)."""
+        return {k: v for k, v in self.state_dict().items() if k.split(".")[0] in self.ACTOR}
 
     def observe(self, robots: np.ndarray, adversaries: np.ndarray) -> tuple[Any, Context]:
         """The network's input for robot positions ``(B, n)`` and adversary positions ``(B, m)``, on the agent's

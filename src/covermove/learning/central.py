@@ -26,6 +26,7 @@ class CentralAgent(TeamAgent):
 
     joint_ratio = True
     value_per_robot = False
+    ACTOR = ("actor",)
 
     def __init__(self, scenario: Scenario, head: SpeedHead, encoding: str, sort_robots: bool, hidden: int,
                  layers: int) -> None:  # fmt: skip

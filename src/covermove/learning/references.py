@@ -60,17 +60,24 @@ def estimate_seconds(method: str, scenario: Scenario) -> float | None:
         return None
 
 
-def choose_method(scenario: Scenario, placements: int, budget_seconds: float | None) -> tuple[str, str]:
-    """The reference method for ``placements`` solves on ``scenario``, and a sentence saying what was chosen."""
+def choose_method(scenario: Scenario, placements: int | np.ndarray, budget_seconds: float | None) -> tuple[str, str]:
+    """The reference method for the placements (their number, or the rows ``(P, m)``: those already in the cache
+    cost nothing) on ``scenario``, and a sentence saying what was chosen."""
     allowed = FLOOR_SECONDS if budget_seconds is None else max(FLOOR_SECONDS, BUDGET_SHARE * budget_seconds)
+    rows = None if isinstance(placements, int) else np.asarray(placements, dtype=np.float64)
+    count = placements if rows is None else len(rows)
     skipped = []
     for method in PREFERENCE:
         seconds = estimate_seconds(method, scenario)
         if seconds is None:
             continue
-        total = seconds * placements
+        missing = (
+            count if rows is None else sum(_cache_get(scenario, method, list(map(float, z))) is None for z in rows)
+        )
+        total = seconds * missing
         if total <= allowed or method == "baseline":
-            note = f"{_method_name(method)} at {placements} placement(s), about {_duration(total)}"
+            cached = f", {count - missing} cached" if missing < count else ""
+            note = f"{_method_name(method)} at {count} placement(s){cached}, about {_duration(total)}"
             if skipped:
                 note += f" ({'; '.join(skipped)})"
             return method, note
@@ -136,6 +143,8 @@ def _options(method: str, scenario: Scenario) -> dict[str, Any]:
 
 def describe(method: str) -> str:
     """How a gap measured against ``method`` reads: "the optimum" or "the baseline (not the optimum)"."""
+    if method == "mixed":
+        return "each team size's reference (not the optimum for every size)"
     return "the certified optimum" if method == "exact" else f"{_method_name(method)} (not the optimum)"
 
 

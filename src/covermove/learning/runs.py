@@ -10,6 +10,7 @@
     RUN_DIR/evaluation.json   the latest evaluation, per team size and placement
     RUN_DIR/checkpoint.pt     model, optimiser, random states and the worlds' state (written atomically)
     RUN_DIR/model.pt          the latest model weights alone (a state dict)
+    RUN_DIR/policy.pt         (instead of model.pt) the actor's weights alone: what acting needs (a shipped run)
     RUN_DIR/tb/               TensorBoard logs
     RUN_DIR/.covermove.lock   held by the process that trains into the folder
 
@@ -39,7 +40,8 @@ from covermove.scenario import Scenario, load_scenario
 
 CONFIG, SCENARIO, REFERENCES = "config.json", "scenario.toml", "references.json"
 METRICS, EVALUATION, CHECKPOINT, MODEL = "metrics.csv", "evaluation.json", "checkpoint.pt", "model.pt"
-RUN_FILES = (CONFIG, SCENARIO, REFERENCES, METRICS, EVALUATION, CHECKPOINT, MODEL)
+POLICY = "policy.pt"
+RUN_FILES = (CONFIG, SCENARIO, REFERENCES, METRICS, EVALUATION, CHECKPOINT, MODEL, POLICY)
 MEMORY_LIMIT_BYTES = 8 * 2**30
 """Training is refused at once when its estimated memory (network, optimiser, roll-out, one minibatch) exceeds this."""
 MAX_FILE_BYTES = 2 * 2**30
@@ -128,13 +130,17 @@ def check_state_dict(path: Path, state: Any) -> dict[str, torch.Tensor]:
     return state
 
 
-def load_weights(agent: TeamAgent, path: Path, state: Any) -> None:
-    """Load validated weights into ``agent``; weights of another network are a one-line error."""
+def load_weights(agent: TeamAgent, path: Path, state: Any, actor_only: bool = False) -> None:
+    """Load validated weights into ``agent`` (``actor_only``: the actor's alone, the critic left as built); weights
+    of another network are a one-line error."""
     state = check_state_dict(path, state)
     try:
-        agent.load_state_dict(state)
+        missing, unexpected = agent.load_state_dict(state, strict=not actor_only)
     except (RuntimeError, KeyError) as exc:
         raise CovermoveError(f"{path}: does not fit the run's config ({str(exc).splitlines()[0]})") from None
+    stray = unexpected or [k for k in missing if k.split(".")[0] in agent.ACTOR]
+    if stray:
+        raise CovermoveError(f"{path}: does not fit the run's config ({stray[0]} is missing or unexpected)")
 
 
 def write_json(path: Path, data: Any) -> None:
@@ -190,10 +196,19 @@ def load_agent(run_dir: str | Path, device: str = "cpu") -> tuple[TeamAgent, Tra
     sizes = config.team_sizes or (scenario.n_robots,)
     check_size(config, scenario, sizes)
     agent = build(config, scenario)
-    load_weights(agent, run_dir / MODEL, load_torch(run_dir / MODEL))
+    if (run_dir / MODEL).exists() or not (run_dir / POLICY).exists():
+        load_weights(agent, run_dir / MODEL, load_torch(run_dir / MODEL))
+    else:
+        load_weights(agent, run_dir / POLICY, load_torch(run_dir / POLICY), actor_only=True)
     check_device(device)
     agent.to(torch.device(device)).eval()
     return agent, config
+
+
+def save_policy(agent: TeamAgent, path: Path) -> None:
+    """The actor's weights alone, in half precision (``policy.pt``): a small file that acts as the run does, up to
+    the rounding of its weights."""
+    save_torch(path, {k: v.half() if v.is_floating_point() else v for k, v in agent.actor_state_dict().items()})
 
 
 def check_device(device: str) -> None:

@@ -79,7 +79,8 @@ class RobotEncoder(nn.Module):
         self.position_start = self.colocated + 1
         self.robot_in = SparseLinear(self.position_start + self.cells, hidden)
         self.robot_dense = linear(2, hidden)  # finished, log(1 + visible teammates)
-        self.pair_in = SparseLinear(self.offsets, hidden)
+        # A robot–adversary pair's table: the robot's own offset s_i − z_j, then its visible teammates' s_k − z_j.
+        self.pair_in = SparseLinear(2 * self.offsets, hidden)
         self.adversary_kind = linear(descriptor_size, hidden, bias=False)
         self.body = nn.Sequential(linear(2 * hidden, hidden), Activation(), linear(hidden, hidden), Activation())
 
@@ -110,7 +111,15 @@ class RobotEncoder(nn.Module):
         row_weight = torch.cat([own_weight, (off_weight * share).flatten(-2), (pos_weight * share).flatten(-2)], -1)
         dense = torch.stack([finished, torch.log1p(count.squeeze(-1))], dim=-1)
         relative = s.unsqueeze(-1) - adversaries.float().unsqueeze(-2) + self.span  # s_i − z_j, the relative code
-        pair_index, pair_weight = _cells(relative, self.offsets, 0)
+        own_pair_index, own_pair_weight = _cells(relative, self.offsets, 0)  # (B, n, m, 2)
+        # Where the robot's visible teammates stand relative to each adversary: teammate k's s_k − z_j in row i.
+        mate_index, mate_weight = _cells(relative, self.offsets, self.offsets)  # (B, k, m, 2)
+        mate_index = mate_index.transpose(-2, -3).unsqueeze(-4)  # (B, 1, m, k, 2)
+        mate_weight = mate_weight.transpose(-2, -3).unsqueeze(-4) * share.unsqueeze(-3)  # (B, i, m, k, 2)
+        mate_index = mate_index.expand(mate_weight.shape).flatten(-2)  # (B, i, m, 2k)
+        mate_weight = mate_weight.flatten(-2)
+        pair_index = torch.cat([own_pair_index, mate_index], dim=-1)
+        pair_weight = torch.cat([own_pair_weight, mate_weight], dim=-1)
         return RobotView(row_index, row_weight, dense, pair_index, pair_weight)
 
     def forward(self, view: RobotView, descriptors: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -118,7 +127,8 @@ class RobotEncoder(nn.Module):
         m = view.pair_index.shape[-2]
         rows = self.robot_in(SparseObs(view.row_index.reshape(-1, width), view.row_weight.reshape(-1, width)))
         own = activate(rows.reshape(batch, n, -1) + self.robot_dense(view.dense))
-        pairs = self.pair_in(SparseObs(view.pair_index.reshape(-1, 2), view.pair_weight.reshape(-1, 2)))
+        entries = view.pair_index.shape[-1]
+        pairs = self.pair_in(SparseObs(view.pair_index.reshape(-1, entries), view.pair_weight.reshape(-1, entries)))
         pair = activate(pairs.reshape(batch, n, m, -1) + self.adversary_kind(descriptors))
         state = self.body(torch.cat([own, pair.mean(dim=-2)], dim=-1))  # the adversaries pooled by their mean
         return state, pair
@@ -169,6 +179,7 @@ class SharedAgent(TeamAgent):
     """The shared per-robot actor (and its critic) of the module docstring."""
 
     joint_ratio = False
+    ACTOR = ("actor_encoder", "speed_out", "guard_query")
 
     def __init__(
         self,

@@ -162,7 +162,7 @@ class Trainer:
             else:
                 self._check_new_folder()  # again, now that the folder is ours
                 budget = 60 * config.minutes if config.minutes else config.total_steps / STEPS_PER_SECOND_GUESS
-                self.reference_plan = [references.choose_method(each, len(rows), budget) for each in self.scenarios]
+                self.reference_plan = [references.choose_method(each, rows, budget) for each in self.scenarios]
                 self.references = None
         except BaseException:
             self.lock.release()

@@ -175,7 +175,7 @@ def _done(out: Path, jobs: list[Job], say: Callable[[str], None]) -> dict[str, d
         if why is not None:
             say(f"{job.id}: runs again: {why}")
             record_path(out, job).unlink()
-            if job.train is not None:
+            if job.train is not None or job.shipped is not None:
                 discard_run(out, job)
             continue
         records[job.id] = record

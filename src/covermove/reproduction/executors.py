@@ -104,9 +104,7 @@ class LocalWorkers:
 
     def run(self, jobs: Sequence[Job], out: str) -> Iterator[tuple[Job, dict[str, Any]]]:
         context = multiprocessing.get_context("spawn")  # no forked copies of torch's or Ray's threads
-        pool = ProcessPoolExecutor(
-            self.workers, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
-        )
+        pool = ProcessPoolExecutor(self.workers, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),))
         pending: dict[Future, Job] = {pool.submit(_run_in_worker, job.to_json(), out): job for job in jobs}
         finished = False
         try:

@@ -32,7 +32,12 @@ def run_job(job_data: dict[str, Any], out: str) -> dict[str, Any]:
     start = time.perf_counter()
     record: dict[str, Any] = {"id": job.id, "row": job.row, "scenario": job.scenario_key, "table": job.table}
     try:
-        result = _train(job, Path(out)) if job.train is not None else _solve(job, Path(out))
+        if job.train is not None:
+            result = _train(job, Path(out))
+        elif job.shipped is not None:
+            result = _shipped(job, Path(out))
+        else:
+            result = _solve(job, Path(out))
         record.update(result)
     except CovermoveError as exc:
         record["refused"] = str(exc)
@@ -82,6 +87,63 @@ def _train(job: Job, out: Path) -> dict[str, Any]:
         "mean_gap_over_placements": summary.get("mean_gap"),
         "placements": summary.get("placements"),
         "placements_finished": summary.get("finished"),
+    }
+
+
+SHIPPED = "shipped"
+"""The package folder (``covermove/reproduction/shipped/``) of the trained runs shipped with covermove."""
+
+
+def shipped_runs() -> Path:
+    """Where the shipped runs are (made by ``scripts/ship_runs.py``; each with its ``provenance.json``)."""
+    from importlib.resources import files
+
+    return Path(str(files("covermove.reproduction"))) / SHIPPED
+
+
+def _shipped(job: Job, out: Path) -> dict[str, Any]:
+    """A shipped run: copied into the reproduction's folder and evaluated here — at the reference placement (the
+    table's cell) and at every placement of ``D`` against its references — not retrained."""
+    import shutil
+
+    import numpy as np
+
+    from covermove.learning import evaluation
+    from covermove.learning.runs import load_agent, read_json
+    from covermove.scenario import load_scenario
+    from covermove.solvers import solve
+
+    assert job.shipped is not None
+    source = shipped_runs() / job.shipped
+    if not (source / "provenance.json").is_file():
+        have = sorted(p.name for p in shipped_runs().glob("*") if p.is_dir()) if shipped_runs().is_dir() else []
+        raise CovermoveError(
+            f"no shipped run {job.shipped} in this covermove (it has: {', '.join(have) or 'none'}); "
+            "run the protocol that trains its learners (covermove reproduce --full)"
+        )
+    run_dir = out / RUNS / job.id
+    discard_run(out, job)
+    shutil.copytree(source, run_dir)
+    scenario = load_scenario(job.scenario, n_robots=job.n_robots)
+    result = solve(scenario, f"policy:{run_dir}")
+    _write_solution(out, job, scenario, result)
+    agent, _ = load_agent(run_dir)
+    refs = read_json(run_dir / "references.json")
+    rows = np.array(refs["placements"], dtype=np.float64).reshape(-1, scenario.n_adversaries)
+    summary = evaluation.summarise(
+        evaluation.roll_out(agent, scenario, rows), refs["references"][str(scenario.n_robots)], scenario.n_robots
+    )
+    metrics = _last_metrics(run_dir)
+    return {
+        **_result_fields(result),
+        "run_dir": str(run_dir.relative_to(out)),
+        "train_seconds": metrics.get("wall_seconds"),
+        "env_steps": metrics.get("env_steps"),
+        "mean_gap_over_placements": summary.get("mean_gap"),
+        "placements": summary.get("placements"),
+        "placements_finished": summary.get("finished"),
+        "source": "shipped",
+        "provenance": read_json(run_dir / "provenance.json"),
     }
 
 

@@ -31,8 +31,11 @@ def draw_figures(out: Path, records: Sequence[dict[str, Any]], scenarios: dict[s
         ablation = {group.label: _runs(out, records, key, group.label, table=False) for group in ABLATIONS}
         ablation = {label: runs for label, runs in ablation.items() if runs}
         base = BASE_LEARNER.label
-        if ablation and learners.get(base):
-            drawn["ablation"].append(_ablation(out, key, {base: learners[base], **ablation}, scenario.name))
+        # The ablation's base: an H-PPO run of the ablation's own budget where one was trained beside it (the learners'
+        # rows being shipped runs), else the table's H-PPO runs.
+        bases = _runs(out, records, key, base, table=False) or learners.get(base)
+        if ablation and bases:
+            drawn["ablation"].append(_ablation(out, key, {base: bases, **ablation}, scenario.name))
     return drawn
 
 
@@ -88,6 +91,7 @@ def write_report(
         "",
         _protocol_text(protocol),
         "",
+        *_sources_text(records),
         "## Table I",
         "",
         "Rewards on the paper's scale, −J/20 (higher is better); learners are the mean ± standard deviation over "
@@ -126,16 +130,42 @@ def _figure_grid(out: Path, records: Sequence[dict[str, Any]], key: str) -> str:
     return "\n\n".join(lines)
 
 
+def _sources_text(records: Sequence[dict[str, Any]]) -> list[str]:
+    """Which learner rows come from runs shipped with covermove (and how those were made) and which were trained in
+    this run."""
+    shipped = [r for r in records if r.get("source") == "shipped"]
+    trained = [r for r in records if "train_seconds" in r and r.get("source") != "shipped"]
+    if not shipped:
+        return []
+    lines = ["**Where the learners' numbers come from.**", ""]
+    for r in shipped:
+        p = r.get("provenance", {})
+        made = f"`{p.get('command', '?')}` at commit {str(p.get('commit', '?'))[:10]} on {p.get('date', '?')}"
+        minutes = (r.get("train_seconds") or 0) / 60
+        steps = r.get("env_steps") or 0
+        lines.append(f"- {r['scenario']} {r['row']}: a run shipped with covermove, evaluated here, not retrained "
+                     f"({minutes:.0f} min, {steps:,} env-steps of training; made by {made}).")  # fmt: skip
+    for r in trained:
+        lines.append(f"- {r['scenario']} {r['row']} ({r['id']}, for the ablation): trained in this run, "
+                     f"{(r.get('train_seconds') or 0) / 60:.1f} min.")  # fmt: skip
+    return [*lines, ""]
+
+
 def _protocol_text(p: Protocol) -> str:
     train = f"{p.train_minutes:g} min" if p.train_minutes else f"{p.train_steps:,} env-steps"
     ablation = ", ".join(p.ablation_scenarios) or "none"
+    learners = (
+        f"D-PPO and H-PPO: {p.seeds} shipped run{'s' if p.seeds > 1 else ''} each (see below), the ablation "
+        f"{train} of training each on one core"
+        if p.shipped_runs
+        else f"D-PPO and H-PPO {p.seeds} seed{'s' if p.seeds > 1 else ''} × {train} of training each on one core"
+    )
     return (
-        f"Protocol `{p.name}`: {p.n_robots or 'the preset number of'} robots, reference placements; D-PPO and "
-        f"H-PPO {p.seeds} seed{'s' if p.seeds > 1 else ''} × {train} of training each on one core; SCIP's MINLP "
-        f"stopped at {p.minlp_time_limit:g} s; the surrogate optimiser {p.surrogate_budget} evaluations or "
-        f"{p.surrogate_time_limit:g} s; ablation ({', '.join(g.label for g in ABLATIONS)}; {p.ablation_seeds} seed"
-        f"{'s' if p.ablation_seeds != 1 else ''}) on {ablation}."
-        + (" **A quick run is a preview: its learners are far from converged.**" if p.name == "quick" else "")
+        f"Protocol `{p.name}`: {p.n_robots or 'the preset number of'} robots, reference placements; "
+        f"{learners}; SCIP's MINLP stopped at {p.minlp_time_limit:g} s; the surrogate optimiser "
+        f"{p.surrogate_budget} evaluations or {p.surrogate_time_limit:g} s; ablation "
+        f"({', '.join(g.label for g in ABLATIONS)}; {p.ablation_seeds} seed{'s' if p.ablation_seeds != 1 else ''}) "
+        f"on {ablation}." + (" **A quick run is a preview: its optimisers stop early.**" if p.name == "quick" else "")
     )
 
 

@@ -42,6 +42,10 @@ class Protocol:
     ablation_scenarios: tuple[str, ...] = ("M1", "M2")
     """Presets of the ablation (the paper's Fig. 6): H-PPO without shaping and with the scalar encoding."""
     ablation_seeds: int = 2
+    shipped_runs: bool = False
+    """The learners' rows evaluate the trained runs shipped with covermove (made by ``scripts/ship_runs.py`` from
+    this protocol's full settings) instead of training them; ``seeds`` of them. The ablation is still trained,
+    beside an H-PPO run of the same budget."""
 
     def to_json(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -57,15 +61,17 @@ class Protocol:
 
 QUICK = Protocol(
     name="quick",
-    seeds=2,
+    seeds=1,
     train_minutes=0.5,
     minlp_time_limit=20.0,
     surrogate_budget=60,
     surrogate_time_limit=20.0,
     ablation_scenarios=("M2",),
     ablation_seeds=1,
+    shipped_runs=True,
 )
-"""Everything in about ten minutes on two cores: short training, short time limits (a preview, not the table)."""
+"""Everything in a few minutes on two cores: the learners' shipped runs evaluated (not retrained), short time
+limits for the optimisers, and a short ablation trained here."""
 
 FULL = Protocol(name="full")
 """The paper-scale protocol: 3 seeds × 30 minutes per learner, SCIP's 10-minute limit (hours on two cores)."""
@@ -104,6 +110,7 @@ FIELD_RULES: dict[str, tuple[Any, str]] = {
     "half_integer": (lambda v: isinstance(v, bool), "must be true or false"),
     "ablation_scenarios": (_names, "must be a list of preset names or scenario files"),
     "ablation_seeds": (_integer, "must be an integer"),
+    "shipped_runs": (lambda v: isinstance(v, bool), "must be true or false"),
 }
 """The JSON type of every :class:`Protocol` setting (``protocol.json``); :func:`check` then checks the ranges."""
 
@@ -201,6 +208,7 @@ class Job:
     method: str | None = None  # a solver job: the method spec and its options
     options: dict[str, Any] = field(default_factory=dict)
     train: dict[str, Any] | None = None  # a training job: TrainConfig fields
+    shipped: str | None = None  # a shipped run's name: the job evaluates it instead of training
     table: bool = True  # part of Table I (False: an ablation run only)
     estimate_seconds: float = 1.0  # for scheduling the longest jobs first
 
@@ -229,10 +237,19 @@ def build_jobs(protocol: Protocol, scenarios: dict[str, tuple[str, Scenario]]) -
             jobs.append(job)
         for row in LEARNERS:
             for seed in range(p.seeds):
+                job_id = f"{key}-{row.stem}-seed{seed}"
+                if p.shipped_runs:
+                    jobs.append(Job(job_id, row.label, scenario, key, p.n_robots, shipped=job_id, estimate_seconds=15))
+                    continue
                 settings = {**p.train_options, "algo": row.algo, "seed": seed}
-                jobs.append(_train_job(p, scenario, key, row.label, f"{key}-{row.stem}-seed{seed}", settings,
-                                       row.estimate(p)))  # fmt: skip
+                jobs.append(_train_job(p, scenario, key, row.label, job_id, settings, row.estimate(p)))
         if scenario in p.ablation_scenarios:
+            if p.shipped_runs:  # the ablation's base, trained here for the same budget as the ablation
+                for seed in range(p.ablation_seeds):
+                    settings = {**p.train_options, "algo": BASE_LEARNER.algo, "seed": seed}
+                    job_id = f"{key}-{BASE_LEARNER.stem}-here-seed{seed}"
+                    job = _train_job(p, scenario, key, BASE_LEARNER.label, job_id, settings, BASE_LEARNER.estimate(p))
+                    jobs.append(dataclasses.replace(job, table=False))
             for group in ABLATIONS:
                 for seed in range(p.ablation_seeds):
                     settings = {**p.train_options, "algo": BASE_LEARNER.algo, "seed": seed, **group.changes}

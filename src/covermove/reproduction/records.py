@@ -54,6 +54,10 @@ TRAIN_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "placements": (_maybe(_count), "must be null or a non-negative integer"),
     "placements_finished": (_maybe(_count), "must be null or a non-negative integer"),
 }
+SHIPPED_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "source": (lambda v: v == "shipped", 'must be "shipped"'),
+    "provenance": (lambda v: isinstance(v, dict), "must be an object (how the shipped run was made)"),
+}
 OUTCOME_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "refused": (_text, "must be the refusal's message"),
     "failed": (_text, "must be the failure's message"),
@@ -102,9 +106,11 @@ def check_record(data: Any, job: Job) -> None:
         raise CovermoveError(f"{outcomes[1]}: a record is refused or failed, not both")
     if not outcomes:  # a result: the solver's or the trained team's crossing (or its unfinished episode)
         rules.update(RESULT_RULES)
-        if job.train is not None:
+        if _learner(job):
             rules.update(TRAIN_RULES)
-        for key in ("cost", "finished", "steps", *(("run_dir",) if job.train is not None else ())):
+        if job.shipped is not None:
+            rules.update(SHIPPED_RULES)
+        for key in ("cost", "finished", "steps", *(("run_dir",) if _learner(job) else ())):
             if key not in data:
                 raise CovermoveError(f"{key}: missing")
     for key, value in data.items():
@@ -118,7 +124,7 @@ def check_record(data: Any, job: Job) -> None:
     if not outcomes:
         if (data["cost"] is not None) != data["finished"]:
             raise CovermoveError("cost: a number exactly when finished is true (only crossings have a cost)")
-        if job.train is not None and data["run_dir"] != f"{RUNS}/{job.id}":
+        if _learner(job) and data["run_dir"] != f"{RUNS}/{job.id}":
             raise CovermoveError(f"run_dir: must be {RUNS}/{job.id} (this job's run folder)")
 
 
@@ -129,7 +135,7 @@ def missing_output(out: Path, job: Job, record: dict[str, Any]) -> str | None:
     solution = out / SOLUTIONS / f"{job.id}.json"
     if not solution.is_file():
         return f"its solution {solution} is missing"
-    if job.train is not None:
+    if _learner(job):
         run = out / record["run_dir"]
         if not run.is_dir():
             return f"its run folder {run} is missing"
@@ -140,6 +146,11 @@ def missing_output(out: Path, job: Job, record: dict[str, Any]) -> str | None:
         except CovermoveError as exc:
             return f"its run folder is unusable ({' '.join(str(exc).split())})"
     return None
+
+
+def _learner(job: Job) -> bool:
+    """A job whose record points to a run folder: a training job, or a shipped run's evaluation."""
+    return job.train is not None or job.shipped is not None
 
 
 def _shown(value: Any) -> str:

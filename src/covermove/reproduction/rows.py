@@ -98,4 +98,3 @@ ABLATIONS: tuple[AblationRow, ...] = (
     AblationRow("no shaping", "hppo-no-shaping", {"shaping": False}),
     AblationRow("scalar encoding", "hppo-scalar-encoding", {"encoding": "scalar"}),
 )
-
