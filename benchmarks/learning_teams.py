@@ -41,12 +41,19 @@ PROTOCOL = ",".join(
     [
         "M1:dppo:shared:2-4:3:20",
         "M1:hppo:shared:2-4:3:20",
-        "M1:hppo:shared:3:3:10", "M2:hppo:shared:3:2:30", "M3:hppo:shared:3:2:30",
-        "M1:hppo:central:3:3:10", "M2:hppo:central:3:2:30", "M3:hppo:central:3:2:30",
-        "M1:dppo:shared:2-4:1:20:20", "M1:dppo:shared:2-4:1:20:10", "M1:dppo:shared:2-4:1:20:5",
-        "M1:dppo:shared:5:1:20", "M1:dppo:shared:8:1:20",
+        "M1:hppo:shared:3:3:10",
+        "M2:hppo:shared:3:2:30",
+        "M3:hppo:shared:3:2:30",
+        "M1:hppo:central:3:3:10",
+        "M2:hppo:central:3:2:30",
+        "M3:hppo:central:3:2:30",
+        "M1:dppo:shared:2-4:1:20:20",
+        "M1:dppo:shared:2-4:1:20:10",
+        "M1:dppo:shared:2-4:1:20:5",
+        "M1:dppo:shared:5:1:20",
+        "M1:dppo:shared:8:1:20",
     ]
-)  # fmt: skip
+)
 EXACT_UP_TO = 5
 """Team sizes whose references are the certified optimum (the exact solver's reach on M1 in minutes)."""
 
@@ -91,8 +98,17 @@ def train_job(job: Job, out: str) -> str:
 
     run_dir = Path(out) / job.name
     sizes = job.sizes if len(job.sizes) > 1 else job.sizes[0]
-    config = TrainConfig(scenario=job.scenario, algo=job.algo, policy=job.policy, n_robots=sizes, seed=job.seed,
-                         minutes=job.minutes, total_steps=10**12, observe_radius=job.radius, torch_threads=1)  # fmt: skip
+    config = TrainConfig(
+        scenario=job.scenario,
+        algo=job.algo,
+        policy=job.policy,
+        n_robots=sizes,
+        seed=job.seed,
+        minutes=job.minutes,
+        total_steps=10**12,
+        observe_radius=job.radius,
+        torch_threads=1,
+    )
     resume = (run_dir / "checkpoint.pt").exists()
     trainer = Trainer(config, run_dir, resume=resume, log=lambda line: None)
     if resume and trainer._budget_spent(trainer.progress.wall_seconds):
@@ -159,8 +175,11 @@ def size_summary(result: dict, n: int) -> dict | None:
         summary["gap_at_reference"] = gaps[k]
     below = [c is not None and c < b - 1e-9 for c, b in zip(costs, data["baseline"], strict=True)]
     summary["below_baseline"] = int(sum(below))
-    summary["baseline_gap_mean"] = float(np.mean([_gap(c, b) for c, b in zip(costs, data["baseline"], strict=True)])) \
-        if all(c is not None for c in costs) else None  # fmt: skip
+    summary["baseline_gap_mean"] = (
+        float(np.mean([_gap(c, b) for c, b in zip(costs, data["baseline"], strict=True)]))
+        if all(c is not None for c in costs)
+        else None
+    )
     if data["groups_at_reference"] is not None:
         summary["groups_gap_at_reference"] = _gap(costs[k], data["groups_at_reference"])
     return summary
@@ -208,18 +227,19 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
     for job in jobs:
         if job.name in results:
             groups.setdefault((job.scenario, job.algo, job.policy, job.sizes, job.minutes, job.radius), []).append(job)
-    for (scenario, algo, policy, trained, minutes, radius), members in groups.items():
+    for (scenario, algo, _, trained, minutes, radius), members in groups.items():
         if len(trained) < 2 or radius is not None:
             continue
+        learner = algo.upper().replace("PPO", "-PPO")
         lines += [
             "",
-            f"### {scenario}, shared {algo.upper().replace('PPO', '-PPO')}, trained on n ∈ {{{', '.join(map(str, trained))}}}, "
+            f"### {scenario}, shared {learner}, trained on n ∈ {{{', '.join(map(str, trained))}}}, "
             f"{len(members)} seed(s) × {minutes:g} min",
             "",
             "| n | trained? | finished | mean gap over D (exact) | gap at reference (exact) | below baseline | "
             "gap to the group planner at reference |",
             "|---|---|---|---|---|---|---|",
-        ]  # fmt: skip
+        ]
         for n in sizes:
             per_seed = [size_summary(results[j.name], n) for j in members]
             if any(s is None for s in per_seed):
@@ -227,26 +247,35 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
             finished = f"{sum(s['finished'] for s in per_seed)}/{sum(s['placements'] for s in per_seed)}"
             below = f"{sum(s['below_baseline'] for s in per_seed)}/{sum(s['placements'] for s in per_seed)}"
             mean_gap = _mean_pct([s.get("mean_gap") for s in per_seed]) if "mean_gap" in per_seed[0] else "–"
-            ref_gap = _mean_pct([s.get("gap_at_reference") for s in per_seed]) if "gap_at_reference" in per_seed[0] else "–"
-            groups_gap = (_mean_pct([s.get("groups_gap_at_reference") for s in per_seed])
-                          if "groups_gap_at_reference" in per_seed[0] else "–")  # fmt: skip
+            ref_gap = (
+                _mean_pct([s.get("gap_at_reference") for s in per_seed]) if "gap_at_reference" in per_seed[0] else "–"
+            )
+            groups_gap = (
+                _mean_pct([s.get("groups_gap_at_reference") for s in per_seed])
+                if "groups_gap_at_reference" in per_seed[0]
+                else "–"
+            )
             mark = "trained" if n in trained else "held out"
             lines.append(f"| {n} | {mark} | {finished} | {mean_gap} | {ref_gap} | {below} | {groups_gap} |")
     # n = 3, shared against central.
-    lines += ["", "### n = 3: the shared policy beside the centralised learner", "",
-              "| scenario | learner | seeds × minutes | gap at reference | mean gap over D |", "|---|---|---|---|---|"]  # fmt: skip
+    lines += [
+        "",
+        "### n = 3: the shared policy beside the centralised learner",
+        "",
+        "| scenario | learner | seeds × minutes | gap at reference | mean gap over D |",
+        "|---|---|---|---|---|",
+    ]
     for (scenario, algo, policy, trained, minutes, radius), members in groups.items():
         if trained != (3,) or radius is not None:
             continue
         per_seed = [size_summary(results[j.name], 3) for j in members]
         name = f"{policy} {algo}"
-        lines.append(
-            f"| {scenario} | {name} | {len(members)} × {minutes:g} | "
-            f"{_mean_pct([s.get('gap_at_reference') for s in per_seed])} | {_mean_pct([s.get('mean_gap') for s in per_seed])} |"
-        )  # fmt: skip
+        at_reference = _mean_pct([s.get("gap_at_reference") for s in per_seed])
+        mean_gap = _mean_pct([s.get("mean_gap") for s in per_seed])
+        lines.append(f"| {scenario} | {name} | {len(members)} × {minutes:g} | {at_reference} | {mean_gap} |")
     # Partial observation.
     radius_rows = []
-    for (scenario, algo, policy, trained, minutes, radius), members in groups.items():
+    for (_, algo, _, trained, _, radius), members in groups.items():
         if len(trained) < 2:
             continue
         for n in (3, 4):
@@ -254,8 +283,13 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
             if all(s is not None for s in per_seed):
                 radius_rows.append((radius, n, algo, [s.get("mean_gap") for s in per_seed]))
     if radius_rows:
-        lines += ["", "### Partial observation: each robot sees only the teammates within R", "",
-                  "| R | n | learner | mean gap over D |", "|---|---|---|---|"]  # fmt: skip
+        lines += [
+            "",
+            "### Partial observation: each robot sees only the teammates within R",
+            "",
+            "| R | n | learner | mean gap over D |",
+            "|---|---|---|---|",
+        ]
         for radius, n, algo, gaps in sorted(radius_rows, key=lambda r: (r[2], -(r[0] or 1e9), r[1])):
             lines.append(f"| {'∞' if radius is None else f'{radius:g}'} | {n} | shared {algo} | {_mean_pct(gaps)} |")
     return "\n".join(lines) + "\n"
@@ -297,12 +331,21 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
                 highs.append(100 * np.max(values))
                 kinds.append(kind)
         ys_arr = np.array(ys)
-        ax.plot(xs, ys, color=colour, lw=1.5, label=f"shared {algo.upper()[:1]}-PPO trained on {min(trained_sizes)}–{max(trained_sizes)}")
+        ax.plot(
+            xs,
+            ys,
+            color=colour,
+            lw=1.5,
+            label=f"shared {algo.upper()[:1]}-PPO trained on {min(trained_sizes)}–{max(trained_sizes)}",
+        )
         ax.fill_between(xs, lows, highs, color=colour, alpha=0.15, lw=0)
         for x, y, kind in zip(xs, ys_arr, kinds, strict=True):
             ax.plot(x, y, marker=marker, color=colour, mfc=colour if kind == "exact" else "white", ms=6)
-    alone = [j for j in jobs if j.name in results and len(j.sizes) == 1 and j.policy == "shared" and j.scenario == "M1"
-             and j.radius is None]  # fmt: skip
+    alone = [
+        j
+        for j in jobs
+        if j.name in results and len(j.sizes) == 1 and j.policy == "shared" and j.scenario == "M1" and j.radius is None
+    ]
     for job in alone:
         s = size_summary(results[job.name], job.sizes[0])
         if s is not None:
@@ -310,8 +353,24 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
             if value is not None:
                 ax.plot(job.sizes[0], 100 * value, marker="*", color="black", ms=11, ls="none")
     ax.plot([], [], marker="*", color="black", ls="none", label="shared policy trained at that size alone")
-    ax.plot([], [], marker="o", color="grey", mfc="grey", ls="none", label=f"gap to the exact optimum (n ≤ {EXACT_UP_TO}), mean over D")
-    ax.plot([], [], marker="o", color="grey", mfc="white", ls="none", label="gap to the group planner (K = 3), reference placement")
+    ax.plot(
+        [],
+        [],
+        marker="o",
+        color="grey",
+        mfc="grey",
+        ls="none",
+        label=f"gap to the exact optimum (n ≤ {EXACT_UP_TO}), mean over D",
+    )
+    ax.plot(
+        [],
+        [],
+        marker="o",
+        color="grey",
+        mfc="white",
+        ls="none",
+        label="gap to the group planner (K = 3), reference placement",
+    )
     if trained_sizes:
         ax.axvspan(min(trained_sizes) - 0.5, max(trained_sizes) + 0.5, color="grey", alpha=0.12, lw=0)
         ax.text(np.mean(sorted(trained_sizes)), ax.get_ylim()[1], "trained sizes", ha="center", va="top", fontsize=8)
@@ -333,7 +392,9 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
                     points.setdefault(job.radius, []).append(s["mean_gap"])
             order = sorted(points, key=lambda r: 1e9 if r is None else r)
             labels = ["∞" if r is None else f"{r:g}" for r in order]
-            ax.plot(range(len(order)), [100 * np.mean(points[r]) for r in order], marker="o", color=colour, label=f"n = {n}")
+            ax.plot(
+                range(len(order)), [100 * np.mean(points[r]) for r in order], marker="o", color=colour, label=f"n = {n}"
+            )
             ax.set_xticks(range(len(order)), labels)
         ax.set_xlabel("observation radius R")
         ax.set_ylabel("mean gap over D to the optimum (%)")
@@ -369,7 +430,9 @@ def main() -> None:
             continue
         key = f"{job.name}@{(run_dir / 'model.pt').stat().st_mtime_ns}"
         if key not in stored:
-            evaluate_at = sizes if len(job.sizes) > 1 and job.scenario == "M1" and job.radius is None else list(job.sizes)
+            evaluate_at = (
+                sizes if len(job.sizes) > 1 and job.scenario == "M1" and job.radius is None else list(job.sizes)
+            )
             if job.radius is not None:
                 evaluate_at = [n for n in (3, 4) if n in sizes or n in job.sizes]
             stored[key] = evaluate_run(run_dir, evaluate_at, job.radius)
@@ -380,8 +443,11 @@ def main() -> None:
         results[job.name] = stored[key]
     from covermove.io import write_text_atomic
 
-    argv = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in (("jobs", args.jobs), ("sizes", args.sizes))
-                    if v != parser.get_default(k))  # fmt: skip
+    argv = " ".join(
+        f"--{k.replace('_', '-')} {v}"
+        for k, v in (("jobs", args.jobs), ("sizes", args.sizes))
+        if v != parser.get_default(k)
+    )
     text = report(jobs, results, sizes, started, argv)
     write_text_atomic(RESULTS, text)
     print(text)
