@@ -10,6 +10,7 @@ gives the seconds per update spent in the roll-out and in ``ppo.update``.
     python benchmarks/learning_throughput.py                        # M1, M2, M3 × H-PPO, D-PPO × 1, 2 threads
     python benchmarks/learning_throughput.py --baseline HEAD~3      # the same, interleaved with another revision
     python benchmarks/learning_throughput.py --scenarios M2 --algos hppo --threads 2 --repeats 3
+    python benchmarks/learning_throughput.py --policies shared --robots 3,8,16 --scenarios M2   # the shared policy
 
 ``--baseline REV`` also measures the learner (``src/covermove/learning``) of a git revision, with everything else
 from this checkout, in the same run, alternating with this checkout measurement by measurement so that both see the
@@ -49,20 +50,20 @@ def worker(job: dict) -> dict:
     config = TrainConfig(
         scenario=job["scenario"], algo=job["algo"], seed=job["seed"], device=job["device"],
         torch_threads=job["threads"], total_steps=256 * 64 * (job["warmup"] + job["updates"]),
-        eval_every=10**9, eval_placements=1, checkpoint_seconds=1e9,
+        eval_every=10**9, eval_placements=1, checkpoint_seconds=1e9, policy=job["policy"], n_robots=job["robots"],
     )  # fmt: skip
     run_dir = Path(tempfile.mkdtemp(prefix="throughput-"))
     try:
-        trainer = trainer_module.Trainer(config, run_dir / "run")
+        trainer = trainer_module.Trainer(config, run_dir / "run", log=lambda line: None)
         ends: list[float] = []
         cpu_ends: list[float] = []
         rollout: list[float] = []
         update_seconds: list[float] = []
         collect, update = trainer._collect, trainer_module.update
 
-        def timed_collect():  # type: ignore[no-untyped-def]
+        def timed_collect(*args, **kwargs):  # type: ignore[no-untyped-def]
             start = time.perf_counter()
-            result = collect()
+            result = collect(*args, **kwargs)
             rollout.append(time.perf_counter() - start)
             return result
 
@@ -94,7 +95,7 @@ def worker(job: dict) -> dict:
         "update_seconds": statistics.mean(update_seconds[warm:]),
         "first_update_seconds": rollout[0] + update_seconds[0],
         "torch": torch.__version__,
-        "obs_dim": trainer.team.obs_dim,
+        "parameters": sum(p.numel() for p in trainer.agent.parameters()),
     }
 
 
@@ -137,6 +138,8 @@ def main() -> None:
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     parser.add_argument("--scenarios", default="M1,M2,M3")
     parser.add_argument("--algos", default="hppo,dppo")
+    parser.add_argument("--policies", default="central", help="central, shared or both, comma-separated")
+    parser.add_argument("--robots", default="3", help="team sizes, comma-separated (the scenario's default: 3)")
     parser.add_argument("--threads", default="1,2", help="torch threads, comma-separated")
     parser.add_argument("--updates", type=int, default=6, help="timed updates per measurement")
     parser.add_argument("--warmup", type=int, default=2, help="updates before the timed ones (at least 1)")
@@ -153,9 +156,10 @@ def main() -> None:
         return
 
     settings = [
-        {"scenario": s, "algo": a, "threads": int(t), "updates": args.updates, "warmup": args.warmup,
-         "device": args.device, "seed": args.seed}
-        for s in args.scenarios.split(",") for a in args.algos.split(",") for t in args.threads.split(",")
+        {"scenario": s, "algo": a, "policy": p, "robots": int(n), "threads": int(t), "updates": args.updates,
+         "warmup": args.warmup, "device": args.device, "seed": args.seed}
+        for s in args.scenarios.split(",") for a in args.algos.split(",") for p in args.policies.split(",")
+        for n in args.robots.split(",") for t in args.threads.split(",")
     ]  # fmt: skip
     started = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     load_before = _load()
@@ -166,13 +170,13 @@ def main() -> None:
         results: dict[tuple, dict[str, list[dict]]] = {}
         for repeat in range(args.repeats):
             for job in settings:
-                key = (job["scenario"], job["algo"], job["threads"])
+                key = (job["scenario"], job["algo"], job["policy"], job["robots"], job["threads"])
                 # Alternate which tree goes first, so that neither always follows the other.
                 names = list(sources) if repeat % 2 == 0 else list(reversed(sources))
                 for name in names:
                     result = measure(job, sources[name])
                     results.setdefault(key, {}).setdefault(name, []).append(result)
-                    print(f"{name:>24}: {key[0]} {key[1]} {key[2]} thread(s): "
+                    print(f"{name:>24}: {' '.join(map(str, key))} thread(s): "
                           f"{result['steps_per_second']:,.0f} env-steps/s (roll-out {result['rollout_seconds']:.3f} s, "
                           f"update {result['update_seconds']:.3f} s)", flush=True)  # fmt: skip
     load_after = _load()
@@ -189,8 +193,9 @@ def main() -> None:
         "is shared: other work running at the same time slows both columns alike). `python "
         "benchmarks/learning_throughput.py " + " ".join(sys.argv[1:]) + "`.",
         "",
-        f"Default hyper-parameters (256 worlds × 64 steps = 16,384 env-steps per update, 4 epochs × 4 minibatches, "
-        f"2 × 256 hidden, relative encoding); {args.warmup} warm-up update(s), then {args.updates} timed; the median "
+        f"Default hyper-parameters (256 worlds × 64 steps = 16,384 env-steps per update, 4 epochs × 4 minibatches; "
+        f"central: 2 × 256 hidden, relative encoding; shared: 64 hidden); {args.warmup} warm-up update(s), then "
+        f"{args.updates} timed; the median "
         f"of {args.repeats} measurement(s) per cell. env-steps/s include the PPO updates; roll-out and update are "
         "seconds per update.",
         "",
@@ -202,15 +207,15 @@ def main() -> None:
 
     arrow = " → ".join(names)
     lines += [
-        f"| scenario | algo | threads | obs width | env-steps/s ({arrow}) | ratio | roll-out s | update s | "
-        "CPU s per update |",
-        "|---|---|---|---|---|---|---|---|---|",
+        f"| scenario | algo | policy | robots | threads | parameters | env-steps/s ({arrow}) | ratio | roll-out s | "
+        "update s | CPU s per update |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for (scenario, algo, threads), by in results.items():
+    for (scenario, algo, policy, robots, threads), by in results.items():
         rates = [median(by[name], "steps_per_second") for name in names]
         ratio = f"{rates[-1] / rates[0]:.2f}×" if len(rates) == 2 else ""
         lines.append(
-            f"| {scenario} | {algo} | {threads} | {by[names[-1]][0]['obs_dim']} | "
+            f"| {scenario} | {algo} | {policy} | {robots} | {threads} | {by[names[-1]][0]['parameters']:,} | "
             f"{' → '.join(f'{r:,.0f}' for r in rates)} | {ratio} | {pair(by, 'rollout_seconds')} | "
             f"{pair(by, 'update_seconds')} | {pair(by, 'cpu_seconds_per_update', 2)} |"
         )
@@ -220,8 +225,9 @@ def main() -> None:
         "depends on what else runs on the machine, the wall-clock rates do.",
     ]
     text = "\n".join(lines) + "\n"
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
+    from covermove.io import write_text_atomic
+
+    write_text_atomic(args.out, text)
     print(text)
 
 

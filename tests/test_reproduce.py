@@ -236,8 +236,10 @@ def test_shipped_runs_are_evaluated_not_retrained_and_the_report_says_so(tiny, t
     shipped = tmp_path / "shipped"
     for algo in ("dppo", "hppo"):
         work = tmp_path / "train" / algo
-        config = TrainConfig(scenario=tiny, n_robots=2, algo=algo, total_steps=32 * 16 * 3, num_envs=32, rollout_steps=16,
-                             eval_every=2, torch_threads=1)  # fmt: skip
+        config = TrainConfig(
+            scenario=tiny, n_robots=2, algo=algo, total_steps=32 * 16 * 3, num_envs=32, rollout_steps=16,
+            eval_every=2, torch_threads=1,
+        )  # fmt: skip
         Trainer(config, work, log=lambda line: None).train(progress_bar=False)
         target = shipped / f"tiny-{algo}-seed0"
         target.mkdir(parents=True)
@@ -265,5 +267,5 @@ def test_shipped_runs_are_evaluated_not_retrained_and_the_report_says_so(tiny, t
     assert "trained in this run" in report
     monkeypatch.setattr(jobs_module, "shipped_runs", lambda: tmp_path / "nothing")
     missing = reproduce(tmp_path / "out2", p, workers=1, progress=False)
-    refused = [r for r in missing.records if r["id"] == "tiny-dppo-seed0"][0]
+    refused = next(r for r in missing.records if r["id"] == "tiny-dppo-seed0")
     assert "no shipped run tiny-dppo-seed0" in refused["refused"]

@@ -79,7 +79,7 @@ def update(
                 -advantage * ratio, -advantage * ratio.clamp(1 - config.clip_coef, 1 + config.clip_coef)
             )
             policy_loss = (surrogate * weight).sum() / total
-            entropy_mean = (entropy * weight).sum() / total
+            entropy_mean = entropy.mean()  # per team: the sum over its robots still on the route
             value_mean = value_loss.mean()
             loss = policy_loss + config.value_coef * value_mean - entropy_coef * entropy_mean
 
@@ -102,16 +102,18 @@ def update(
 
 
 def _terms(agent: TeamAgent, batch: GroupBatch, value_clip: float | None) -> tuple[torch.Tensor, ...]:
-    """Per unit (a world, or a robot): the ratio, its log, the advantage, the unit's weight (1, or 0 for a robot
-    that had finished) and entropy; and the value loss per value unit (clipped around the old value by
-    ``value_clip``, as PPO does, unless it is ``None``)."""
+    """Per unit (a world, or a robot): the ratio, its log, the advantage and the unit's weight (1, or 0 for a robot
+    that had finished); per world the team's entropy; and the value loss per value unit (clipped around the old
+    value by ``value_clip``, as PPO does, unless it is ``None``)."""
     log_prob, entropy, value = agent.evaluate_actions(batch.obs, batch.action)
     acting = batch.acting.to(log_prob.dtype)
     old = batch.speed_log_prob + batch.guard_log_prob
+    # The entropy bonus is the team's, the sum over its robots still on the route, whatever the ratio's unit: the
+    # shared policy is then regularised as much as the centralised learners are.
+    entropy = (entropy * acting).sum(-1)
     if agent.joint_ratio:  # the team's joint action: one unit per world
         log_ratio = ((log_prob - old) * acting).sum(-1)
         advantage = batch.advantage
-        entropy = (entropy * acting).sum(-1)
         weight = torch.ones_like(log_ratio)
     else:  # each robot's own action, weighted out once it has finished
         log_ratio = (log_prob - old) * acting
