@@ -1,19 +1,30 @@
-"""The certified optimum over a speed lattice, by dynamic programming over joint positions.
+"""The certified optimum over a speed lattice, by dynamic programming over joint positions (docs/model.md §3).
 
 Once speeds lie on the lattice ``{0, vmax/K, …, vmax}`` the robots' positions live on a finite grid; guards never
 change the next state (they are optimised per step by the cost model); every move only advances robots. The joint
 state is a multiset of grid positions (robots are homogeneous), and the sum of grid indices grows with every step
 that moves a robot. So the best plan is a shortest path in a DAG, solved exactly by one backward sweep over
-states grouped by that sum — vectorised over all states and joint speeds of a group, no Python loop per state.
+states grouped by that sum.
 
-The value function ``V`` (optimal cost-to-go from every joint state) and the optimal joint speed per state are
-kept, so the solution is also a closed-loop feedback policy (:class:`ExactPolicy`).
+Two kernels run the sweep (``kernel=``):
+
+* ``"numba"`` (the default): the compiled kernel of :mod:`covermove.solvers._kernels`, on every core; co-located
+  robots take multisets of speeds and dominated speeds are skipped (§3.2); the guard search is exact (§3.3);
+* ``"numpy"``: the reference — vectorised over all states and joint speed *tuples* of a stage, with the guard
+  search of :func:`covermove.cost.best_guard_risk_rm`. The tests check the kernel against it.
+
+Both read the cost model's ingredients (:class:`~covermove.solvers.lattice.CostTables`); ties between joint speeds
+go to the lexicographically smallest speed vector over the robots in sorted order, within a relative tolerance of
+1e-12, so that both kernels pick the same plan. The value function ``V`` (optimal cost-to-go from every joint
+state) and the optimal joint speed per state are kept, so the solution is also a closed-loop feedback policy
+(:class:`ExactPolicy`).
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -25,10 +36,24 @@ from covermove import cost
 from covermove.errors import CovermoveError, ProblemTooLarge
 from covermove.scenario import Scenario
 from covermove.solvers import Plan
-from covermove.solvers.lattice import PositionGrid, check_levels
+from covermove.solvers.lattice import (
+    TIE_TOLERANCE,
+    CostTables,
+    PositionGrid,
+    SlotLayout,
+    SweepModel,
+    check_levels,
+)
 
-MAX_TRANSITIONS = 2_000_000_000
-"""Default refusal threshold: joint states × joint speeds evaluated by one sweep."""
+KERNELS = ("numba", "numpy")
+"""The sweep's implementations: the compiled kernel (default) and the numpy reference."""
+DEFAULT_KERNEL = "numba"
+
+MAX_TRANSITIONS = 1e11
+"""Default refusal threshold: the transitions (joint states × the joint speeds tried there) one sweep evaluates.
+The numpy reference refuses above :data:`NUMPY_MAX_TRANSITIONS` unless a limit is given."""
+NUMPY_MAX_TRANSITIONS = 2e9
+"""The numpy reference's default threshold (it evaluates every joint speed tuple, at about 5e6 per second)."""
 MAX_STAGES = 1e6
 """The sweep visits states in stages of equal grid-index sum (about n·G of them); each costs Python overhead."""
 MEMORY_LIMIT_BYTES = 8 * 2**30
@@ -41,37 +66,44 @@ _CHUNK_ROWS = 1 << 18
 
 @dataclass(frozen=True)
 class ProblemSize:
-    """How big the dynamic programme is, known before any work is done.
+    """How big the dynamic programme is, known before any work is done (cheap: no grid, no big integers).
 
     Counts are floats (estimates, exact while below 2**53); astronomically large ones are ``inf``, with their
-    decimal logarithm kept in ``log10_transitions``.
+    decimal logarithms kept. ``transitions`` counts what the selected ``kernel`` evaluates: joint speed *multisets*
+    with dominated speeds skipped for ``"numba"`` (docs/model.md §3.2), every joint speed *tuple* for
+    ``"numpy"``. ``seconds`` is the estimated wall time of the sweep on this machine (the one-time compilation of
+    the kernel, cached afterwards, not included).
     """
 
     grid_points: float
     states: float
-    joint_speeds: float
+    joint_speeds: float  # joint speed tuples per state, (K+1)^n
     transitions: float
     memory_bytes: float
     log10_states: float
     log10_joint_speeds: float
+    log10_transitions: float
+    seconds: float
+    kernel: str = DEFAULT_KERNEL
 
     @property
     def _log10_memory(self) -> float:
         per_state = math.log10(self.memory_bytes / self.states) if math.isfinite(self.memory_bytes) else 1.5
         return self.log10_states + per_state
 
-    @property
-    def log10_transitions(self) -> float:
-        return self.log10_states + self.log10_joint_speeds
-
     def describe(self) -> str:
-        seconds = self.log10_transitions + math.log10(_SECONDS_PER_TRANSITION)
+        per_state = "joint speeds" if self.kernel == "numpy" else "speed multisets"
+        log_per_state = self.log10_transitions - self.log10_states
         return (
-            f"{_count(self.states, self.log10_states)} joint states × "
-            f"{_count(self.joint_speeds, self.log10_joint_speeds)} joint speeds = "
-            f"{_scientific(self.log10_transitions)} transitions (roughly {_duration(seconds)}), "
+            f"{_count(self.states, self.log10_states)} joint states × about "
+            f"{_scientific(log_per_state)} {per_state} = {_scientific(self.log10_transitions)} transitions "
+            f"(roughly {_duration(_log10(self.seconds))} with the {self.kernel} kernel), "
             f"about {_scientific(self._log10_memory - math.log10(2**30), 3)} GiB"
         )
+
+
+def _log10(value: float) -> float:
+    return math.log10(value) if 0 < value < math.inf else (-math.inf if value <= 0 else 400.0)
 
 
 def _exp10(log10_value: float) -> float:
@@ -97,11 +129,93 @@ def _duration(log10_seconds: float) -> str:
     for unit, size in (("years", 365 * 86400), ("days", 86400), ("h", 3600), ("min", 60)):
         if seconds >= 2 * size:
             return f"{seconds / size:,.0f} {unit}"
-    return f"{seconds:.0f} s"
+    return f"{seconds:.0f} s" if seconds >= 1 else "under a second"
 
 
-_SECONDS_PER_TRANSITION = 2e-7
-"""Measured order of magnitude on the project's machine (M2, 4 robots: 2.9e8 transitions in about 55 s)."""
+_NUMPY_SECONDS_PER_TRANSITION = 2e-7
+"""The numpy reference on the project's machine (M2, 4 robots: 2.9e8 transitions in about 55 s)."""
+_KERNEL_NS = (25.0, 18.0, 9.0)
+"""The compiled kernel's CPU time per transition on the project's machine, ``a + b·m + c·E[candidates]``
+nanoseconds (m adversaries; E[candidates] the guard products the guard search tries per transition), measured by
+``benchmarks/exact_solver.py``."""
+_KERNEL_NS_PER_STATE = 400.0
+"""Per state: unranking it and starting its enumeration."""
+_KERNEL_OVERHEAD_SECONDS = 1.0
+"""Loading the cached kernel and building the tables."""
+_PARALLEL_EFFICIENCY = 0.9
+
+
+def threads() -> int:
+    """The threads the compiled kernel uses (numba's default: the usable cores, or ``NUMBA_NUM_THREADS``)."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cores = os.cpu_count() or 1
+    configured = os.environ.get("NUMBA_NUM_THREADS", "")
+    return max(1, min(cores, int(configured))) if configured.isdigit() and int(configured) > 0 else max(1, cores)
+
+
+def _coset_counts(scenario: Scenario, step: float) -> list[float]:
+    """Grid points per coset of the lattice (one per distinct start short of ``L``)."""
+    return [
+        max(0.0, math.ceil((scenario.route_length - s0) / step - 1e-9))
+        for s0 in sorted(set(scenario.start))
+        if s0 < scenario.route_length
+    ]
+
+
+def _contest(scenario: Scenario, levels: int) -> tuple[float, float]:
+    """At the reference placement: the share of the route where a robot could guard two or more adversaries, and
+    the mean number of adversaries there (sampled on 512 points; it sizes the guard search of the estimate)."""
+    lo = min(scenario.start) if scenario.start else 0.0
+    points = np.linspace(lo, scenario.route_length, 512)
+    _, zones = cost.risk_and_zones(scenario, points[None, :], np.array(scenario.reference_positions)[None, :])
+    count = zones[0].sum(axis=-1)
+    several = count >= 2
+    share = float(several.mean()) * levels / (levels + 1)  # a robot at full speed guards no one
+    return share, float(count[several].mean()) if several.any() else 1.0
+
+
+def problem_size(scenario: Scenario, levels: int, kernel: str = DEFAULT_KERNEL) -> ProblemSize:
+    """Estimate states, transitions, peak memory and wall time of the exact solver (cheap: no grid, no big
+    integers). ``size.seconds`` is the estimated wall time of the sweep."""
+    kernel = _check_kernel(kernel)
+    n, m = scenario.n_robots, scenario.n_adversaries
+    step = scenario.max_speed * scenario.dt / levels
+    counts = _coset_counts(scenario, step)
+    points = sum(counts) + 1.0
+    log_states = _log10_comb(points + n - 1, n)
+    log_joint = n * math.log10(levels + 1)
+    states, joint = _exp10(log_states), _exp10(log_joint)
+    if log_states < 15:
+        states = float(comb(int(points) + n - 1, n))
+    if log_joint < 15:
+        joint = float((levels + 1) ** n)
+    if kernel == "numpy":
+        log_transitions = log_states + log_joint
+        transitions = states * joint
+        per_state = 8 + 8 + 2 * n + 8  # value, policy, grid indices, sweep order
+        per_row = 2 * (n * (8 * 5 + 2 * m * 9) + 8 * 8)  # one transition's working arrays and their temporaries
+        memory = states * per_state + _CHUNK_ROWS * per_row
+        seconds = transitions * _NUMPY_SECONDS_PER_TRANSITION
+    else:
+        # a slot's choices: every (cell, useful speed level) pair; the transitions are the multisets of n of them
+        k = levels
+        pairs = sum(c * (k + 1) - (k + 1) * (k - 2) / 2 - 1 if c > k else c * (c + 3) / 2 for c in counts)
+        pairs = pairs + 1.0
+        log_transitions = _log10_comb(pairs + n - 1, n)
+        transitions = _exp10(log_transitions)
+        if log_transitions < 15:
+            transitions = float(comb(round(pairs) + n - 1, n))
+        memory = states * 24 + 150 * 2**20  # value, policy and the stage order; numba and its compiled code
+        share, targets = _contest(scenario, levels)
+        candidates = (1.0 + share * (targets - 1.0)) ** max(0, n - 1)
+        a, b, c = _KERNEL_NS
+        cpu = transitions * (a + b * m + c * candidates) * 1e-9 + states * _KERNEL_NS_PER_STATE * 1e-9
+        seconds = cpu / (_PARALLEL_EFFICIENCY * threads()) + _KERNEL_OVERHEAD_SECONDS
+    return ProblemSize(
+        points, states, joint, transitions, memory, log_states, log_joint, log_transitions, seconds, kernel
+    )
 
 
 def _log10_comb(top: float, k: int) -> float:
@@ -110,22 +224,10 @@ def _log10_comb(top: float, k: int) -> float:
     return sum(math.log10(top - i) for i in range(k)) - math.lgamma(k + 1) / math.log(10)
 
 
-def problem_size(scenario: Scenario, levels: int) -> ProblemSize:
-    """Estimate states, transitions and peak memory of the exact solver (cheap: no grid, no big integers)."""
-    n, m = scenario.n_robots, scenario.n_adversaries
-    step = scenario.max_speed * scenario.dt / levels
-    points = sum(max(0.0, math.ceil((scenario.route_length - s0) / step - 1e-9)) for s0 in set(scenario.start)) + 1.0
-    log_states = _log10_comb(points + n - 1, n)
-    log_joint = n * math.log10(levels + 1)
-    states, joint = _exp10(log_states), _exp10(log_joint)
-    if log_states < 15:
-        states = float(comb(int(points) + n - 1, n))
-    if log_joint < 15:
-        joint = float((levels + 1) ** n)
-    per_state = 8 + 8 + 2 * n + 8  # value, policy, grid indices, sweep order
-    per_row = 2 * (n * (8 * 5 + 2 * m * 9) + 8 * 8)  # one transition's working arrays and their temporaries
-    memory = states * per_state + _CHUNK_ROWS * per_row
-    return ProblemSize(points, states, joint, states * joint, memory, log_states, log_joint)
+def _check_kernel(kernel: str) -> str:
+    if kernel not in KERNELS:
+        raise CovermoveError(f"kernel must be one of {', '.join(KERNELS)}, got {kernel!r}")
+    return kernel
 
 
 def _multisets(points: int, n: int) -> np.ndarray:
@@ -163,13 +265,18 @@ class ExactSolution:
     adversary_positions: tuple[float, ...]
     grid: PositionGrid
     value: np.ndarray  # (S,) optimal cost-to-go by state rank
-    best_joint: np.ndarray  # (S,) index into joint_speeds of the optimal move, -1 at the goal
-    joint_speeds: np.ndarray  # (J, n) speed levels, one per sorted robot slot
+    best_joint: np.ndarray  # (S,) the optimal joint speed (see :func:`decode_joint`), -1 at the goal
+    speed_levels: int
     size: ProblemSize
     seconds: float
+    kernel: str = DEFAULT_KERNEL
 
     def __post_init__(self) -> None:
         self._rank = _Ranker(self.grid.size, self.scenario.n_robots)
+
+    def joint_levels(self, joint: int) -> np.ndarray:
+        """The speed level of each robot slot (robots sorted by position) of a joint speed index."""
+        return decode_joint(joint, self.scenario.n_robots, self.speed_levels)
 
     def state_index(self, robot_positions: np.ndarray) -> tuple[int, np.ndarray]:
         """Rank of the joint state holding the robots, and the robots' order by position."""
@@ -187,7 +294,7 @@ class ExactSolution:
         joint = self.best_joint[rank]
         speeds = np.zeros(self.scenario.n_robots)
         if joint >= 0:
-            speeds[order] = self.grid.speeds[self.joint_speeds[joint]]
+            speeds[order] = self.grid.speeds[self.joint_levels(joint)]
         return speeds
 
     def start_value(self) -> float:
@@ -199,10 +306,18 @@ class ExactSolution:
 
     def rollout(self) -> np.ndarray:
         """Optimal speeds ``(T, n)`` from the start until every robot is at ``L`` (followed on grid indices)."""
-        return _follow(self.grid, self.joint_speeds, self._rank, lambda rank, _: self.best_joint[rank])
+        return _follow(self.grid, self.joint_levels, self._rank, lambda rank, _: self.best_joint[rank])
 
 
-def _follow(grid: PositionGrid, joint: np.ndarray, rank: _Ranker, choose) -> np.ndarray:
+def decode_joint(joint: int, n: int, levels: int) -> np.ndarray:
+    """Speed levels ``(n,)`` of a joint index over sorted robot slots: mixed radix ``K+1``, slot 0 most significant
+    (the order of ``itertools.product``)."""
+    base = levels + 1
+    radix = base ** np.arange(n - 1, -1, -1, dtype=np.int64)
+    return (int(joint) // radix) % base
+
+
+def _follow(grid: PositionGrid, decode, rank: _Ranker, choose) -> np.ndarray:
     """Speeds ``(T, n)`` of the path that ``choose(state rank, step) -> joint index`` takes from the start.
 
     The path is followed on grid indices, never on float positions; every step advances a robot, so it ends
@@ -215,7 +330,7 @@ def _follow(grid: PositionGrid, joint: np.ndarray, rank: _Ranker, choose) -> np.
             return np.array(speeds).reshape(-1, n)
         order = np.argsort(index, kind="stable")
         levels = np.empty(n, dtype=np.int64)
-        levels[order] = joint[choose(int(rank(index[order][None, :])[0]), t)]
+        levels[order] = decode(choose(int(rank(index[order][None, :])[0]), t))
         speeds.append(grid.speeds[levels])
         index = grid.next_index[index, levels]
     raise RuntimeError("the optimal path did not reach the goal")  # unreachable: every step moves a robot
@@ -268,11 +383,9 @@ class _JointModel:
         self.goal = int(self.rank(np.full((1, self.n), self.finish))[0])
         self.start = int(self.rank(np.sort(grid.start_index)[None, :])[0])
         # Per grid point and per speed level, the cost model's ingredients (never a second formula).
-        raw_table, zone_table = cost.risk_and_zones(scenario, grid.values[None, :], np.array(z)[None, :])
-        self.raw_t = np.ascontiguousarray(raw_table[0].T)  # (m, G)
-        alpha = np.broadcast_to(cost.guard_alpha(scenario, grid.speeds), (grid.size, levels + 1))
-        factor = cost.guard_factors(zone_table[0][:, None, :], alpha)  # (G, K+1, m)
-        self.factor_t = np.ascontiguousarray(factor.reshape(-1, scenario.n_adversaries).T)  # (m, G·(K+1))
+        tables = CostTables.build(scenario, grid, z)
+        self.raw_t = tables.raw_t  # (m, G)
+        self.factor_t = tables.factor_t  # (m, G·(K+1))
 
     def transitions(self):
         """Yield ``(ranks (N,), next_rank (N·J,), step_cost (N·J,))`` for all states but the goal, in decreasing
@@ -308,8 +421,12 @@ class _JointModel:
                 yield ranks, next_rank, step_cost
 
 
-def _checked_size(scenario: Scenario, levels: int, max_transitions: float, memory_limit: float) -> ProblemSize:
-    size = problem_size(scenario, levels)
+def _checked_size(
+    scenario: Scenario, levels: int, max_transitions: float | None, memory_limit: float, kernel: str
+) -> ProblemSize:
+    size = problem_size(scenario, levels, kernel)
+    if max_transitions is None:
+        max_transitions = NUMPY_MAX_TRANSITIONS if kernel == "numpy" else MAX_TRANSITIONS
     stages = scenario.n_robots * size.grid_points
     if stages > MAX_STAGES:
         raise ProblemTooLarge(
@@ -320,87 +437,130 @@ def _checked_size(scenario: Scenario, levels: int, max_transitions: float, memor
         raise ProblemTooLarge(
             f"exact solver refused {scenario.name} with {scenario.n_robots} robots and K = {levels} "
             f"({levels + 1} speeds): {size.describe()} (limits {max_transitions:.3g} transitions, "
-            f"{memory_limit / 2**30:.1f} GiB); use fewer robots or speed levels, or raise --max-transitions"
+            f"{memory_limit / 2**30:.1f} GiB); use fewer robots or speed levels, raise --max-transitions, or plan "
+            "with --method groups (docs/model.md §3.5)"
         )
     return size
+
+
+def _first_within_tolerance(total: np.ndarray) -> np.ndarray:
+    """Per row, the first column whose total is within the tie tolerance of the row's minimum (docs/model.md
+    §3.3: ties go to the lexicographically smallest joint speed, not to floating-point noise)."""
+    low = total.min(axis=1, keepdims=True)
+    return np.argmax(total <= low + TIE_TOLERANCE * np.maximum(1.0, np.abs(low)), axis=1)
+
+
+def _numba_model(scenario: Scenario, z: tuple[float, ...], levels: int) -> SweepModel:
+    grid = PositionGrid.build(scenario, levels)
+    layout = SlotLayout.build((1,) * scenario.n_robots, grid.size)
+    return SweepModel(layout, grid, CostTables.build(scenario, grid, z), scenario)
 
 
 def solve_lattice(
     scenario: Scenario,
     adversary_positions: Sequence[float],
     levels: int | None = None,
-    max_transitions: float = MAX_TRANSITIONS,
+    max_transitions: float | None = None,
     memory_limit: int = MEMORY_LIMIT_BYTES,
+    kernel: str = DEFAULT_KERNEL,
 ) -> ExactSolution:
-    """Optimal cost-to-go over all joint states for one adversary placement (ignores ``max_steps``)."""
+    """Optimal cost-to-go over all joint states for one adversary placement (ignores ``max_steps``).
+
+    ``kernel``: ``"numba"`` (compiled, the default) or ``"numpy"`` (the reference). ``max_transitions``: refuse
+    above this many transitions (default :data:`MAX_TRANSITIONS`, or :data:`NUMPY_MAX_TRANSITIONS` for numpy).
+    """
     t0 = time.perf_counter()
+    kernel = _check_kernel(kernel)
     levels = check_levels(scenario, levels)
     z = scenario.check_adversary_positions(adversary_positions)
-    size = _checked_size(scenario, levels, max_transitions, memory_limit)
-    model = _JointModel(scenario, z, levels)
-    value = np.full(len(model.states), np.inf)
-    best = np.full(len(model.states), -1, dtype=np.int32)
-    value[model.goal] = 0.0
-    n_joint = len(model.joint)
-    for ranks, next_rank, step_cost in model.transitions():
+    size = _checked_size(scenario, levels, max_transitions, memory_limit, kernel)
+    if kernel == "numba":
+        model = _numba_model(scenario, z, levels)
+        value, best = model.sweep()
+        return ExactSolution(
+            scenario, z, model.grid, value, best, levels, size, time.perf_counter() - t0, kernel
+        )
+    reference = _JointModel(scenario, z, levels)
+    value = np.full(len(reference.states), np.inf)
+    best = np.full(len(reference.states), -1, dtype=np.int64)
+    value[reference.goal] = 0.0
+    n_joint = len(reference.joint)
+    for ranks, next_rank, step_cost in reference.transitions():
         total = (step_cost + value[next_rank]).reshape(len(ranks), n_joint)
-        choice = total.argmin(axis=1)
+        choice = _first_within_tolerance(total)
         value[ranks] = total[np.arange(len(ranks)), choice]
         best[ranks] = choice
-    return ExactSolution(scenario, z, model.grid, value, best, model.joint, size, time.perf_counter() - t0)
+    return ExactSolution(scenario, z, reference.grid, value, best, levels, size, time.perf_counter() - t0, kernel)
 
 
 def solve_horizon(
     scenario: Scenario,
     adversary_positions: Sequence[float],
     levels: int | None = None,
-    max_transitions: float = MAX_TRANSITIONS,
+    max_transitions: float | None = None,
     memory_limit: int = MEMORY_LIMIT_BYTES,
+    kernel: str = DEFAULT_KERNEL,
 ) -> tuple[np.ndarray, float]:
     """The optimal plan that brings every robot to ``L`` within ``max_steps`` steps, and its cost.
 
-    Backward induction over time layers on stored transitions: ``V_t(s)`` is the least cost to finish from ``s``
-    within ``t`` steps. Used when the unconstrained optimum needs more than ``max_steps`` steps.
+    Backward induction over time layers: ``V_t(s)`` is the least cost to finish from ``s`` within ``t`` steps.
+    Used when the unconstrained optimum needs more than ``max_steps`` steps.
     """
+    kernel = _check_kernel(kernel)
     levels = check_levels(scenario, levels)
     z = scenario.check_adversary_positions(adversary_positions)
-    size = _checked_size(scenario, levels, max_transitions, memory_limit)
-    layer_work = size.transitions * scenario.max_steps * _LAYER_COST
+    size = _checked_size(scenario, levels, max_transitions, memory_limit, kernel)
+    if max_transitions is None:
+        max_transitions = NUMPY_MAX_TRANSITIONS if kernel == "numpy" else MAX_TRANSITIONS
+    layer_work = size.transitions * scenario.max_steps * (_LAYER_COST if kernel == "numpy" else 1.0)
     if layer_work > max_transitions:
         raise ProblemTooLarge(
             f"the optimum within max_steps = {scenario.max_steps} needs {scenario.max_steps} sweeps over "
             f"{size.transitions:.3g} transitions (like {layer_work:.3g} transitions, limit {max_transitions:.3g}); "
             "raise max_steps, use fewer robots or speed levels, or raise --max-transitions"
         )
-    stored = size.transitions * 16 + size.states * scenario.max_steps * 12
+    if kernel == "numpy":
+        stored = size.transitions * 16 + size.states * scenario.max_steps * 12
+    else:
+        stored = size.states * (scenario.max_steps * 8 + 16)
     if stored + size.memory_bytes > memory_limit:
         raise ProblemTooLarge(
-            f"the optimum within max_steps = {scenario.max_steps} needs the transitions stored: about "
+            f"the optimum within max_steps = {scenario.max_steps} needs about "
             f"{(stored + size.memory_bytes) / 2**30:.1f} GiB (limit {memory_limit / 2**30:.1f} GiB)"
         )
-    model = _JointModel(scenario, z, levels)
-    chunks = list(model.transitions())
-    n_joint = len(model.joint)
-    value = np.full(len(model.states), np.inf)
-    value[model.goal] = 0.0
-    layers = []  # layers[t-1][s]: the optimal joint speed from s with t steps left
-    for _ in range(scenario.max_steps):
-        new_value = value.copy()
-        best = np.full(len(model.states), -1, dtype=np.int32)
-        for ranks, next_rank, step_cost in chunks:
-            total = (step_cost + value[next_rank]).reshape(len(ranks), n_joint)
-            choice = total.argmin(axis=1)
-            new_value[ranks] = total[np.arange(len(ranks)), choice]
-            best[ranks] = choice
-        layers.append(best)
-        value = new_value
-    optimum = float(value[model.start])
+    n = scenario.n_robots
+    decode = lambda joint: decode_joint(joint, n, levels)  # noqa: E731
+    if kernel == "numba":
+        model = _numba_model(scenario, z, levels)
+        value, layers = model.layers(scenario.max_steps)
+        rank = _Ranker(model.grid.size, n)
+        start = model.layout.rank(np.sort(model.grid.start_index))[0]
+        grid = model.grid
+    else:
+        reference = _JointModel(scenario, z, levels)
+        chunks = list(reference.transitions())
+        n_joint = len(reference.joint)
+        value = np.full(len(reference.states), np.inf)
+        value[reference.goal] = 0.0
+        layers = []  # layers[t-1][s]: the optimal joint speed from s with t steps left
+        for _ in range(scenario.max_steps):
+            new_value = value.copy()
+            best = np.full(len(reference.states), -1, dtype=np.int64)
+            for ranks, next_rank, step_cost in chunks:
+                total = (step_cost + value[next_rank]).reshape(len(ranks), n_joint)
+                choice = _first_within_tolerance(total)
+                new_value[ranks] = total[np.arange(len(ranks)), choice]
+                best[ranks] = choice
+            layers.append(best)
+            value = new_value
+        rank, start, grid = reference.rank, reference.start, reference.grid
+    optimum = float(value[start])
     if not np.isfinite(optimum):
         raise CovermoveError(
             f"max_steps: no plan on this speed lattice brings every robot to L within {scenario.max_steps} steps"
         )
     # Forward from the start: at step t, max_steps − t steps are left.
-    speeds = _follow(model.grid, model.joint, model.rank, lambda rank, t: layers[scenario.max_steps - t - 1][rank])
+    speeds = _follow(grid, decode, rank, lambda r, t: layers[scenario.max_steps - t - 1][r])
     return speeds, optimum
 
 
@@ -421,20 +581,23 @@ def plan(
     scenario: Scenario,
     adversary_positions: Sequence[float],
     speed_levels: int | None = None,
-    max_transitions: float = MAX_TRANSITIONS,
+    max_transitions: float | None = None,
     memory_limit: int = MEMORY_LIMIT_BYTES,
+    kernel: str = DEFAULT_KERNEL,
 ) -> Plan:
     """The optimal crossing over the speed lattice: every robot reaches ``L`` within ``max_steps``.
 
     ``lower_bound`` is the optimum itself (the value function at the start), so the gap is 0: the certificate is
-    the dynamic programme. The replayed cost must equal it.
+    the dynamic programme. The replayed cost must equal it. ``kernel``: ``"numba"`` (default) or ``"numpy"``.
     """
-    solution = solve_lattice(scenario, adversary_positions, speed_levels, max_transitions, memory_limit)
+    solution = solve_lattice(scenario, adversary_positions, speed_levels, max_transitions, memory_limit, kernel)
     speeds = solution.rollout()
     optimum = solution.start_value()
     horizon_bound = len(speeds) > scenario.max_steps
     if horizon_bound:  # the unconstrained optimum is too slow: solve over time layers
-        speeds, optimum = solve_horizon(scenario, adversary_positions, speed_levels, max_transitions, memory_limit)
+        speeds, optimum = solve_horizon(
+            scenario, adversary_positions, speed_levels, max_transitions, memory_limit, kernel
+        )
     levels = check_levels(scenario, speed_levels)
     details = {
         "speed_levels": levels,
@@ -442,6 +605,7 @@ def plan(
         "grid_points": int(solution.size.grid_points),
         "joint_states": int(solution.size.states),
         "transitions": int(solution.size.transitions),
+        "kernel": solution.kernel,
         "horizon_binding": horizon_bound,
         "unfinished_bound": unfinished_bound(scenario),
     }
@@ -449,7 +613,10 @@ def plan(
 
 
 def policy(
-    scenario: Scenario, speed_levels: int | None = None, max_transitions: float = MAX_TRANSITIONS
+    scenario: Scenario,
+    speed_levels: int | None = None,
+    max_transitions: float | None = None,
+    kernel: str = DEFAULT_KERNEL,
 ) -> ExactPolicy:
     """The closed-loop optimum (the method registry's feedback policy for ``exact``).
 
@@ -457,7 +624,7 @@ def policy(
     placement it is refused (the open-loop plan then solves over time layers). After an adversary moves, a
     re-planned crossing that needs more steps than are left ends unfinished, and is reported so.
     """
-    closed = ExactPolicy(scenario, speed_levels, max_transitions)
+    closed = ExactPolicy(scenario, speed_levels, max_transitions, kernel)
     steps = len(closed.solution(scenario.reference_positions).rollout())
     if steps > scenario.max_steps:
         raise CovermoveError(
@@ -477,19 +644,26 @@ class ExactPolicy:
     """
 
     def __init__(
-        self, scenario: Scenario, speed_levels: int | None = None, max_transitions: float = MAX_TRANSITIONS
+        self,
+        scenario: Scenario,
+        speed_levels: int | None = None,
+        max_transitions: float | None = None,
+        kernel: str = DEFAULT_KERNEL,
     ) -> None:
         from covermove.methods import MAX_TRANSITIONS as TRANSITIONS_OPTION
 
         self.scenario = scenario
         self.speed_levels = check_levels(scenario, speed_levels)
-        self.max_transitions = TRANSITIONS_OPTION.check(max_transitions)
+        self.max_transitions = None if max_transitions is None else TRANSITIONS_OPTION.check(max_transitions)
+        self.kernel = _check_kernel(kernel)
         self._solutions: dict[tuple[float, ...], ExactSolution] = {}
 
     def solution(self, adversary_positions: Sequence[float]) -> ExactSolution:
         key = self.scenario.check_adversary_positions(adversary_positions)
         if key not in self._solutions:
-            self._solutions[key] = solve_lattice(self.scenario, key, self.speed_levels, self.max_transitions)
+            self._solutions[key] = solve_lattice(
+                self.scenario, key, self.speed_levels, self.max_transitions, kernel=self.kernel
+            )
         return self._solutions[key]
 
     def __call__(self, robot_positions: np.ndarray, adversary_positions: np.ndarray, t: int) -> tuple[np.ndarray, None]:

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from covermove import cost
-from covermove.errors import CovermoveError
+from covermove.errors import CovermoveError, ProblemTooLarge
 from covermove.scenario import Scenario
 
 
@@ -80,3 +81,214 @@ class PositionGrid:
         )
         speeds = np.arange(levels + 1) * (scenario.max_speed / levels)
         return cls(np.array(values), next_index, speeds, start_index)
+
+
+# --------------------------------------------------------------------------- joint states over the grid
+
+
+def _comb_table(rows: int, cols: int) -> np.ndarray:
+    """``table[x, i] = C(x, i)`` as int64 (Pascal's triangle; the callers keep every entry below 2**63)."""
+    table = np.zeros((rows, cols), dtype=np.int64)
+    table[:, 0] = 1
+    for x in range(1, rows):
+        table[x, 1:] = table[x - 1, 1:] + table[x - 1, :-1]
+    return table
+
+
+@dataclass(frozen=True)
+class SlotLayout:
+    """Joint states of ``S`` slots on a grid of ``G`` cells (docs/model.md §3.1).
+
+    A slot carries ``weight`` robots that share its position and speed (1 for the exact solver, a group's size for
+    the group planner). Slots of equal weight are interchangeable and form a *class*; a joint state is, per class,
+    a multiset of cells. Slots are ordered by class, class 0 first (the heaviest); a state's rank is
+    ``Σ_c stride_c · colex_c`` with class 0 least significant.
+    """
+
+    weights: tuple[int, ...]
+    grid_size: int
+    cls_start: np.ndarray  # (C,)
+    cls_end: np.ndarray  # (C,)
+    stride: np.ndarray  # (C,)
+    count: np.ndarray  # (C,) multisets per class
+    comb: np.ndarray  # (G + S, S + 2) binomials
+
+    @classmethod
+    def build(cls, weights: tuple[int, ...], grid_size: int) -> SlotLayout:
+        if list(weights) != sorted(weights, reverse=True):
+            raise ValueError("slot weights must be sorted, heaviest first")
+        starts, ends = [], []
+        for k, w in enumerate(weights):
+            if not starts or weights[k - 1] != w:
+                starts.append(k)
+                ends.append(k)
+            ends[-1] = k + 1
+        n_slots = len(weights)
+        comb = _comb_table(grid_size + n_slots, n_slots + 2)
+        count = np.array([comb[grid_size + e - s - 1, e - s] for s, e in zip(starts, ends, strict=True)])
+        stride = np.concatenate([[1], np.cumprod(count)[:-1]]).astype(np.int64)
+        return cls(tuple(weights), grid_size, np.array(starts), np.array(ends), stride, count, comb)
+
+    @property
+    def n_states(self) -> int:
+        return int(np.prod([int(c) for c in self.count]))
+
+    @property
+    def class_of(self) -> np.ndarray:
+        out = np.empty(len(self.weights), dtype=np.int64)
+        for c, (s, e) in enumerate(zip(self.cls_start, self.cls_end, strict=True)):
+            out[s:e] = c
+        return out
+
+    def rank(self, slot_cells: np.ndarray) -> tuple[int, np.ndarray]:
+        """Rank of the state with these slot cells, and the slot permutation that sorts each class by cell."""
+        cells = np.asarray(slot_cells, dtype=np.int64)
+        order = np.arange(len(cells))
+        rank = 0
+        for s, e, stride in zip(self.cls_start, self.cls_end, self.stride, strict=True):
+            local = s + np.argsort(cells[s:e], kind="stable")
+            order[s:e] = local
+            sorted_cells = cells[local]
+            rank += int(stride) * int(sum(int(self.comb[c + i, i + 1]) for i, c in enumerate(sorted_cells)))
+        return rank, order
+
+
+@dataclass(frozen=True)
+class CostTables:
+    """The cost model's ingredients per grid cell and speed level, for one adversary placement (never a second
+    formula: :func:`covermove.cost.risk_and_zones`, :func:`~covermove.cost.guard_alpha` and
+    :func:`~covermove.cost.guard_factors` build them)."""
+
+    raw_t: np.ndarray  # (m, G) unguarded risk η·f_j at each cell
+    factor_t: np.ndarray  # (m, G·(K+1)) guard factor at (cell, level): α inside the zone, 1 outside
+
+    @classmethod
+    def build(cls, scenario: Scenario, grid: PositionGrid, adversary_positions: tuple[float, ...]) -> CostTables:
+        z = np.asarray(adversary_positions, dtype=np.float64)
+        raw_table, zone_table = cost.risk_and_zones(scenario, grid.values[None, :], z[None, :])
+        levels = len(grid.speeds)
+        alpha = np.broadcast_to(cost.guard_alpha(scenario, grid.speeds), (grid.size, levels))
+        factor = cost.guard_factors(zone_table[0][:, None, :], alpha)  # (G, K+1, m)
+        return cls(
+            np.ascontiguousarray(raw_table[0].T),
+            np.ascontiguousarray(factor.reshape(-1, scenario.n_adversaries).T),
+        )
+
+    def targets(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per (cell, level): how many adversaries a guard there weakens (factor < 1), which, and the factors."""
+        m, kinds = self.factor_t.shape
+        useful = self.factor_t < 1.0
+        ntarg = useful.sum(axis=0).astype(np.int64)
+        targ = np.zeros((kinds, max(1, m)), dtype=np.int64)
+        tfac = np.ones((kinds, max(1, m)))
+        for q in np.flatnonzero(ntarg):
+            js = np.flatnonzero(useful[:, q])
+            targ[q, : len(js)] = js
+            tfac[q, : len(js)] = self.factor_t[js, q]
+        return ntarg, targ, tfac
+
+
+def useful_levels(grid: PositionGrid) -> np.ndarray:
+    """The highest speed level worth trying at each cell (docs/model.md §3.2): at ``L`` only level 0; where
+    several levels land on ``L``, only the lowest of them (the same next state with a stronger guard)."""
+    finish = grid.finish_index
+    levels = grid.next_index.shape[1] - 1
+    out = np.full(grid.size, levels, dtype=np.int64)
+    for g in range(grid.size):
+        arrive = np.flatnonzero(grid.next_index[g] == finish)
+        if g == finish:
+            out[g] = 0
+        elif arrive.size:
+            out[g] = int(arrive[0])
+    return out
+
+
+def reduced_pairs(grid: PositionGrid) -> int:
+    """Distinct (cell, speed level) pairs the kernel tries: a slot's choices."""
+    return int((useful_levels(grid) + 1).sum())
+
+
+TIE_TOLERANCE = 1e-12
+"""Two totals within this relative distance are a tie: the lexicographically smaller joint speed wins (both
+kernels of the exact solver use this rule, so floating-point noise never decides a tie)."""
+
+CANDIDATE_LIMIT = 1 << 16
+"""Guard-product vectors one depth of the kernel's guard search may hold."""
+
+
+def candidate_bound(weights: tuple[int, ...], max_targets: int) -> int:
+    """How many guard-product vectors the slots other than slot 0 can produce (before duplicates are dropped)."""
+    bound = 1
+    if max_targets >= 2:
+        for w in weights[1:]:
+            bound *= math.comb(w + max_targets - 1, max_targets - 1)
+    return bound
+
+
+@dataclass
+class SweepModel:
+    """Everything the compiled sweep needs for one layout and one adversary placement."""
+
+    layout: SlotLayout
+    grid: PositionGrid
+    tables: CostTables
+    scenario: Scenario
+
+    def __post_init__(self) -> None:
+        self.ntarg, self.targ, self.tfac = self.tables.targets()
+        self.max_lvl = useful_levels(self.grid)
+        max_targets = int(self.ntarg.max()) if self.ntarg.size else 0
+        self.cap = candidate_bound(self.layout.weights, max_targets)
+        if self.cap > CANDIDATE_LIMIT:
+            raise ProblemTooLarge(
+                f"the guard search of {len(self.layout.weights)} slots of {list(self.layout.weights)} robots over "
+                f"{max_targets} overlapping zones needs up to {self.cap:,} guard products per state (limit "
+                f"{CANDIDATE_LIMIT:,}); use fewer robots or groups"
+            )
+        levels = self.grid.next_index.shape[1]
+        n = len(self.layout.weights)
+        self.radix = np.array([levels ** (n - 1 - k) for k in range(n)], dtype=np.int64)
+        self.goal = self.layout.rank(np.full(n, self.grid.finish_index))[0]
+
+    def _args(self) -> tuple:
+        lay, grid = self.layout, self.grid
+        return (
+            lay.class_of, lay.cls_start, lay.cls_end, lay.stride, lay.count,
+            np.array(lay.weights, dtype=np.int64), self.radix, lay.comb, grid.size - 1,
+            np.ascontiguousarray(grid.next_index, dtype=np.int64), self.max_lvl, self.tables.raw_t, self.ntarg,
+            self.targ, self.tfac, grid.finish_index, float(self.scenario.dt), float(self.scenario.time_penalty),
+            TIE_TOLERANCE,
+        )
+
+    def sweep(self) -> tuple[np.ndarray, np.ndarray]:
+        """Optimal cost-to-go and its joint index (``-1`` at the goal) for every state."""
+        from covermove.solvers import _kernels
+
+        lay = self.layout
+        order, bounds = _kernels.stage_order(
+            lay.n_states, lay.cls_start, lay.cls_end, lay.stride, lay.count, lay.comb, self.grid.size - 1
+        )
+        value = np.full(lay.n_states, np.inf)
+        best = np.full(lay.n_states, -1, dtype=np.int64)
+        _kernels.sweep(order, bounds, value, best, self.goal, self.cap, *self._args())
+        return value, best
+
+    def layers(self, horizon: int) -> tuple[np.ndarray, list[np.ndarray]]:
+        """``V_horizon`` and the best joint index per state for each number of steps left, ``1 … horizon``."""
+        from covermove.solvers import _kernels
+
+        old = np.full(self.layout.n_states, np.inf)
+        old[self.goal] = 0.0
+        layers = []
+        for _ in range(horizon):
+            new = np.empty_like(old)
+            best = np.empty(len(old), dtype=np.int64)
+            _kernels.sweep_layer(old, new, best, self.goal, self.cap, *self._args())
+            layers.append(best)
+            old = new
+        return old, layers
+
+    def decode(self, joint: int) -> np.ndarray:
+        """The speed level of every slot (in sorted slot order) of a joint index."""
+        levels = self.grid.next_index.shape[1]
+        return (int(joint) // self.radix) % levels
