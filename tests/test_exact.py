@@ -20,8 +20,8 @@ import pytest
 
 from covermove.errors import CovermoveError, ProblemTooLarge
 from covermove.scenario import load_scenario
-from covermove.solvers import solve
-from covermove.solvers.exact import ExactPolicy, solve_lattice
+from covermove.solvers import exact, solve
+from covermove.solvers.exact import ExactPolicy, problem_size, solve_lattice
 from covermove.trajectory import replay, simulate
 
 # --------------------------------------------------------------------------- independent brute force
@@ -127,9 +127,10 @@ def test_exact_equals_brute_force(make_scenario, spec, key):
     assert result.lower_bound == pytest.approx(expected, abs=1e-9)
     assert result.gap == 0.0
     assert result.trajectory.finished
-    # The value function at the start is the optimum as well.
-    solution = solve_lattice(scn, z)
-    assert solution.cost_to_go(scn.start_positions) == pytest.approx(expected, abs=1e-9)
+    # The value function at the start is the optimum as well, for both kernels.
+    for kernel in exact.KERNELS:
+        solution = solve_lattice(scn, z, kernel=kernel)
+        assert solution.cost_to_go(scn.start_positions) == pytest.approx(expected, abs=1e-9)
 
 
 @pytest.mark.parametrize("key", ["L6-v2-n2-triangle", "L8-v2-n2-power2+table-end", "L6-v2-dt0.5-n2-table"])
@@ -389,3 +390,102 @@ def test_time_steps_not_exact_in_binary_replay_exactly(dt):
         # The exact plan can wait exactly at the zone's near edge when the lattice reaches it.
         if method == "exact" and dt == 0.1:
             assert 13.0 in result.trajectory.robot_positions
+
+
+# --------------------------------------------------------------------------- the compiled kernel against the reference
+
+
+@pytest.mark.parametrize(
+    ("preset", "robots", "levels"),
+    [("M1", 3, 3), ("M2", 3, 3), ("M3", 3, 3), ("M1", 2, 6), ("M2", 2, 6), ("M3", 2, 6)],
+)
+def test_kernel_equals_numpy_reference_on_presets(preset, robots, levels):
+    """Same value in every joint state, same optimal joint speed (the shared tie rule), same replayed plan."""
+    scn = load_scenario(preset, n_robots=robots)
+    z = scn.reference_positions
+    fast = solve_lattice(scn, z, levels, kernel="numba")
+    slow = solve_lattice(scn, z, levels, kernel="numpy")
+    assert np.max(np.abs(fast.value - slow.value)) <= 1e-9
+    assert np.array_equal(fast.best_joint, slow.best_joint)
+    plans = [exact.plan(scn, z, levels, kernel=k) for k in exact.KERNELS]
+    assert np.array_equal(plans[0].speeds, plans[1].speeds)
+    for p in plans:
+        assert replay(scn, z, p.speeds, p.guards).cost == pytest.approx(p.objective, abs=1e-9)
+    assert plans[0].objective == pytest.approx(plans[1].objective, abs=1e-9)
+    assert plans[0].details["kernel"] == "numba" and plans[1].details["kernel"] == "numpy"
+
+
+def test_closed_loop_behaviour_is_the_same_with_both_kernels():
+    """``solve … --move``: the feedback policy re-plans at the move; both kernels give the same episode."""
+    scn = load_scenario("M1", n_robots=3)
+    schedule = np.array([[25.0]] * 6 + [[22.0]])
+    runs = [simulate(scn, ExactPolicy(scn, kernel=k), adversary_positions=schedule) for k in exact.KERNELS]
+    assert runs[0].finished and runs[1].finished
+    assert np.array_equal(runs[0].speeds, runs[1].speeds)
+    assert runs[0].cost == pytest.approx(runs[1].cost, abs=1e-9)
+
+
+def _canonical_transitions(length: int, vmax: int, n: int) -> int:
+    """Brute force: joint states × joint speed tuples, each mapped to its class under the two rules of
+    docs/model.md §3.2 — co-located robots are interchangeable (sort their speeds), and of the speeds that land a
+    robot on ``L`` only the lowest matters (a robot at ``L`` stands still) — counting the distinct classes."""
+    cells = range(length + 1)
+    seen = set()
+    for state in itertools.combinations_with_replacement(cells, n):
+        for speeds in itertools.product(range(vmax + 1), repeat=n):
+            nxt = tuple(min(length, s + v) for s, v in zip(state, speeds, strict=True))
+            if nxt == state:
+                continue  # standing still
+            canon = tuple(min(v, length - s) for s, v in zip(state, speeds, strict=True))
+            seen.add((state, tuple(sorted(zip(state, canon, strict=True)))))
+    return len(seen)
+
+
+@pytest.mark.parametrize(("length", "vmax", "n"), [(5, 2, 3), (4, 3, 4), (6, 1, 2)])
+def test_symmetry_reduction_counts_by_brute_force(make_scenario, length, vmax, n):
+    scn = make_scenario([{"position": 2, "left": 1, "right": 1, "peak": 1}], route_length=length,
+                        max_speed=float(vmax), n_robots=n)
+    expected = _canonical_transitions(length, vmax, n)
+    solution = solve_lattice(scn, (2.0,))
+    assert solution.evaluated == expected  # what the kernel tried
+    size = problem_size(scn, vmax)
+    assert size.transitions - size.states == expected  # the estimate: every class, plus standing still per state
+    # Five robots at the start: 56 multisets of the four integer speeds instead of 4**5 = 1,024 tuples.
+    assert math.comb(4 + 5 - 1, 5) == 56
+
+
+def test_dominated_speeds_are_dominated_by_brute_force(make_scenario, spec):
+    """§3.2's second rule: of two speeds that both land a robot on ``L``, the lower one costs no more (same next
+    state, a guard at least as strong) — checked with the docs/model.md §1 oracle, risk at ``L`` included."""
+    adversaries, top = TINY["L8-v2-n2-power2+table-end"]
+    params = {**top, "adversaries": adversaries}
+    length = float(top["route_length"])
+    z = [float(a["position"]) for a in adversaries]
+    for here in itertools.product([5.0, 6.0, 7.0, 8.0], repeat=2):
+        for speeds in itertools.product([0.0, 1.0, 2.0], repeat=2):
+            landing = [min(length, s + v) for s, v in zip(here, speeds, strict=True)]
+            for k in range(2):
+                if landing[k] < length or speeds[k] == max(0.0, length - here[k]):
+                    continue
+                lower = list(speeds)
+                lower[k] = max(0.0, length - here[k])
+                cost_high = spec.best_risk(params, list(here), list(speeds), z)
+                cost_low = spec.best_risk(params, list(here), lower, z)
+                assert spec.step(params, list(here), lower, z, [-1, -1])[0] == landing
+                assert cost_low <= cost_high + 1e-12
+
+
+def test_problem_size_carries_seconds_and_the_refusal_quotes_it():
+    small = problem_size(load_scenario("M1", n_robots=2), 3)
+    assert 0 < small.seconds < 10 and small.kernel == "numba"
+    sizes = [problem_size(load_scenario("M2", n_robots=n), 3) for n in (3, 4, 5, 6)]
+    assert all(a.seconds < b.seconds for a, b in itertools.pairwise(sizes))
+    reference = problem_size(load_scenario("M2", n_robots=4), 3, kernel="numpy")
+    assert reference.transitions == reference.states * 4**4  # every tuple
+    assert reference.seconds > sizes[1].seconds
+    with pytest.raises(ProblemTooLarge) as info:
+        solve_lattice(load_scenario("M2", n_robots=7), (25.0, 45.0))
+    message = str(info.value)
+    assert "roughly" in message and "numba kernel" in message and "groups" in message
+    with pytest.raises(CovermoveError, match="kernel"):
+        solve_lattice(load_scenario("M1", n_robots=2), (25.0,), kernel="fortran")

@@ -194,8 +194,15 @@ MAX_TRANSITIONS = Option(
     "max_transitions",
     parse_float("--max-transitions"),
     positive_number("max_transitions"),
-    "refuse problems above T transitions (default 2e9)",
+    "refuse problems above T transitions (defaults: exact 1e11, groups 2e10 over all splits)",
     "T",
+)
+GROUPS = Option(
+    "groups",
+    parse_int("--groups"),
+    positive_int("groups K", maximum=64),
+    "the group planner: robots move in at most K groups (default 3; docs/model.md §3.5)",
+    "K",
 )
 
 DEFAULT_METHOD = "exact"
@@ -209,6 +216,15 @@ register(
         options=(SPEED_LEVELS, MAX_TRANSITIONS),
         closed_loop=True,
         certifies_optimum=True,
+    )
+)
+register(
+    Method(
+        "groups",
+        "covermove.solvers.groups",
+        "the exact optimum over plans in which the robots move in at most K groups (any team size); closed-loop",
+        options=(GROUPS, SPEED_LEVELS, MAX_TRANSITIONS),
+        closed_loop=True,
     )
 )
 register(

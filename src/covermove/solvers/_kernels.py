@@ -84,6 +84,9 @@ def stage_order(n_states, cls_start, cls_end, stride, count, comb, top):
     return order, bounds
 
 
+SERIAL_STAGE = 256
+"""Stages with fewer states than this are swept by one thread."""
+
 U = np.uint64
 """Array indices are cast to unsigned in the hot loops: numba then skips its negative-index wraparound."""
 
@@ -103,7 +106,8 @@ def _evaluate(
     cls_of, cls_start, cls_end, stride, count, weight, radix, comb, top,
     next_idx, max_lvl, raw_t, ntarg, targ, tfac, finish, dt, penalty, tie,
 ):
-    """Least ``step cost + value[next]`` over the joint speeds of one state, and the joint index that attains it.
+    """Least ``step cost + value[next]`` over the joint speeds of one state, the joint index that attains it, and
+    the number of transitions tried.
 
     ``ints``, ``floats`` and ``cand`` are the caller's scratch (:func:`_scratch`).
     """
@@ -201,6 +205,7 @@ def _evaluate(
         o_f[l0] = 0.0 if r0 != 1 else 1.0 - (tfac[U(q0), 0] if w0 == 1 else _ipow(tfac[U(q0), 0], w0))
     best = np.inf
     best_idx = -1
+    leaves = 0  # transitions evaluated
     below = np.inf  # a total below this wins outright; one up to `above` wins with a smaller joint index
     above = np.inf
     x1_r = 0
@@ -239,6 +244,7 @@ def _evaluate(
                 if stays and nb0 == g:
                     o_v[l0] = np.inf  # standing still never helps
                     continue
+                leaves += 1
                 p = 0
                 for i in range(n_low):
                     p += srt[U(n_slots + i)] < nb0
@@ -431,7 +437,7 @@ def _evaluate(
             rk[k] = rk[k + 1]
         k -= 1
         lvl[k] = -1
-    return best, best_idx
+    return best, best_idx, leaves
 
 
 @njit(cache=True)
@@ -515,31 +521,51 @@ def sweep(
     cls_of, cls_start, cls_end, stride, count, weight, radix, comb, top,
     next_idx, max_lvl, raw_t, ntarg, targ, tfac, finish, dt, penalty, tie,
 ):
-    """Fill ``value`` (optimal cost-to-go) and ``best`` (its joint index) for every state, stage by stage."""
+    """Fill ``value`` (optimal cost-to-go) and ``best`` (its joint index) for every state, stage by stage; return
+    the number of transitions evaluated."""
     n_slots = len(weight)
     m = raw_t.shape[0]
     value[goal] = 0.0
     best[goal] = -1
+    total = 0
     for st in range(len(bounds) - 1):
         lo = bounds[st]
         hi = bounds[st + 1]
         size = hi - lo
         if size == 0:
             continue
-        n_chunks = min(size, 32)
-        per = (size + n_chunks - 1) // n_chunks
-        for ch in prange(n_chunks):
+        if size < SERIAL_STAGE:  # a parallel launch costs more than it saves here
             ints, floats, cand = _scratch(n_slots, m, next_idx.shape[1], cap)
-            for i in range(lo + ch * per, min(hi, lo + (ch + 1) * per)):
+            for i in range(lo, hi):
                 r = order[i]
                 if r == goal:
                     continue
-                v, b = _evaluate(
+                v, b, t = _evaluate(
                     r, value, ints, floats, cand, cls_of, cls_start, cls_end, stride, count, weight, radix, comb, top,
                     next_idx, max_lvl, raw_t, ntarg, targ, tfac, finish, dt, penalty, tie,
                 )
                 value[r] = v
                 best[r] = b
+                total += t
+            continue
+        n_chunks = min(size, 32)
+        per = (size + n_chunks - 1) // n_chunks
+        for ch in prange(n_chunks):
+            ints, floats, cand = _scratch(n_slots, m, next_idx.shape[1], cap)
+            local = 0
+            for i in range(lo + ch * per, min(hi, lo + (ch + 1) * per)):
+                r = order[i]
+                if r == goal:
+                    continue
+                v, b, t = _evaluate(
+                    r, value, ints, floats, cand, cls_of, cls_start, cls_end, stride, count, weight, radix, comb, top,
+                    next_idx, max_lvl, raw_t, ntarg, targ, tfac, finish, dt, penalty, tie,
+                )
+                value[r] = v
+                best[r] = b
+                local += t
+            total += local
+    return total
 
 
 @njit(cache=True, parallel=True)
@@ -561,7 +587,7 @@ def sweep_layer(
                 new[r] = 0.0
                 best[r] = -1
                 continue
-            v, b = _evaluate(
+            v, b, _ = _evaluate(
                 r, old, ints, floats, cand, cls_of, cls_start, cls_end, stride, count, weight, radix, comb, top,
                 next_idx, max_lvl, raw_t, ntarg, targ, tfac, finish, dt, penalty, tie,
             )

@@ -270,6 +270,7 @@ class ExactSolution:
     size: ProblemSize
     seconds: float
     kernel: str = DEFAULT_KERNEL
+    evaluated: int = 0  # the transitions the sweep tried
 
     def __post_init__(self) -> None:
         self._rank = _Ranker(self.grid.size, self.scenario.n_robots)
@@ -477,9 +478,8 @@ def solve_lattice(
     if kernel == "numba":
         model = _numba_model(scenario, z, levels)
         value, best = model.sweep()
-        return ExactSolution(
-            scenario, z, model.grid, value, best, levels, size, time.perf_counter() - t0, kernel
-        )
+        seconds = time.perf_counter() - t0
+        return ExactSolution(scenario, z, model.grid, value, best, levels, size, seconds, kernel, model.evaluated)
     reference = _JointModel(scenario, z, levels)
     value = np.full(len(reference.states), np.inf)
     best = np.full(len(reference.states), -1, dtype=np.int64)
@@ -490,7 +490,9 @@ def solve_lattice(
         choice = _first_within_tolerance(total)
         value[ranks] = total[np.arange(len(ranks)), choice]
         best[ranks] = choice
-    return ExactSolution(scenario, z, reference.grid, value, best, levels, size, time.perf_counter() - t0, kernel)
+    seconds = time.perf_counter() - t0
+    evaluated = (len(reference.states) - 1) * n_joint
+    return ExactSolution(scenario, z, reference.grid, value, best, levels, size, seconds, kernel, evaluated)
 
 
 def solve_horizon(
@@ -604,7 +606,7 @@ def plan(
         "speeds": [float(v) for v in solution.grid.speeds],
         "grid_points": int(solution.size.grid_points),
         "joint_states": int(solution.size.states),
-        "transitions": int(solution.size.transitions),
+        "transitions": solution.evaluated,
         "kernel": solution.kernel,
         "horizon_binding": horizon_bound,
         "unfinished_bound": unfinished_bound(scenario),

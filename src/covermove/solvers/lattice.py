@@ -235,6 +235,7 @@ class SweepModel:
     scenario: Scenario
 
     def __post_init__(self) -> None:
+        self.evaluated = 0
         self.ntarg, self.targ, self.tfac = self.tables.targets()
         self.max_lvl = useful_levels(self.grid)
         max_targets = int(self.ntarg.max()) if self.ntarg.size else 0
@@ -261,7 +262,8 @@ class SweepModel:
         )
 
     def sweep(self) -> tuple[np.ndarray, np.ndarray]:
-        """Optimal cost-to-go and its joint index (``-1`` at the goal) for every state."""
+        """Optimal cost-to-go and its joint index (``-1`` at the goal) for every state; ``self.evaluated`` is then
+        the number of transitions the kernel tried."""
         from covermove.solvers import _kernels
 
         lay = self.layout
@@ -270,7 +272,7 @@ class SweepModel:
         )
         value = np.full(lay.n_states, np.inf)
         best = np.full(lay.n_states, -1, dtype=np.int64)
-        _kernels.sweep(order, bounds, value, best, self.goal, self.cap, *self._args())
+        self.evaluated = int(_kernels.sweep(order, bounds, value, best, self.goal, self.cap, *self._args()))
         return value, best
 
     def layers(self, horizon: int) -> tuple[np.ndarray, list[np.ndarray]]:
