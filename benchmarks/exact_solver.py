@@ -1,9 +1,13 @@
-"""Benchmark: time and peak memory of the exact dynamic-programming solver.
+"""Benchmark: the exact solver's numpy reference sweep and its compiled kernel side by side, the largest team each
+preset solves within 10 minutes and 8 GiB, and the group planner's cost for 2 … 16 robots.
 
-M1, M2, M3 with 2, 3 and 4 robots, integer speeds (K = vmax) and half-integer speeds (K = 2·vmax), each case in
-a fresh subprocess so that its peak resident memory is its own. Writes ``benchmarks/results/exact_solver.md``.
+Every case runs in a fresh subprocess, so that its peak resident memory is its own (Python, numpy, numba and the
+compiled kernel included); a first child compiles the kernel into numba's cache, so no case pays for that.
+Writes ``benchmarks/results/exact_solver.md``.
 
-    python benchmarks/exact_solver.py [--timeout SECONDS] [--cases M2:3:3,M2:4:3]
+    python benchmarks/exact_solver.py              # side by side (n = 2, 3, 4), group planner n = 2 … 16
+    python benchmarks/exact_solver.py --long       # also n = 5, M2 n = 4 half-integer, and the largest teams
+    python benchmarks/exact_solver.py --cases M2:4:3 --no-groups
 """
 
 from __future__ import annotations
@@ -22,21 +26,36 @@ import numpy as np
 from covermove.io import write_text_atomic
 
 RESULTS = Path(__file__).parent / "results" / "exact_solver.md"
+LIMIT_SECONDS = 600.0
+LIMIT_GIB = 8.0
 
 CHILD = r"""
 import json, resource, sys, time
-from covermove import load_scenario, solve
+from covermove import load_scenario, replay, solve
 from covermove.errors import ProblemTooLarge
-from covermove.solvers.exact import problem_size
-name, n, k = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+from covermove.solvers import exact, groups
+job, name, n, k, extra = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
 scenario = load_scenario(name, n_robots=n)
-size = problem_size(scenario, k)
-out = {"states": size.states, "transitions": size.transitions, "estimate_gib": size.memory_bytes / 2**30}
+z = scenario.reference_positions
+out = {}
 try:
-    t0 = time.perf_counter()
-    result = solve(scenario, "exact", speed_levels=k)
-    out.update(seconds=time.perf_counter() - t0, solve_seconds=result.solve_seconds, cost=result.cost,
-               steps=result.steps)
+    if job == "exact":
+        size = exact.problem_size(scenario, k, kernel=extra)
+        out.update(states=size.states, transitions=size.transitions, estimate=size.seconds)
+        t0 = time.perf_counter()
+        plan = exact.plan(scenario, z, k, kernel=extra)
+        seconds = time.perf_counter() - t0
+        replayed = replay(scenario, z, plan.speeds, plan.guards)  # every method is scored by the cost model
+        assert abs(replayed.cost - plan.objective) <= 1e-9 * max(1.0, abs(plan.objective))
+        out.update(seconds=seconds, evaluated=plan.details["transitions"], cost=replayed.cost, steps=replayed.steps)
+    elif job == "groups":
+        size = groups.problem_size(scenario, int(extra), k)
+        out.update(states=size.states, transitions=size.transitions, estimate=size.seconds)
+        result = solve(scenario, "groups", groups=int(extra), speed_levels=k)
+        out.update(seconds=result.solve_seconds, cost=result.cost, steps=result.steps, split=result.details["split"])
+    else:
+        result = solve(scenario, "baseline", speed_levels=k)
+        out.update(seconds=result.solve_seconds, cost=result.cost, steps=result.steps)
 except ProblemTooLarge as exc:
     out["refused"] = str(exc)
 out["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -44,11 +63,11 @@ print(json.dumps(out))
 """
 
 
-def run_case(name: str, n: int, levels: int, timeout: float) -> dict:
+def run_child(job: str, name: str, n: int, levels: int, extra: str, timeout: float) -> dict:
     start = time.perf_counter()
     try:
         proc = subprocess.run(
-            [sys.executable, "-c", CHILD, name, str(n), str(levels)],
+            [sys.executable, "-c", CHILD, job, name, str(n), str(levels), extra],
             capture_output=True,
             text=True,
             timeout=timeout,
@@ -56,52 +75,195 @@ def run_case(name: str, n: int, levels: int, timeout: float) -> dict:
     except subprocess.TimeoutExpired:
         return {"timeout": timeout}
     if proc.returncode != 0:
-        return {"error": proc.stderr.strip().splitlines()[-1] if proc.stderr else f"exit {proc.returncode}"}
+        lines = proc.stderr.strip().splitlines()
+        return {"error": lines[-1] if lines else f"exit {proc.returncode}"}
     row = json.loads(proc.stdout.strip().splitlines()[-1])
     row["wall"] = time.perf_counter() - start
     return row
 
 
+def _seconds(row: dict) -> str:
+    if "refused" in row:
+        return "refused"
+    if "timeout" in row:
+        return f"> {row['timeout']:.0f}"
+    if "error" in row:
+        return "error"
+    return f"{row['seconds']:.2f}"
+
+
+def _rate(row: dict, key: str = "evaluated") -> str:
+    return f"{row[key] / row['seconds']:.3g}" if "seconds" in row and row.get(key) else ""
+
+
+def _mib(row: dict) -> str:
+    return f"{row['peak_rss_mib']:.0f}" if "peak_rss_mib" in row and "refused" not in row else ""
+
+
+def side_by_side(cases: list[tuple[str, int, int]], timeout: float, log, rows: dict) -> list[str]:
+    lines = [
+        "| scenario | robots | K | joint states | numpy: transitions | s | transitions/s | MiB | "
+        "kernel: transitions | s | transitions/s | MiB | estimate s | speed-up | cost J | steps |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, n, k in cases:
+        ref = run_child("exact", name, n, k, "numpy", timeout)
+        new = run_child("exact", name, n, k, "numba", timeout)
+        rows[(name, n, k)] = new
+        log(f"{name} n={n} K={k} numpy {ref}\n    numba {new}")
+        cost = new.get("cost", ref.get("cost"))
+        if "cost" in new and "cost" in ref:
+            assert abs(new["cost"] - ref["cost"]) <= 1e-9, (name, n, k, new["cost"], ref["cost"])
+        speedup = f"{ref['seconds'] / new['seconds']:.0f}×" if "seconds" in ref and "seconds" in new else ""
+        states = new.get("states", ref.get("states"))
+        lines.append(
+            f"| {name} | {n} | {k} | {states:,.0f} | {ref.get('evaluated', ref.get('transitions', 0)):.3g} | "
+            f"{_seconds(ref)} | {_rate(ref)} | {_mib(ref)} | {new.get('evaluated', new.get('transitions', 0)):.3g} | "
+            f"{_seconds(new)} | {_rate(new)} | {_mib(new)} | {new.get('estimate', 0):.3g} | {speedup} | "
+            f"{'' if cost is None else f'{cost:.2f}'} | {new.get('steps', ref.get('steps', ''))} |"
+        )
+    return lines
+
+
+def kernel_only(cases: list[tuple[str, int, int]], timeout: float, log, rows: dict) -> list[str]:
+    lines = [
+        "| scenario | robots | K | joint states | transitions | s | transitions/s | peak MiB | estimate s | cost J |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, n, k in cases:
+        row = run_child("exact", name, n, k, "numba", timeout)
+        rows[(name, n, k)] = row
+        log(f"{name} n={n} K={k} numba {row}")
+        cost = f"{row['cost']:.2f}" if "cost" in row else ""
+        lines.append(
+            f"| {name} | {n} | {k} | {row.get('states', 0):,.0f} | "
+            f"{row.get('evaluated', row.get('transitions', 0)):.3g} | {_seconds(row)} | {_rate(row)} | {_mib(row)} | "
+            f"{row.get('estimate', 0):.3g} | {cost} |"
+        )
+    return lines
+
+
+def largest_teams(timeout: float, log, known: dict) -> list[str]:
+    """Per preset and lattice: grow the team while the estimate allows 10 minutes and 8 GiB, and run it (rows
+    already measured are reused)."""
+    from covermove import load_scenario
+    from covermove.solvers.exact import problem_size
+
+    lines = [
+        "| scenario | K | largest team solved | its wall s | peak MiB | the next team |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name in ("M1", "M2", "M3"):
+        for k in (3, 6):
+            solved, last = None, None
+            for n in range(2, 12):
+                size = problem_size(load_scenario(name, n_robots=n), k)
+                if size.seconds > 1.5 * LIMIT_SECONDS or size.memory_bytes > LIMIT_GIB * 2**30:
+                    last = f"{size.seconds / 60:,.0f} min, {size.memory_bytes / 2**30:.2g} GiB (n = {n})"
+                    break
+                row = known.get((name, n, k)) or run_child("exact", name, n, k, "numba", timeout)
+                log(f"largest {name} n={n} K={k} {row}")
+                if "seconds" not in row or row["seconds"] > LIMIT_SECONDS or row["peak_rss_mib"] > LIMIT_GIB * 1024:
+                    last = f"{_seconds(row)} s measured (n = {n})"
+                    break
+                known[(name, n, k)] = row
+                solved = (n, row)
+            cell = f"{solved[0]} | {solved[1]['seconds']:.1f} | {solved[1]['peak_rss_mib']:.0f}" if solved else "– | | "
+            lines.append(f"| {name} | {k} | {cell} | {last or ''} |")
+    return lines
+
+
+def group_table(robots: range, k: int, timeout: float, optimum: dict, log) -> list[str]:
+    lines = [
+        f"| scenario | robots | groups (K = {k}) J | its split | s | baseline J | exact J | groups above exact | "
+        "baseline above groups |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name in ("M1", "M2", "M3"):
+        for n in robots:
+            grouped = run_child("groups", name, n, 3, str(k), timeout)
+            base = run_child("baseline", name, n, 3, "", timeout)
+            log(f"groups {name} n={n} {grouped} baseline {base}")
+            best = optimum.get((name, n, 3))
+            g_cost, b_cost = grouped.get("cost"), base.get("cost")
+            above = f"{100 * (g_cost - best) / best:+.2f} %" if g_cost is not None and best else "–"
+            worse = f"{100 * (b_cost - g_cost) / g_cost:+.1f} %" if g_cost is not None and b_cost is not None else "–"
+            split = "+".join(map(str, grouped.get("split", []))) or _seconds(grouped)
+            lines.append(
+                f"| {name} | {n} | {'' if g_cost is None else f'{g_cost:.2f}'} | {split} | {_seconds(grouped)} | "
+                f"{'' if b_cost is None else f'{b_cost:.2f}'} | {'' if best is None else f'{best:.2f}'} | {above} | "
+                f"{worse} |"
+            )
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--timeout", type=float, default=600.0, help="seconds allowed per case")
-    parser.add_argument("--cases", help="comma-separated SCENARIO:ROBOTS:K (default: the full grid)")
+    parser.add_argument("--timeout", type=float, default=900.0, help="seconds allowed per case")
+    parser.add_argument("--cases", help="comma-separated SCENARIO:ROBOTS:K for the side-by-side table only")
+    parser.add_argument("--long", action="store_true", help="also n = 5, M2 n = 4 half-integer and the largest teams")
+    parser.add_argument("--no-groups", action="store_true", help="skip the group planner's table")
+    parser.add_argument("--groups-max", type=int, default=16, help="largest team of the group planner's table")
     args = parser.parse_args()
+    started = time.perf_counter()
+    load_before = os.getloadavg()
+    log_lines: list[str] = []
+
+    def log(text: str) -> None:
+        print(text, flush=True)
+        log_lines.append(text)
+
+    run_child("exact", "M1", 2, 3, "numba", args.timeout)  # compiles the kernel into numba's cache
     if args.cases:
         cases = [(c.split(":")[0], int(c.split(":")[1]), int(c.split(":")[2])) for c in args.cases.split(",")]
     else:
-        cases = [(name, n, k) for name in ("M1", "M2", "M3") for k in (3, 6) for n in (2, 3, 4)]
+        cases = [(name, n, k) for k in (3, 6) for name in ("M1", "M2", "M3") for n in (2, 3, 4)]
+    rows: dict[tuple[str, int, int], dict] = {}
+    table = side_by_side(cases, args.timeout, log, rows)
+    long_table: list[str] = []
+    largest: list[str] = []
+    if args.long:
+        long_cases = [("M1", 5, 3), ("M3", 5, 3), ("M2", 5, 3), ("M2", 4, 6)]
+        long_table = kernel_only(long_cases, args.timeout, log, rows)
+        largest = largest_teams(args.timeout, log, rows)
+    optimum = {key: row["cost"] for key, row in rows.items() if "cost" in row}
+    groups_table = [] if args.no_groups else group_table(range(2, args.groups_max + 1), 3, args.timeout, optimum, log)
+    minutes = (time.perf_counter() - started) / 60
+    load_after = os.getloadavg()
+    import numba
+
     lines = [
-        "## Exact solver: time and peak memory",
+        "## Exact solver: the numpy reference and the compiled kernel",
         "",
         f"Measured {time.strftime('%Y-%m-%d')} on {os.cpu_count()} cores "
-        f"({platform.processor() or platform.machine()}), "
-        f"Python {platform.python_version()}, numpy {np.__version__}; `python benchmarks/exact_solver.py`. "
-        "Each case runs in its own process; *peak memory* is that process's maximum resident set (Python and "
-        "numpy included). K = speed intervals: speeds {0, vmax/K, …, vmax}; K = 3 is integer speeds, K = 6 "
-        "half-integer.",
+        f"({platform.processor() or platform.machine()}), Python {platform.python_version()}, numpy {np.__version__}, "
+        f"numba {numba.__version__}; `python benchmarks/exact_solver.py{' --long' if args.long else ''}`, "
+        f"{minutes:.0f} minutes; load average {load_before[0]:.1f} before, {load_after[0]:.1f} after (the machine "
+        "is shared: wall times under load are longer than on an idle machine). Each case runs in its own process; "
+        "*MiB* is that process's peak resident set (Python, numpy, numba and the compiled kernel included). "
+        "K = speed intervals: speeds {0, vmax/K, …, vmax}; K = 3 is integer speeds, K = 6 half-integer. "
+        "*Transitions* are what each sweep evaluates: joint speed tuples for numpy, speed multisets with dominated "
+        "speeds skipped for the kernel (docs/model.md §3.2). *s* is the wall time of the whole plan (sweep, "
+        "roll-out); the replayed cost equals the solver's value in every case, and both kernels give the same "
+        "optimum. *Estimate s* is `problem_size(scenario, K).seconds`.",
         "",
-        "| scenario | robots | K | joint states | transitions | solve s | peak memory MiB | cost J | steps |",
-        "|---|---|---|---|---|---|---|---|---|",
+        *table,
+        "",
     ]
-    for name, n, k in cases:
-        row = run_case(name, n, k, args.timeout)
-        print(name, n, k, row, flush=True)
-        states = f"{row['states']:,.0f}" if "states" in row else ""
-        transitions = f"{row['transitions']:.3g}" if "transitions" in row else ""
-        if "refused" in row:
-            cells = ["refused at once (over the 2e9-transition limit)", f"{row['peak_rss_mib']:.0f}", "", ""]
-        elif "timeout" in row or "error" in row:
-            cells = [f"timeout {row['timeout']:.0f} s" if "timeout" in row else row["error"], "", "", ""]
-        else:
-            cells = [
-                f"{row['solve_seconds']:.2f}",
-                f"{row['peak_rss_mib']:.0f}",
-                f"{row['cost']:.2f}",
-                str(row["steps"]),
-            ]
-        lines.append(f"| {name} | {n} | {k} | {states} | {transitions} | " + " | ".join(cells) + " |")
-    write_text_atomic(RESULTS, "\n".join(lines) + "\n")
+    if long_table:
+        lines += ["### Larger teams (compiled kernel)", "", *long_table, ""]
+        lines += ["### The largest team within 10 minutes and 8 GiB", "", *largest, ""]
+    if groups_table:
+        lines += [
+            "### The group planner (`--method groups`, K = 3) beside the baseline and the optimum",
+            "",
+            "The group planner's cost is an upper bound on the optimum (docs/model.md §3.5), equal to it where an "
+            "optimal plan moves in at most 3 groups; the baseline is a one-group plan with greedy guards.",
+            "",
+            *groups_table,
+            "",
+        ]
+    write_text_atomic(RESULTS, "\n".join(lines))
     print("\n".join(lines))
 
 
