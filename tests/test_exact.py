@@ -489,3 +489,15 @@ def test_problem_size_carries_seconds_and_the_refusal_quotes_it():
     assert "roughly" in message and "numba kernel" in message and "groups" in message
     with pytest.raises(CovermoveError, match="kernel"):
         solve_lattice(load_scenario("M1", n_robots=2), (25.0,), kernel="fortran")
+
+
+def test_refuses_a_speed_step_that_is_not_a_short_decimal():
+    """vmax = 2.5 with K = 3 gives a step of 0.8333…; rounded positions would drift off the lattice, so the lattice
+    solvers refuse it in one line, while K = 5 (step 0.5) plans and its replayed cost is its value."""
+    scenario = load_scenario("M1", n_robots=2).with_overrides(max_speed=2.5)
+    for method in ("exact", "groups"):
+        with pytest.raises(CovermoveError, match="short decimal"):
+            solve(scenario, method, speed_levels=3)
+    plan = exact.plan(scenario, scenario.reference_positions, 5)
+    replayed = replay(scenario, scenario.reference_positions, plan.speeds, plan.guards)
+    assert abs(replayed.cost - plan.objective) <= 1e-9 * plan.objective

@@ -56,6 +56,15 @@ class PositionGrid:
             raise CovermoveError("the lattice solvers plan forward speeds only: set allow_reverse = false")
         length = scenario.route_length
         step = scenario.max_speed * scenario.dt / levels
+        scaled = step * 10**cost.POSITION_DECIMALS
+        if abs(scaled - round(scaled)) > 1e-3:
+            # positions are rounded to POSITION_DECIMALS decimals each step (docs/model.md §1): a lattice step
+            # with more decimals drifts from the positions the cost model computes
+            raise CovermoveError(
+                f"speed levels: K = {levels} makes the speed step max_speed·dt/K = {step:.10g}, which has more than "
+                f"{cost.POSITION_DECIMALS} decimals; choose K so that max_speed·dt/K is a short decimal "
+                f"(max_speed = {scenario.max_speed:g}, dt = {scenario.dt:g})"
+            )
         cosets = sorted(set(scenario.start))
         points: dict[tuple[int, int], float] = {}
         for c, s0 in enumerate(cosets):
