@@ -25,6 +25,7 @@ demo: setup
 # The tests include tests/test_docs.py, which builds the documentation as `make docs` does.
 test: setup
 	$(BIN)/ruff check src tests benchmarks scripts
+	$(BIN)/ruff format --check src tests benchmarks scripts
 	$(BIN)/python -m pytest
 
 # The documentation site (mkdocs.yml, docs/) into site/, warnings as errors.

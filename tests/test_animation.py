@@ -127,8 +127,10 @@ def test_mp4_without_ffmpeg_is_one_clear_error(tmp_path, capsys, monkeypatch):
     out = tmp_path / "crossing.mp4"
     assert main(["solve", "M1", "--method", "full-speed", "--animate", str(out)]) == 2
     err = capsys.readouterr().err
-    assert err == f"covermove: error: --animate: {out}: writing MP4 needs ffmpeg, which is not installed here " \
+    assert (
+        err == f"covermove: error: --animate: {out}: writing MP4 needs ffmpeg, which is not installed here "
         "(install it, or use .gif)\n"
+    )
     assert list(tmp_path.iterdir()) == []
     with pytest.raises(CovermoveError, match="needs ffmpeg"):
         animation.check_animation_path(out)
@@ -193,7 +195,10 @@ def test_the_caption_notes_an_adversary_that_moves_and_the_arrival():
 
 def test_guarding_robots_are_named_in_ranges():
     assert [animation._ranges(k) for k in ([2], [1, 2], [1, 2, 3, 5], [1, 3, 4, 5, 6, 8])] == [
-        "2", "1, 2", "1–3, 5", "1, 3–6, 8"
+        "2",
+        "1, 2",
+        "1–3, 5",
+        "1, 3–6, 8",
     ]
 
 

@@ -443,8 +443,9 @@ def _canonical_transitions(length: int, vmax: int, n: int) -> int:
 
 @pytest.mark.parametrize(("length", "vmax", "n"), [(5, 2, 3), (4, 3, 4), (6, 1, 2)])
 def test_symmetry_reduction_counts_by_brute_force(make_scenario, length, vmax, n):
-    scn = make_scenario([{"position": 2, "left": 1, "right": 1, "peak": 1}], route_length=length,
-                        max_speed=float(vmax), n_robots=n)
+    scn = make_scenario(
+        [{"position": 2, "left": 1, "right": 1, "peak": 1}], route_length=length, max_speed=float(vmax), n_robots=n
+    )
     expected = _canonical_transitions(length, vmax, n)
     solution = solve_lattice(scn, (2.0,))
     assert solution.evaluated == expected  # what the kernel tried

@@ -662,9 +662,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("solve", help="plan with a method and report the replayed cost")
     scenario_args(p)
-    p.add_argument(
-        "--method", default=DEFAULT_METHOD, help=f"{', '.join(method_specs())} (default: {DEFAULT_METHOD})"
-    )
+    p.add_argument("--method", default=DEFAULT_METHOD, help=f"{', '.join(method_specs())} (default: {DEFAULT_METHOD})")
     method_option_args(p)
     p.add_argument(
         "--move",

@@ -125,9 +125,7 @@ class Scenario:
         """The sets ``D_j`` of candidate positions, one per adversary."""
         return [a.positions for a in self.adversaries]
 
-    def check_adversary_positions(
-        self, positions: Any, source: str | None = None
-    ) -> tuple[float, ...]:
+    def check_adversary_positions(self, positions: Any, source: str | None = None) -> tuple[float, ...]:
         """Validate one adversary placement: one finite position per adversary, each zone inside the route.
 
         A position need not be one of the candidates ``D_j`` (an adversary may move anywhere its zone fits).
@@ -137,7 +135,8 @@ class Scenario:
         values = _number_row(source, positions)
         if len(values) != self.n_adversaries:
             raise ScenarioError(
-                source, "adversary_positions",
+                source,
+                "adversary_positions",
                 f"expected {self.n_adversaries} value(s), one per adversary, got {len(values)}",
             )
         for adversary, z in zip(self.adversaries, values, strict=True):

@@ -44,8 +44,6 @@ def check_options(options: Any, known: tuple[str, ...]) -> dict[str, Any]:
     return dict(options)
 
 
-
-
 class RouteCore:
     """What the single, vector and PettingZoo environments share: scenario, spaces, action decoding, encoding.
 

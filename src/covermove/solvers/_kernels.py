@@ -102,9 +102,30 @@ def _ipow(f, w):
 
 @njit(cache=True)
 def _evaluate(
-    rank, value, ints, floats, cand,
-    cls_of, cls_start, cls_end, stride, count, weight, radix, comb, top,
-    next_idx, max_lvl, raw_t, ntarg, targ, tfac, finish, dt, penalty, tie,
+    rank,
+    value,
+    ints,
+    floats,
+    cand,
+    cls_of,
+    cls_start,
+    cls_end,
+    stride,
+    count,
+    weight,
+    radix,
+    comb,
+    top,
+    next_idx,
+    max_lvl,
+    raw_t,
+    ntarg,
+    targ,
+    tfac,
+    finish,
+    dt,
+    penalty,
+    tie,
 ):
     """Least ``step cost + value[next]`` over the joint speeds of one state, the joint index that attains it, and
     the number of transitions tried.
@@ -517,9 +538,31 @@ def _scratch(n_slots, m, width, cap):
 
 @njit(cache=True, parallel=True)
 def sweep(
-    order, bounds, value, best, goal, cap,
-    cls_of, cls_start, cls_end, stride, count, weight, radix, comb, top,
-    next_idx, max_lvl, raw_t, ntarg, targ, tfac, finish, dt, penalty, tie,
+    order,
+    bounds,
+    value,
+    best,
+    goal,
+    cap,
+    cls_of,
+    cls_start,
+    cls_end,
+    stride,
+    count,
+    weight,
+    radix,
+    comb,
+    top,
+    next_idx,
+    max_lvl,
+    raw_t,
+    ntarg,
+    targ,
+    tfac,
+    finish,
+    dt,
+    penalty,
+    tie,
 ):
     """Fill ``value`` (optimal cost-to-go) and ``best`` (its joint index) for every state, stage by stage; return
     the number of transitions evaluated."""
@@ -541,8 +584,30 @@ def sweep(
                 if r == goal:
                     continue
                 v, b, t = _evaluate(
-                    r, value, ints, floats, cand, cls_of, cls_start, cls_end, stride, count, weight, radix, comb, top,
-                    next_idx, max_lvl, raw_t, ntarg, targ, tfac, finish, dt, penalty, tie,
+                    r,
+                    value,
+                    ints,
+                    floats,
+                    cand,
+                    cls_of,
+                    cls_start,
+                    cls_end,
+                    stride,
+                    count,
+                    weight,
+                    radix,
+                    comb,
+                    top,
+                    next_idx,
+                    max_lvl,
+                    raw_t,
+                    ntarg,
+                    targ,
+                    tfac,
+                    finish,
+                    dt,
+                    penalty,
+                    tie,
                 )
                 value[r] = v
                 best[r] = b
@@ -558,8 +623,30 @@ def sweep(
                 if r == goal:
                     continue
                 v, b, t = _evaluate(
-                    r, value, ints, floats, cand, cls_of, cls_start, cls_end, stride, count, weight, radix, comb, top,
-                    next_idx, max_lvl, raw_t, ntarg, targ, tfac, finish, dt, penalty, tie,
+                    r,
+                    value,
+                    ints,
+                    floats,
+                    cand,
+                    cls_of,
+                    cls_start,
+                    cls_end,
+                    stride,
+                    count,
+                    weight,
+                    radix,
+                    comb,
+                    top,
+                    next_idx,
+                    max_lvl,
+                    raw_t,
+                    ntarg,
+                    targ,
+                    tfac,
+                    finish,
+                    dt,
+                    penalty,
+                    tie,
                 )
                 value[r] = v
                 best[r] = b
@@ -570,9 +657,30 @@ def sweep(
 
 @njit(cache=True, parallel=True)
 def sweep_layer(
-    old, new, best, goal, cap,
-    cls_of, cls_start, cls_end, stride, count, weight, radix, comb, top,
-    next_idx, max_lvl, raw_t, ntarg, targ, tfac, finish, dt, penalty, tie,
+    old,
+    new,
+    best,
+    goal,
+    cap,
+    cls_of,
+    cls_start,
+    cls_end,
+    stride,
+    count,
+    weight,
+    radix,
+    comb,
+    top,
+    next_idx,
+    max_lvl,
+    raw_t,
+    ntarg,
+    targ,
+    tfac,
+    finish,
+    dt,
+    penalty,
+    tie,
 ):
     """One time layer: ``new[s]`` = least cost to finish from ``s`` within one step more than ``old`` allows."""
     n_slots = len(weight)
@@ -588,8 +696,30 @@ def sweep_layer(
                 best[r] = -1
                 continue
             v, b, _ = _evaluate(
-                r, old, ints, floats, cand, cls_of, cls_start, cls_end, stride, count, weight, radix, comb, top,
-                next_idx, max_lvl, raw_t, ntarg, targ, tfac, finish, dt, penalty, tie,
+                r,
+                old,
+                ints,
+                floats,
+                cand,
+                cls_of,
+                cls_start,
+                cls_end,
+                stride,
+                count,
+                weight,
+                radix,
+                comb,
+                top,
+                next_idx,
+                max_lvl,
+                raw_t,
+                ntarg,
+                targ,
+                tfac,
+                finish,
+                dt,
+                penalty,
+                tie,
             )
             new[r] = v
             best[r] = b

@@ -49,9 +49,7 @@ def problem_bytes(scenario: Scenario, levels: int) -> float:
     return displacements * (levels + 1) * (n * (3 * m + 8) * 8 + 64) + (horizon + 1) * displacements * 16
 
 
-def plan(
-    scenario: Scenario, adversary_positions: Sequence[float], speed_levels: int | None = None
-) -> Plan:
+def plan(scenario: Scenario, adversary_positions: Sequence[float], speed_levels: int | None = None) -> Plan:
     """The best common-speed plan with greedy guards."""
     levels = check_levels(scenario, speed_levels)
     if scenario.allow_reverse:

@@ -487,9 +487,7 @@ class GroupPolicy:
     def result(self, adversary_positions: Sequence[float]) -> GroupResult:
         key = self.scenario.check_adversary_positions(adversary_positions)
         if key not in self._results:
-            self._results[key] = solve_groups(
-                self.scenario, key, self.groups, self.speed_levels, self.max_transitions
-            )
+            self._results[key] = solve_groups(self.scenario, key, self.groups, self.speed_levels, self.max_transitions)
             solution = self._results[key].solution
             self._splits[(key, solution.split)] = solution
         return self._results[key]

@@ -263,10 +263,24 @@ class SweepModel:
     def _args(self) -> tuple:
         lay, grid = self.layout, self.grid
         return (
-            lay.class_of, lay.cls_start, lay.cls_end, lay.stride, lay.count,
-            np.array(lay.weights, dtype=np.int64), self.radix, lay.comb, grid.size - 1,
-            np.ascontiguousarray(grid.next_index, dtype=np.int64), self.max_lvl, self.tables.raw_t, self.ntarg,
-            self.targ, self.tfac, grid.finish_index, float(self.scenario.dt), float(self.scenario.time_penalty),
+            lay.class_of,
+            lay.cls_start,
+            lay.cls_end,
+            lay.stride,
+            lay.count,
+            np.array(lay.weights, dtype=np.int64),
+            self.radix,
+            lay.comb,
+            grid.size - 1,
+            np.ascontiguousarray(grid.next_index, dtype=np.int64),
+            self.max_lvl,
+            self.tables.raw_t,
+            self.ntarg,
+            self.targ,
+            self.tfac,
+            grid.finish_index,
+            float(self.scenario.dt),
+            float(self.scenario.time_penalty),
             TIE_TOLERANCE,
         )
 
