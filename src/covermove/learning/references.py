@@ -55,7 +55,7 @@ def estimate_seconds(method: str, scenario: Scenario) -> float | None:
             return None if size.transitions > limit or size.memory_bytes > exact.MEMORY_LIMIT_BYTES else float(seconds)
         module = METHODS[method].load()
         estimate = getattr(module, "estimate_seconds", None)
-        return None if estimate is None else float(estimate(scenario, 3))
+        return None if estimate is None else float(estimate(scenario, 3, lattice_levels(scenario)))
     except (ProblemTooLarge, CovermoveError):
         return None
 
@@ -138,7 +138,7 @@ def lattice_levels(scenario: Scenario) -> int | None:
 
 def _options(method: str, scenario: Scenario) -> dict[str, Any]:
     levels = lattice_levels(scenario)
-    return {"speed_levels": levels} if levels is not None and method in ("exact", "baseline") else {}
+    return {"speed_levels": levels} if levels is not None and method in ("exact", "groups", "baseline") else {}
 
 
 def describe(method: str) -> str:
