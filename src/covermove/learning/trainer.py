@@ -339,7 +339,9 @@ class Trainer:
 
         def handler(signum: int, frame: Any) -> None:
             if self._phase != "training" or self._stop is not None:
-                raise KeyboardInterrupt
+                interrupt = KeyboardInterrupt()
+                interrupt.signum = signum  # the CLI names the signal and exits with 128 + signum
+                raise interrupt
             self._stop = signum
             self.log(
                 f"{signal.Signals(signum).name}: stopping after this update (a checkpoint follows); again to abort"
