@@ -250,7 +250,7 @@ def test_config_settings_that_would_not_fit_are_refused_on_load(run, capsys):
     for key, value in (("hidden", 10**9), ("layers", 10**6)):
         (run / "config.json").write_text(json.dumps({**config, key: value}))
         rc, _, err = cli(capsys, "evaluate", str(run))
-        one_line_error(rc, err, "training refused")
+        one_line_error(rc, err, "config.json: describes a centralised network of")
     (run / "config.json").write_text(json.dumps({**config, "seed": -1}))
     rc, _, err = cli(capsys, "evaluate", str(run))
     one_line_error(rc, err, "config.json: seed must be an integer")

@@ -65,7 +65,7 @@ def build(config: TrainConfig, scenario: Scenario) -> TeamAgent:
     return SharedAgent(scenario, head, config.width, config.critic, config.observe_radius)
 
 
-def check_size(config: TrainConfig, scenario: Scenario, sizes: tuple[int, ...]) -> None:
+def check_size(config: TrainConfig, scenario: Scenario, sizes: tuple[int, ...], source: Path | None = None) -> None:
     """Refuse at once, with the estimate, a run whose network or roll-out would not fit in memory."""
     n_max, m, width = max(sizes), scenario.n_adversaries, config.width
     cells = math.ceil(scenario.route_length) + 1
@@ -85,6 +85,11 @@ def check_size(config: TrainConfig, scenario: Scenario, sizes: tuple[int, ...]) 
     minibatch = math.ceil(config.batch_size / config.minibatches) * per_row
     total = 4 * params * 4 + rollout + minibatch  # weights, gradients, Adam's two moments
     if total > MEMORY_LIMIT_BYTES:
+        if source is not None:  # a run folder's config.json, read back
+            raise CovermoveError(
+                f"{source}: describes {what}, about {total / 2**30:.1f} GiB with its roll-out (limit "
+                f"{MEMORY_LIMIT_BYTES / 2**30:.0f} GiB); not a config that covermove train writes"
+            )
         raise CovermoveError(
             f"training refused: {what}, a roll-out of {config.batch_size:,} steps of {n_max} robots and its "
             f"minibatches need about {total / 2**30:.1f} GiB (limit {MEMORY_LIMIT_BYTES / 2**30:.0f} GiB); use a "
@@ -194,7 +199,7 @@ def load_agent(run_dir: str | Path, device: str = "cpu") -> tuple[TeamAgent, Tra
     config = TrainConfig.load(run_dir / CONFIG)
     scenario = run_scenario(run_dir)
     sizes = config.team_sizes or (scenario.n_robots,)
-    check_size(config, scenario, sizes)
+    check_size(config, scenario, sizes, source=run_dir / CONFIG)
     agent = build(config, scenario)
     if (run_dir / MODEL).exists() or not (run_dir / POLICY).exists():
         load_weights(agent, run_dir / MODEL, load_torch(run_dir / MODEL))
