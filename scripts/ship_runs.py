@@ -44,8 +44,10 @@ def train(job: dict) -> dict:
     run_dir = Path(job["work"]) / job["name"]
     resume = (run_dir / "checkpoint.pt").exists()
     trainer = Trainer(config, run_dir, resume=resume, log=lambda line: None)
-    summary = trainer.train(progress_bar=False) if not (resume and trainer._budget_spent(1e18)) else {}
-    trainer.close()
+    if resume and trainer._budget_spent(trainer.progress.wall_seconds):  # trained already: keep it as it is
+        trainer.close()
+        return {**job, "summary": {}}
+    summary = trainer.train(progress_bar=False)
     return {**job, "summary": summary}
 
 
