@@ -67,11 +67,15 @@ class Job:
     seed: int
     minutes: float
     radius: float | None
+    trained_radius: float | None = None
+    """The radius the run was trained with, where it differs from the one it is evaluated with (``radius``)."""
+    evaluated_only: bool = False
+    """A run trained without a radius, evaluated here with ``radius`` (zero-shot partial observation)."""
 
     @property
     def name(self) -> str:
         sizes = f"{self.sizes[0]}-{self.sizes[-1]}" if len(self.sizes) > 1 else str(self.sizes[0])
-        radius = "" if self.radius is None else f"-R{self.radius:g}"
+        radius = "" if self.radius is None or self.evaluated_only else f"-R{self.radius:g}"
         return f"{self.scenario}-{self.policy}-{self.algo}-n{sizes}{radius}-seed{self.seed}-{self.minutes:g}min"
 
 
@@ -215,7 +219,7 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
     ]
     for job in jobs:
         result = results.get(job.name)
-        if result is None:
+        if result is None or job.evaluated_only:
             continue
         metrics = read_metrics(result["run"])
         steps, wall = metrics["env_steps"][-1], metrics["wall_seconds"][-1]
@@ -225,7 +229,7 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
     # Team runs over sizes.
     groups: dict[tuple, list[Job]] = {}
     for job in jobs:
-        if job.name in results:
+        if job.name in results and not job.evaluated_only:
             groups.setdefault((job.scenario, job.algo, job.policy, job.sizes, job.minutes, job.radius), []).append(job)
     for (scenario, algo, _, trained, minutes, radius), members in groups.items():
         if len(trained) < 2 or radius is not None:
@@ -273,25 +277,35 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
         at_reference = _mean_pct([s.get("gap_at_reference") for s in per_seed])
         mean_gap = _mean_pct([s.get("mean_gap") for s in per_seed])
         lines.append(f"| {scenario} | {name} | {len(members)} × {minutes:g} | {at_reference} | {mean_gap} |")
-    # Partial observation.
+    # Partial observation: runs trained with a radius, and team runs trained without one evaluated with it.
     radius_rows = []
-    for (_, algo, _, trained, _, radius), members in groups.items():
-        if len(trained) < 2:
+    for job in jobs:
+        if len(job.sizes) < 2 or job.scenario != "M1":
             continue
+        key = job.name + (f"@R{job.radius:g}" if job.evaluated_only else "")
+        if key not in results:
+            continue
+        trained_with = job.trained_radius if job.evaluated_only else job.radius
         for n in (3, 4):
-            per_seed = [size_summary(results[j.name], n) for j in members]
-            if all(s is not None for s in per_seed):
-                radius_rows.append((radius, n, algo, [s.get("mean_gap") for s in per_seed]))
+            s = size_summary(results[key], n)
+            if s is not None:
+                radius_rows.append((job.radius, trained_with, n, job.algo, s.get("mean_gap")))
     if radius_rows:
         lines += [
             "",
             "### Partial observation: each robot sees only the teammates within R",
             "",
-            "| R | n | learner | mean gap over D |",
-            "|---|---|---|---|",
+            "| R at evaluation | R in training | n | learner | mean gap over D |",
+            "|---|---|---|---|---|",
         ]
-        for radius, n, algo, gaps in sorted(radius_rows, key=lambda r: (r[2], -(r[0] or 1e9), r[1])):
-            lines.append(f"| {'∞' if radius is None else f'{radius:g}'} | {n} | shared {algo} | {_mean_pct(gaps)} |")
+
+        def _r(value: float | None) -> str:
+            return "∞" if value is None else f"{value:g}"
+
+        for radius, trained_with, n, algo, gap in sorted(
+            radius_rows, key=lambda r: (r[3], -(r[0] or 1e9), -(r[1] or 1e9), r[2])
+        ):
+            lines.append(f"| {_r(radius)} | {_r(trained_with)} | {n} | shared {algo} | {_pct(gap)} |")
     return "\n".join(lines) + "\n"
 
 
@@ -307,7 +321,11 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
     styles = {"dppo": ("tab:blue", "o"), "hppo": ("tab:red", "s")}
     trained_sizes: set[int] = set()
     for algo, (colour, marker) in styles.items():
-        members = [j for j in jobs if j.name in results and j.algo == algo and len(j.sizes) > 1 and j.radius is None]
+        members = [
+            j
+            for j in jobs
+            if j.name in results and j.algo == algo and len(j.sizes) > 1 and j.radius is None and not j.evaluated_only
+        ]
         if not members:
             continue
         trained_sizes |= set(members[0].sizes)
@@ -380,14 +398,18 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
     ax.set_title("M1: one shared policy, every team size (held-out sizes zero-shot)")
     ax.legend(fontsize=7, loc="upper left")
     save_figure(fig, FIGURE)
+
     # The radius figure.
-    radius_jobs = [j for j in jobs if j.name in results and len(j.sizes) > 1 and j.algo == "dppo"]
+    def _key(job: Job) -> str:
+        return job.name + (f"@R{job.radius:g}" if job.evaluated_only else "")
+
+    radius_jobs = [j for j in jobs if _key(j) in results and len(j.sizes) > 1 and j.algo == "dppo"]
     if len({j.radius for j in radius_jobs}) > 1:
         fig, ax = plt.subplots(figsize=(6, 3.8))
         for n, colour in ((3, "tab:blue"), (4, "tab:green")):
             points = {}
             for job in radius_jobs:
-                s = size_summary(results[job.name], n)
+                s = size_summary(results[_key(job)], n)
                 if s is not None and s.get("mean_gap") is not None:
                     points.setdefault(job.radius, []).append(s["mean_gap"])
             order = sorted(points, key=lambda r: 1e9 if r is None else r)
@@ -410,6 +432,11 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=HERE / "runs-teams")
     parser.add_argument("--sizes", default="2-16", help="team sizes the team runs are evaluated at")
     parser.add_argument("--report-only", action="store_true", help="evaluate and report the runs already trained")
+    parser.add_argument(
+        "--eval-radii",
+        default="",
+        help="radii at which the M1 team runs trained without one are also evaluated (n = 3, 4), comma-separated",
+    )
     args = parser.parse_args()
     from covermove.learning.config import parse_team_sizes
 
@@ -424,6 +451,7 @@ def main() -> None:
     results: dict[str, dict] = {}
     cache = args.out / "evaluations.json"
     stored = json.loads(cache.read_text()) if cache.exists() else {}
+    extras: list[Job] = []
     for job in jobs:
         run_dir = args.out / job.name
         if not (run_dir / "model.pt").exists():
@@ -441,17 +469,29 @@ def main() -> None:
             write_text_atomic(cache, json.dumps(stored))
             print("evaluated", job.name, flush=True)
         results[job.name] = stored[key]
+        if len(job.sizes) > 1 and job.scenario == "M1" and job.radius is None:
+            for radius in [float(r) for r in filter(None, args.eval_radii.split(","))]:
+                extra = Job(job.scenario, job.algo, job.policy, job.sizes, job.seed, job.minutes, radius, None, True)
+                rkey = f"{key}@R{radius:g}"
+                if rkey not in stored:
+                    stored[rkey] = evaluate_run(run_dir, [3, 4], radius)
+                    from covermove.io import write_text_atomic
+
+                    write_text_atomic(cache, json.dumps(stored))
+                    print("evaluated", job.name, "with R =", radius, flush=True)
+                results[f"{job.name}@R{radius:g}"] = stored[rkey]
+                extras.append(extra)
     from covermove.io import write_text_atomic
 
     argv = " ".join(
         f"--{k.replace('_', '-')} {v}"
-        for k, v in (("jobs", args.jobs), ("sizes", args.sizes))
+        for k, v in (("jobs", args.jobs), ("sizes", args.sizes), ("eval_radii", args.eval_radii))
         if v != parser.get_default(k)
     )
-    text = report(jobs, results, sizes, started, argv)
+    text = report(jobs + extras, results, sizes, started, argv)
     write_text_atomic(RESULTS, text)
     print(text)
-    figures(jobs, results, sizes)
+    figures(jobs + extras, results, sizes)
 
 
 if __name__ == "__main__":
