@@ -10,6 +10,7 @@ that everything shipped fits in 5 MB. Rerun it whenever the learner changes.
 
     python scripts/ship_runs.py                              # the full protocol's 30 minutes per run
     python scripts/ship_runs.py --minutes M1=10,M2=20,M3=20  # shorter budgets (recorded in the provenance)
+    python scripts/ship_runs.py --minutes M2=40 --only M2-hppo-seed0   # train on one run further, ship them all
 """
 
 from __future__ import annotations
@@ -74,7 +75,7 @@ def ship(job: dict, command: str, commit: str) -> Path:
         "scenario": job["scenario"],
         "algo": job["algo"],
         "seed": job["seed"],
-        "train_minutes": job["minutes"],
+        "train_minutes": round(float(evaluation.get("wall_seconds", 0.0)) / 60, 1),  # as trained, resumes included
         "env_steps": evaluation.get("env_steps"),
         "mean_gap_over_placements": evaluation.get("mean_gap"),
         "weights": "the actor's, in half precision (policy.pt)",
@@ -89,6 +90,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=1)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--work", type=Path, default=ROOT / "runs" / "ship", help="where the runs are trained")
+    parser.add_argument("--only", default="", help="train only these runs (comma-separated names); ship them all")
     args = parser.parse_args()
     from covermove.reproduction.protocol import FULL
     from covermove.reproduction.rows import LEARNERS
@@ -102,8 +104,10 @@ def main() -> None:
          "name": f"{scenario}-{row.stem}-seed{seed}"}
         for scenario in FULL.scenarios for row in LEARNERS for seed in range(args.seeds)
     ]  # fmt: skip
+    only = set(filter(None, args.only.split(",")))
+    training = [job for job in jobs if not only or job["name"] in only]
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        for done in pool.map(train, sorted(jobs, key=lambda j: -j["minutes"])):
+        for done in pool.map(train, sorted(training, key=lambda j: -j["minutes"])):
             print(f"trained {done['name']}: mean gap {done['summary'].get('mean_gap')}", flush=True)
     commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     command = "python scripts/ship_runs.py " + " ".join(sys.argv[1:])
