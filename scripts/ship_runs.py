@@ -57,7 +57,7 @@ def ship(job: dict, command: str, commit: str) -> Path:
     from covermove.learning.runs import load_agent, read_json, save_policy
 
     source = Path(job["work"]) / job["name"]
-    target = SHIPPED / job["name"]
+    target = SHIPPED / job["shipped_as"]  # the quick protocol's job: its seed index (the training seed is recorded)
     if target.exists():
         shutil.rmtree(target)
     target.mkdir(parents=True)
@@ -90,6 +90,11 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=1)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--work", type=Path, default=ROOT / "runs" / "ship", help="where the runs are trained")
+    parser.add_argument(
+        "--seed",
+        default="",
+        help="ROW=SEED[+SEED…],… a row's training seeds (default 0, 1, …), shipped under the protocol's seed index",
+    )
     parser.add_argument("--only", default="", help="train only these runs (comma-separated names); ship them all")
     args = parser.parse_args()
     from covermove.reproduction.protocol import FULL
@@ -99,10 +104,15 @@ def main() -> None:
     for item in filter(None, args.minutes.split(",")):
         scenario, _, value = item.partition("=")
         minutes[scenario] = float(value)
+    seeds = {}  # a row's training seeds, where they are not 0, 1, …
+    for item in filter(None, args.seed.split(",")):
+        row_name, _, value = item.partition("=")
+        seeds[row_name] = [int(v) for v in value.split("+")]
     jobs = [
         {"scenario": scenario, "algo": row.algo, "seed": seed, "minutes": minutes[scenario], "work": str(args.work),
-         "name": f"{scenario}-{row.stem}-seed{seed}"}
-        for scenario in FULL.scenarios for row in LEARNERS for seed in range(args.seeds)
+         "name": f"{scenario}-{row.stem}-seed{seed}", "shipped_as": f"{scenario}-{row.stem}-seed{index}"}
+        for scenario in FULL.scenarios for row in LEARNERS
+        for index, seed in enumerate(seeds.get(f"{scenario}-{row.stem}", range(args.seeds)))
     ]  # fmt: skip
     only = set(filter(None, args.only.split(",")))
     training = [job for job in jobs if not only or job["name"] in only]
