@@ -83,6 +83,8 @@ def run_child(job: str, name: str, n: int, levels: int, extra: str, timeout: flo
 
 
 def _seconds(row: dict) -> str:
+    if row.get("skipped"):
+        return f"not run (estimate {row['estimate']:.0f} s)"
     if "refused" in row:
         return "refused"
     if "timeout" in row:
@@ -100,6 +102,23 @@ def _mib(row: dict) -> str:
     return f"{row['peak_rss_mib']:.0f}" if "peak_rss_mib" in row and "refused" not in row else ""
 
 
+MAX_SECONDS: float | None = None
+"""Cases whose estimate exceeds this are not run (``--max-seconds``): their row gives the estimate alone."""
+
+
+def _estimated(name: str, n: int, k: int) -> dict | None:
+    """The case's size and estimate, if it is over ``MAX_SECONDS`` (then it is not run)."""
+    if MAX_SECONDS is None:
+        return None
+    from covermove import load_scenario
+    from covermove.solvers.exact import problem_size
+
+    size = problem_size(load_scenario(name, n_robots=n), k)
+    if size.seconds <= MAX_SECONDS:
+        return None
+    return {"states": size.states, "transitions": size.transitions, "estimate": size.seconds, "skipped": True}
+
+
 def side_by_side(cases: list[tuple[str, int, int]], timeout: float, log, rows: dict) -> list[str]:
     lines = [
         "| scenario | robots | K | joint states | numpy: transitions | s | transitions/s | MiB | "
@@ -108,7 +127,7 @@ def side_by_side(cases: list[tuple[str, int, int]], timeout: float, log, rows: d
     ]
     for name, n, k in cases:
         ref = run_child("exact", name, n, k, "numpy", timeout)
-        new = run_child("exact", name, n, k, "numba", timeout)
+        new = _estimated(name, n, k) or run_child("exact", name, n, k, "numba", timeout)
         rows[(name, n, k)] = new
         log(f"{name} n={n} K={k} numpy {ref}\n    numba {new}")
         cost = new.get("cost", ref.get("cost"))
@@ -131,7 +150,7 @@ def kernel_only(cases: list[tuple[str, int, int]], timeout: float, log, rows: di
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, n, k in cases:
-        row = run_child("exact", name, n, k, "numba", timeout)
+        row = _estimated(name, n, k) or run_child("exact", name, n, k, "numba", timeout)
         rows[(name, n, k)] = row
         log(f"{name} n={n} K={k} numba {row}")
         cost = f"{row['cost']:.2f}" if "cost" in row else ""
@@ -203,8 +222,13 @@ def main() -> None:
     parser.add_argument("--cases", help="comma-separated SCENARIO:ROBOTS:K for the side-by-side table only")
     parser.add_argument("--long", action="store_true", help="also n = 5, M2 n = 4 half-integer and the largest teams")
     parser.add_argument("--no-groups", action="store_true", help="skip the group planner's table")
+    parser.add_argument("--long-cases", default="M1:5:3,M3:5:3,M2:5:3,M2:4:6", help="the cases of --long")
+    parser.add_argument("--no-largest", action="store_true", help="with --long, skip the largest-team search")
+    parser.add_argument("--max-seconds", type=float, help="run no kernel case whose estimate is above this")
     parser.add_argument("--groups-max", type=int, default=16, help="largest team of the group planner's table")
     args = parser.parse_args()
+    global MAX_SECONDS
+    MAX_SECONDS = args.max_seconds
     started = time.perf_counter()
     load_before = os.getloadavg()
     log_lines: list[str] = []
@@ -223,21 +247,22 @@ def main() -> None:
     long_table: list[str] = []
     largest: list[str] = []
     if args.long:
-        long_cases = [("M1", 5, 3), ("M3", 5, 3), ("M2", 5, 3), ("M2", 4, 6)]
+        long_cases = [(c.split(":")[0], int(c.split(":")[1]), int(c.split(":")[2])) for c in args.long_cases.split(",")]
         long_table = kernel_only(long_cases, args.timeout, log, rows)
-        largest = largest_teams(args.timeout, log, rows)
+        largest = [] if args.no_largest else largest_teams(args.timeout, log, rows)
     optimum = {key: row["cost"] for key, row in rows.items() if "cost" in row}
     groups_table = [] if args.no_groups else group_table(range(2, args.groups_max + 1), 3, args.timeout, optimum, log)
     minutes = (time.perf_counter() - started) / 60
     load_after = os.getloadavg()
     import numba
 
+    command = " ".join(["python benchmarks/exact_solver.py", *sys.argv[1:]])
     lines = [
         "## Exact solver: the numpy reference and the compiled kernel",
         "",
         f"Measured {time.strftime('%Y-%m-%d')} on {os.cpu_count()} cores "
         f"({platform.processor() or platform.machine()}), Python {platform.python_version()}, numpy {np.__version__}, "
-        f"numba {numba.__version__}; `python benchmarks/exact_solver.py{' --long' if args.long else ''}`, "
+        f"numba {numba.__version__}; `{command}`, "
         f"{minutes:.0f} minutes; load average {load_before[0]:.1f} before, {load_after[0]:.1f} after (the machine "
         "is shared: wall times under load are longer than on an idle machine). Each case runs in its own process; "
         "*MiB* is that process's peak resident set (Python, numpy, numba and the compiled kernel included). "
