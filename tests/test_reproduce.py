@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytest.importorskip("torch")
@@ -269,3 +270,26 @@ def test_shipped_runs_are_evaluated_not_retrained_and_the_report_says_so(tiny, t
     missing = reproduce(tmp_path / "out2", p, workers=1, progress=False)
     refused = next(r for r in missing.records if r["id"] == "tiny-dppo-seed0")
     assert "no shipped run tiny-dppo-seed0" in refused["refused"]
+
+
+def test_the_shipped_runs_are_the_quick_protocols_learner_rows_and_act():
+    """The package ships one trained run per learner row of the quick protocol, at most 5 MB in all, each with its
+    provenance, and each loads as a team that crosses its scenario at the reference placement."""
+    from covermove.learning.evaluation import roll_out
+    from covermove.learning.runs import load_agent
+    from covermove.reproduction.jobs import shipped_runs
+    from covermove.reproduction.rows import LEARNERS
+
+    folder = shipped_runs()
+    expected = {f"{s}-{row.stem}-seed0" for s in QUICK.scenarios for row in LEARNERS}
+    assert expected <= {p.name for p in folder.iterdir() if p.is_dir()}
+    assert sum(f.stat().st_size for f in folder.rglob("*") if f.is_file()) <= 5 * 2**20
+    for name in sorted(expected):
+        run = folder / name
+        provenance = json.loads((run / "provenance.json").read_text())
+        assert {"command", "commit", "date", "train_minutes", "seed"} <= set(provenance)
+        agent, config = load_agent(run)
+        assert config.scenario == name.split("-")[0] and config.n_robots == QUICK.n_robots
+        scenario = agent.scenario
+        rows = np.array([scenario.reference_positions], dtype=np.float64)
+        assert roll_out(agent, scenario, rows).finished.all(), name
