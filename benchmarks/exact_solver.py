@@ -192,7 +192,7 @@ def largest_teams(timeout: float, log, known: dict) -> list[str]:
     return lines
 
 
-def group_table(robots: range, k: int, timeout: float, optimum: dict, log) -> list[str]:
+def group_table(robots: list[int], k: int, timeout: float, optimum: dict, log) -> list[str]:
     lines = [
         f"| scenario | robots | groups (K = {k}) J | its split | s | baseline J | exact J | groups above exact | "
         "baseline above groups |",
@@ -226,6 +226,7 @@ def main() -> None:
     parser.add_argument("--no-largest", action="store_true", help="with --long, skip the largest-team search")
     parser.add_argument("--max-seconds", type=float, help="run no kernel case whose estimate is above this")
     parser.add_argument("--groups-max", type=int, default=16, help="largest team of the group planner's table")
+    parser.add_argument("--groups-sizes", help="the group planner's team sizes, comma-separated (default 2 … max)")
     args = parser.parse_args()
     global MAX_SECONDS
     MAX_SECONDS = args.max_seconds
@@ -251,7 +252,10 @@ def main() -> None:
         long_table = kernel_only(long_cases, args.timeout, log, rows)
         largest = [] if args.no_largest else largest_teams(args.timeout, log, rows)
     optimum = {key: row["cost"] for key, row in rows.items() if "cost" in row}
-    groups_table = [] if args.no_groups else group_table(range(2, args.groups_max + 1), 3, args.timeout, optimum, log)
+    group_sizes = (
+        [int(v) for v in args.groups_sizes.split(",")] if args.groups_sizes else list(range(2, args.groups_max + 1))
+    )
+    groups_table = [] if args.no_groups else group_table(group_sizes, 3, args.timeout, optimum, log)
     minutes = (time.perf_counter() - started) / 60
     load_after = os.getloadavg()
     import numba
