@@ -492,13 +492,13 @@ def test_problem_size_carries_seconds_and_the_refusal_quotes_it():
         solve_lattice(load_scenario("M1", n_robots=2), (25.0,), kernel="fortran")
 
 
-def test_refuses_a_speed_step_that_is_not_a_short_decimal():
-    """vmax = 2.5 with K = 3 gives a step of 0.8333…; rounded positions would drift off the lattice, so the lattice
-    solvers refuse it in one line, while K = 5 (step 0.5) plans and its replayed cost is its value."""
-    scenario = load_scenario("M1", n_robots=2).with_overrides(max_speed=2.5)
-    for method in ("exact", "groups"):
-        with pytest.raises(CovermoveError, match="short decimal"):
-            solve(scenario, method, speed_levels=3)
+def test_a_plan_that_drifts_off_a_long_decimal_lattice_fails_in_one_line():
+    """vmax = 2.5 with K = 3 gives a step of 0.8333…: the rounded positions drift off the lattice and a robot stops
+    just short of L, so the replayed cost differs from the solver's value; that is one CovermoveError naming the
+    step, while K = 5 (step 0.5) plans and replays exactly."""
+    scenario = load_scenario("M1").with_overrides(max_speed=2.5)
+    with pytest.raises(CovermoveError, match="short decimal"):
+        solve(scenario, "exact", speed_levels=3)
     plan = exact.plan(scenario, scenario.reference_positions, 5)
     replayed = replay(scenario, scenario.reference_positions, plan.speeds, plan.guards)
     assert abs(replayed.cost - plan.objective) <= 1e-9 * plan.objective

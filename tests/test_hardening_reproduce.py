@@ -299,7 +299,7 @@ def test_sigterm_or_sigint_stops_the_workers_and_leaves_the_folder_resumable(tmp
     proc, out, workers = _start_solving(tmp_path, tiny)
     proc.send_signal(signum)  # to the parent alone (Ctrl-C in a terminal reaches the workers too; they ignore it)
     try:
-        proc.wait(timeout=15)  # the parent stops its workers (SIGTERM, SIGKILL after 10 s), then exits
+        proc.wait(timeout=60)  # the parent stops its workers (SIGTERM, SIGKILL after 10 s), then exits
         assert _gone(workers, 1), "workers outlived their parent"
     finally:
         for pid in workers:

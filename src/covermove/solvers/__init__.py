@@ -92,6 +92,14 @@ def solve(
     seconds = time.perf_counter() - start
     trajectory = replay(scenario, z, plan.speeds, plan.guards)
     if plan.objective is not None and not np.isclose(trajectory.cost, plan.objective, rtol=1e-9, atol=1e-9):
+        from covermove.solvers.lattice import long_decimal_step
+
+        note = long_decimal_step(scenario, options.get("speed_levels"))
+        if note is not None:  # positions rounded each step drifted off the lattice (docs/model.md §2.2)
+            raise CovermoveError(
+                f"{method}: the plan's replayed cost {trajectory.cost:.6f} differs from the solver's value "
+                f"{plan.objective:.6f}: {note}"
+            )
         raise RuntimeError(
             f"{method}: the replayed cost {trajectory.cost!r} differs from the method's value {plan.objective!r}"
         )

@@ -19,6 +19,23 @@ def default_levels(scenario: Scenario) -> int:
     return int(scenario.max_speed)
 
 
+def long_decimal_step(scenario: Scenario, levels: int | None) -> str | None:
+    """Why a lattice plan may not replay exactly, or ``None``: a speed step ``max_speed·dt/K`` with more decimals
+    than positions keep (docs/model.md §2.2) lets the rounded positions drift off the lattice — harmless mostly,
+    but a robot that should reach ``L`` or a zone's edge can stop just short of it."""
+    if levels is None:
+        return None
+    step = scenario.max_speed * scenario.dt / levels
+    scaled = step * 10**cost.POSITION_DECIMALS
+    if abs(scaled - round(scaled)) <= 1e-3:
+        return None
+    return (
+        f"K = {levels} makes the speed step max_speed·dt/K = {step:.10g}, which has more than "
+        f"{cost.POSITION_DECIMALS} decimals, so positions drift off the lattice; choose K so that max_speed·dt/K is "
+        f"a short decimal (max_speed = {scenario.max_speed:g}, dt = {scenario.dt:g})"
+    )
+
+
 def check_levels(scenario: Scenario, levels: int | None) -> int:
     """The number of speed intervals ``K`` (speeds ``k·vmax/K``, ``k = 0..K``), validated."""
     if levels is None:
@@ -56,15 +73,6 @@ class PositionGrid:
             raise CovermoveError("the lattice solvers plan forward speeds only: set allow_reverse = false")
         length = scenario.route_length
         step = scenario.max_speed * scenario.dt / levels
-        scaled = step * 10**cost.POSITION_DECIMALS
-        if abs(scaled - round(scaled)) > 1e-3:
-            # positions are rounded to POSITION_DECIMALS decimals each step (docs/model.md §1): a lattice step
-            # with more decimals drifts from the positions the cost model computes
-            raise CovermoveError(
-                f"speed levels: K = {levels} makes the speed step max_speed·dt/K = {step:.10g}, which has more than "
-                f"{cost.POSITION_DECIMALS} decimals; choose K so that max_speed·dt/K is a short decimal "
-                f"(max_speed = {scenario.max_speed:g}, dt = {scenario.dt:g})"
-            )
         cosets = sorted(set(scenario.start))
         points: dict[tuple[int, int], float] = {}
         for c, s0 in enumerate(cosets):
