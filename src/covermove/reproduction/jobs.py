@@ -78,6 +78,11 @@ def _train(job: Job, out: Path) -> dict[str, Any]:
     scenario = load_scenario(job.scenario, n_robots=job.n_robots)
     result = solve(scenario, f"policy:{run_dir}")
     _write_solution(out, job, scenario, result)
+    return _run_record(out, run_dir, result, summary)
+
+
+def _run_record(out: Path, run_dir: Path, result: Any, summary: dict[str, Any]) -> dict[str, Any]:
+    """A learner job's record: the replayed result, where its run is, how long it trained, how it evaluated."""
     metrics = _last_metrics(run_dir)
     return {
         **_result_fields(result),
@@ -133,18 +138,8 @@ def _shipped(job: Job, out: Path) -> dict[str, Any]:
     summary = evaluation.summarise(
         evaluation.roll_out(agent, scenario, rows), refs["references"][str(scenario.n_robots)], scenario.n_robots
     )
-    metrics = _last_metrics(run_dir)
-    return {
-        **_result_fields(result),
-        "run_dir": str(run_dir.relative_to(out)),
-        "train_seconds": metrics.get("wall_seconds"),
-        "env_steps": metrics.get("env_steps"),
-        "mean_gap_over_placements": summary.get("mean_gap"),
-        "placements": summary.get("placements"),
-        "placements_finished": summary.get("finished"),
-        "source": "shipped",
-        "provenance": read_json(run_dir / "provenance.json"),
-    }
+    record = _run_record(out, run_dir, result, summary)
+    return {**record, "source": "shipped", "provenance": read_json(run_dir / "provenance.json")}
 
 
 def discard_run(out: Path, job: Job) -> None:
