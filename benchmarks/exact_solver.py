@@ -73,13 +73,28 @@ def run_child(job: str, name: str, n: int, levels: int, extra: str, timeout: flo
             timeout=timeout,
         )
     except subprocess.TimeoutExpired:
-        return {"timeout": timeout}
+        return {"timeout": timeout, **_size(job, name, n, levels, extra)}
     if proc.returncode != 0:
         lines = proc.stderr.strip().splitlines()
         return {"error": lines[-1] if lines else f"exit {proc.returncode}"}
     row = json.loads(proc.stdout.strip().splitlines()[-1])
     row["wall"] = time.perf_counter() - start
     return row
+
+
+def _size(job: str, name: str, n: int, levels: int, extra: str) -> dict:
+    """The case's size and estimate, computed here (for a case whose process did not finish)."""
+    from covermove import load_scenario
+    from covermove.solvers import exact, groups
+
+    scenario = load_scenario(name, n_robots=n)
+    if job == "exact":
+        size = exact.problem_size(scenario, levels, kernel=extra)
+    elif job == "groups":
+        size = groups.problem_size(scenario, int(extra), levels)
+    else:
+        return {}
+    return {"states": size.states, "transitions": size.transitions, "estimate": size.seconds}
 
 
 def _seconds(row: dict) -> str:
@@ -96,6 +111,10 @@ def _seconds(row: dict) -> str:
 
 def _rate(row: dict, key: str = "evaluated") -> str:
     return f"{row[key] / row['seconds']:.3g}" if "seconds" in row and row.get(key) else ""
+
+
+def _estimate(row: dict) -> str:
+    return f"{row['estimate']:.3g}" if "estimate" in row else ""
 
 
 def _mib(row: dict) -> str:
@@ -133,12 +152,13 @@ def side_by_side(cases: list[tuple[str, int, int]], timeout: float, log, rows: d
         cost = new.get("cost", ref.get("cost"))
         if "cost" in new and "cost" in ref:
             assert abs(new["cost"] - ref["cost"]) <= 1e-9, (name, n, k, new["cost"], ref["cost"])
-        speedup = f"{ref['seconds'] / new['seconds']:.0f}×" if "seconds" in ref and "seconds" in new else ""
+        ratio = ref["seconds"] / new["seconds"] if "seconds" in ref and "seconds" in new else None
+        speedup = "" if ratio is None else f"{ratio:.1f}×" if ratio < 10 else f"{ratio:.0f}×"
         states = new.get("states", ref.get("states"))
         lines.append(
             f"| {name} | {n} | {k} | {states:,.0f} | {ref.get('evaluated', ref.get('transitions', 0)):.3g} | "
             f"{_seconds(ref)} | {_rate(ref)} | {_mib(ref)} | {new.get('evaluated', new.get('transitions', 0)):.3g} | "
-            f"{_seconds(new)} | {_rate(new)} | {_mib(new)} | {new.get('estimate', 0):.3g} | {speedup} | "
+            f"{_seconds(new)} | {_rate(new)} | {_mib(new)} | {_estimate(new)} | {speedup} | "
             f"{'' if cost is None else f'{cost:.2f}'} | {new.get('steps', ref.get('steps', ''))} |"
         )
     return lines
@@ -157,7 +177,7 @@ def kernel_only(cases: list[tuple[str, int, int]], timeout: float, log, rows: di
         lines.append(
             f"| {name} | {n} | {k} | {row.get('states', 0):,.0f} | "
             f"{row.get('evaluated', row.get('transitions', 0)):.3g} | {_seconds(row)} | {_rate(row)} | {_mib(row)} | "
-            f"{row.get('estimate', 0):.3g} | {cost} |"
+            f"{_estimate(row)} | {cost} |"
         )
     return lines
 
@@ -194,9 +214,9 @@ def largest_teams(timeout: float, log, known: dict) -> list[str]:
 
 def group_table(robots: list[int], k: int, timeout: float, optimum: dict, log) -> list[str]:
     lines = [
-        f"| scenario | robots | groups (K = {k}) J | its split | s | baseline J | exact J | groups above exact | "
-        "baseline above groups |",
-        "|---|---|---|---|---|---|---|---|---|",
+        f"| scenario | robots | groups (K = {k}) J | its split | s | estimate s | baseline J | exact J | "
+        "groups above exact | baseline above groups |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name in ("M1", "M2", "M3"):
         for n in robots:
@@ -210,6 +230,7 @@ def group_table(robots: list[int], k: int, timeout: float, optimum: dict, log) -
             split = "+".join(map(str, grouped.get("split", []))) or _seconds(grouped)
             lines.append(
                 f"| {name} | {n} | {'' if g_cost is None else f'{g_cost:.2f}'} | {split} | {_seconds(grouped)} | "
+                f"{_estimate(grouped)} | "
                 f"{'' if b_cost is None else f'{b_cost:.2f}'} | {'' if best is None else f'{best:.2f}'} | {above} | "
                 f"{worse} |"
             )
@@ -281,7 +302,8 @@ def main() -> None:
     ]
     if long_table:
         lines += ["### Larger teams (compiled kernel)", "", *long_table, ""]
-        lines += ["### The largest team within 10 minutes and 8 GiB", "", *largest, ""]
+        if largest:
+            lines += ["### The largest team within 10 minutes and 8 GiB", "", *largest, ""]
     if groups_table:
         lines += [
             "### The group planner (`--method groups`, K = 3) beside the baseline and the optimum",

@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from covermove.io import write_text_atomic
+
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results" / "learning_teams.md"
 FIGURE = HERE / "results" / "learning_teams.png"
@@ -464,8 +466,6 @@ def main() -> None:
             if job.radius is not None:
                 evaluate_at = [n for n in (3, 4) if n in sizes or n in job.sizes]
             stored[key] = evaluate_run(run_dir, evaluate_at, job.radius)
-            from covermove.io import write_text_atomic
-
             write_text_atomic(cache, json.dumps(stored))
             print("evaluated", job.name, flush=True)
         results[job.name] = stored[key]
@@ -475,14 +475,10 @@ def main() -> None:
                 rkey = f"{key}@R{radius:g}"
                 if rkey not in stored:
                     stored[rkey] = evaluate_run(run_dir, [3, 4], radius)
-                    from covermove.io import write_text_atomic
-
                     write_text_atomic(cache, json.dumps(stored))
                     print("evaluated", job.name, "with R =", radius, flush=True)
                 results[f"{job.name}@R{radius:g}"] = stored[rkey]
                 extras.append(extra)
-    from covermove.io import write_text_atomic
-
     argv = " ".join(
         f"--{k.replace('_', '-')} {v}"
         for k, v in (("jobs", args.jobs), ("sizes", args.sizes), ("eval_radii", args.eval_radii))

@@ -502,3 +502,23 @@ def test_a_plan_that_drifts_off_a_long_decimal_lattice_fails_in_one_line():
     plan = exact.plan(scenario, scenario.reference_positions, 5)
     replayed = replay(scenario, scenario.reference_positions, plan.speeds, plan.guards)
     assert abs(replayed.cost - plan.objective) <= 1e-9 * plan.objective
+
+
+def test_a_long_solve_is_announced_in_one_line_before_it_starts(monkeypatch: pytest.MonkeyPatch) -> None:
+    import covermove.solvers as solvers
+
+    monkeypatch.setattr(solvers, "NOTICE_SECONDS", -1.0)  # every estimate counts as long
+    said: list[str] = []
+    result = solve("M1", "exact", notify=said.append, speed_levels=3)
+    assert len(said) == 1 and said[0].startswith("M1 exact: ") and "transitions" in said[0], said
+    assert result.cost == pytest.approx(solve("M1", "exact").cost)
+    said.clear()
+    solve("M1", "baseline", notify=said.append)  # no estimate up front: nothing is said
+    assert said == []
+    # a solve that is refused at once is not announced first
+    with pytest.raises(ProblemTooLarge):
+        solve(load_scenario("M1", n_robots=9), "exact", notify=said.append)
+    assert said == []
+    monkeypatch.setattr(solvers, "NOTICE_SECONDS", 1e9)
+    solve("M1", "groups", notify=said.append)
+    assert said == []

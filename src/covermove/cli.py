@@ -200,6 +200,10 @@ def _parse_move(text: str) -> tuple[int, list[float]]:
     return int(step), _floats(positions, "--move")
 
 
+def _notice(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
 def cmd_solve(args: argparse.Namespace) -> int:
     from covermove.solvers import solve
 
@@ -212,7 +216,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
         moves = [_parse_move(text) for text in args.move]
         _report(run(scenario, args.method, moves, **options), args)
         return 0
-    _report(solve(scenario, args.method, **options), args)
+    _report(solve(scenario, args.method, notify=_notice, **options), args)
     return 0
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -68,16 +68,44 @@ def check_crossable(scenario: Scenario) -> None:
         )
 
 
+NOTICE_SECONDS = 10.0
+"""A solve estimated to take longer than this is announced (see :func:`solve`'s ``notify``)."""
+
+
+def expected_work(scenario: Scenario, method: str, **options: Any) -> tuple[float, str] | None:
+    """The estimated wall time of ``method``'s plan and a sentence saying what it will do, for the methods that
+    know their work up front (``exact``, ``groups``); ``None`` for the others."""
+    if method == "exact":
+        from covermove.solvers import exact
+
+        levels = exact.check_levels(scenario, options.get("speed_levels"))
+        size = exact.problem_size(scenario, levels, kernel=options.get("kernel", exact.DEFAULT_KERNEL))
+        limit = options.get("max_transitions") or exact.MAX_TRANSITIONS
+        if size.transitions > limit or size.memory_bytes > exact.MEMORY_LIMIT_BYTES:
+            return None  # refused at once
+    elif method == "groups":
+        from covermove.solvers import groups
+
+        size = groups.problem_size(scenario, options.get("groups", groups.DEFAULT_GROUPS), options.get("speed_levels"))
+        if size.transitions > (options.get("max_transitions") or groups.MAX_TRANSITIONS):
+            return None  # refused at once
+    else:
+        return None
+    return size.seconds, size.describe()
+
+
 def solve(
     scenario: Scenario | str,
     method: str = "exact",
     adversary_positions: Sequence[float] | None = None,
+    notify: Callable[[str], None] | None = None,
     **options: Any,
 ) -> SolveResult:
     """Plan with ``method`` for one adversary placement (default: the reference) and replay the plan.
 
     ``options`` go to the method (its registry entry lists them, e.g. ``speed_levels=`` for ``exact``); an
-    option the method does not take is an error.
+    option the method does not take is an error. ``notify`` is told, in one line, of a solve estimated to take
+    longer than :data:`NOTICE_SECONDS` before it starts.
     """
     entry, argument = get_method(method)
     options = entry.check_options({**options, **argument})
@@ -87,6 +115,10 @@ def solve(
     )
     check_crossable(scenario)
     module = entry.load()
+    if notify is not None:
+        work = expected_work(scenario, method, **options)
+        if work is not None and work[0] > NOTICE_SECONDS:
+            notify(f"{scenario.name} {method}: {work[1]}; solving")
     start = time.perf_counter()
     plan: Plan = module.plan(scenario, z, **options)
     seconds = time.perf_counter() - start

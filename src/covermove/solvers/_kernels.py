@@ -536,6 +536,75 @@ def _scratch(n_slots, m, width, cap):
     return ints, floats, cand
 
 
+@njit(cache=True)
+def _sweep_rows(
+    order,
+    lo,
+    hi,
+    value,
+    best,
+    goal,
+    cap,
+    cls_of,
+    cls_start,
+    cls_end,
+    stride,
+    count,
+    weight,
+    radix,
+    comb,
+    top,
+    next_idx,
+    max_lvl,
+    raw_t,
+    ntarg,
+    targ,
+    tfac,
+    finish,
+    dt,
+    penalty,
+    tie,
+):
+    """Evaluate the states ``order[lo:hi]`` of one stage (one thread's share) into ``value`` and ``best``; return
+    the number of transitions evaluated."""
+    ints, floats, cand = _scratch(len(weight), raw_t.shape[0], next_idx.shape[1], cap)
+    total = 0
+    for i in range(lo, hi):
+        r = order[i]
+        if r == goal:
+            continue
+        v, b, t = _evaluate(
+            r,
+            value,
+            ints,
+            floats,
+            cand,
+            cls_of,
+            cls_start,
+            cls_end,
+            stride,
+            count,
+            weight,
+            radix,
+            comb,
+            top,
+            next_idx,
+            max_lvl,
+            raw_t,
+            ntarg,
+            targ,
+            tfac,
+            finish,
+            dt,
+            penalty,
+            tie,
+        )
+        value[r] = v
+        best[r] = b
+        total += t
+    return total
+
+
 @njit(cache=True, parallel=True)
 def sweep(
     order,
@@ -566,8 +635,6 @@ def sweep(
 ):
     """Fill ``value`` (optimal cost-to-go) and ``best`` (its joint index) for every state, stage by stage; return
     the number of transitions evaluated."""
-    n_slots = len(weight)
-    m = raw_t.shape[0]
     value[goal] = 0.0
     best[goal] = -1
     total = 0
@@ -578,80 +645,66 @@ def sweep(
         if size == 0:
             continue
         if size < SERIAL_STAGE:  # a parallel launch costs more than it saves here
-            ints, floats, cand = _scratch(n_slots, m, next_idx.shape[1], cap)
-            for i in range(lo, hi):
-                r = order[i]
-                if r == goal:
-                    continue
-                v, b, t = _evaluate(
-                    r,
-                    value,
-                    ints,
-                    floats,
-                    cand,
-                    cls_of,
-                    cls_start,
-                    cls_end,
-                    stride,
-                    count,
-                    weight,
-                    radix,
-                    comb,
-                    top,
-                    next_idx,
-                    max_lvl,
-                    raw_t,
-                    ntarg,
-                    targ,
-                    tfac,
-                    finish,
-                    dt,
-                    penalty,
-                    tie,
-                )
-                value[r] = v
-                best[r] = b
-                total += t
+            total += _sweep_rows(
+                order,
+                lo,
+                hi,
+                value,
+                best,
+                goal,
+                cap,
+                cls_of,
+                cls_start,
+                cls_end,
+                stride,
+                count,
+                weight,
+                radix,
+                comb,
+                top,
+                next_idx,
+                max_lvl,
+                raw_t,
+                ntarg,
+                targ,
+                tfac,
+                finish,
+                dt,
+                penalty,
+                tie,
+            )
             continue
         n_chunks = min(size, 32)
         per = (size + n_chunks - 1) // n_chunks
         for ch in prange(n_chunks):
-            ints, floats, cand = _scratch(n_slots, m, next_idx.shape[1], cap)
-            local = 0
-            for i in range(lo + ch * per, min(hi, lo + (ch + 1) * per)):
-                r = order[i]
-                if r == goal:
-                    continue
-                v, b, t = _evaluate(
-                    r,
-                    value,
-                    ints,
-                    floats,
-                    cand,
-                    cls_of,
-                    cls_start,
-                    cls_end,
-                    stride,
-                    count,
-                    weight,
-                    radix,
-                    comb,
-                    top,
-                    next_idx,
-                    max_lvl,
-                    raw_t,
-                    ntarg,
-                    targ,
-                    tfac,
-                    finish,
-                    dt,
-                    penalty,
-                    tie,
-                )
-                value[r] = v
-                best[r] = b
-                local += t
-            total += local
+            total += _sweep_rows(
+                order,
+                lo + ch * per,
+                min(hi, lo + (ch + 1) * per),
+                value,
+                best,
+                goal,
+                cap,
+                cls_of,
+                cls_start,
+                cls_end,
+                stride,
+                count,
+                weight,
+                radix,
+                comb,
+                top,
+                next_idx,
+                max_lvl,
+                raw_t,
+                ntarg,
+                targ,
+                tfac,
+                finish,
+                dt,
+                penalty,
+                tie,
+            )
     return total
 
 

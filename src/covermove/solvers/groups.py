@@ -49,9 +49,10 @@ MAX_TEAM = 64
 """The largest team the group planner takes."""
 MAX_TRANSITIONS = 2e10
 """Default refusal threshold: the transitions of all splits together."""
-_KERNEL_NS = (30.0, 15.0, 4.0)
-"""CPU nanoseconds per transition: ``a + b·m + c·E[guard work]`` (see :func:`problem_size`), measured on the
-project's machine by ``benchmarks/exact_solver.py``."""
+_KERNEL_NS = (100.0, 0.0, 37.0)
+"""CPU nanoseconds per transition: ``a + b·m + c·E[guard work]`` (see :func:`problem_size`), fitted on the
+project's 2-core machine to the sweep times of 47 splits of M1–M3 with 8–16 robots (within 25 % on all but the
+smallest)."""
 _NS_PER_STATE = 400.0
 _OVERHEAD_SECONDS = 1.0
 _PARALLEL_EFFICIENCY = 0.9
