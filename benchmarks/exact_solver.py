@@ -183,8 +183,8 @@ def kernel_only(cases: list[tuple[str, int, int]], timeout: float, log, rows: di
 
 
 def largest_teams(timeout: float, log, known: dict) -> list[str]:
-    """Per preset and lattice: grow the team while the estimate allows 10 minutes and 8 GiB, and run it (rows
-    already measured are reused)."""
+    """Per preset and lattice: grow the team while the estimate allows 10 minutes (or ``--max-seconds``) and 8 GiB,
+    and run it (rows already measured are reused)."""
     from covermove import load_scenario
     from covermove.solvers.exact import problem_size
 
@@ -197,13 +197,14 @@ def largest_teams(timeout: float, log, known: dict) -> list[str]:
             solved, last = None, None
             for n in range(2, 12):
                 size = problem_size(load_scenario(name, n_robots=n), k)
-                if size.seconds > 1.5 * LIMIT_SECONDS or size.memory_bytes > LIMIT_GIB * 2**30:
-                    last = f"{size.seconds / 60:,.0f} min, {size.memory_bytes / 2**30:.2g} GiB (n = {n})"
+                too_long = MAX_SECONDS if MAX_SECONDS is not None else 1.5 * LIMIT_SECONDS
+                if size.seconds > too_long or size.memory_bytes > LIMIT_GIB * 2**30:
+                    last = f"n = {n}: estimated {size.seconds / 60:,.0f} min, {size.memory_bytes / 2**30:.2g} GiB"
                     break
                 row = known.get((name, n, k)) or run_child("exact", name, n, k, "numba", timeout)
                 log(f"largest {name} n={n} K={k} {row}")
                 if "seconds" not in row or row["seconds"] > LIMIT_SECONDS or row["peak_rss_mib"] > LIMIT_GIB * 1024:
-                    last = f"{_seconds(row)} s measured (n = {n})"
+                    last = f"n = {n}: {_seconds(row)} s measured"
                     break
                 known[(name, n, k)] = row
                 solved = (n, row)

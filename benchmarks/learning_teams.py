@@ -178,6 +178,8 @@ def size_summary(result: dict, n: int) -> dict | None:
     if data["exact"] is not None:
         gaps = [_gap(c, e) for c, e in zip(costs, data["exact"], strict=True)]
         summary["mean_gap"] = float(np.mean(gaps)) if all(g is not None for g in gaps) else None
+        done = [g for g in gaps if g is not None]
+        summary["mean_gap_finished"] = float(np.mean(done)) if done else None
         summary["gap_at_reference"] = gaps[k]
     below = [c is not None and c < b - 1e-9 for c, b in zip(costs, data["baseline"], strict=True)]
     summary["below_baseline"] = int(sum(below))
@@ -207,8 +209,10 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
     lines = [
         "## One shared policy for any team size",
         "",
-        f"Started {started}; {os.cpu_count()} cores ({platform.processor() or platform.machine()}), two training "
-        f"processes at once, one torch thread each. `python benchmarks/learning_teams.py {argv}`. Every number is the "
+        f"Report written {started}; {os.cpu_count()} cores ({platform.processor() or platform.machine()}). Each run "
+        "trained in its own process with one torch thread, beside other runs (two at a time by default, "
+        "`--workers`); its steps/s below is its own. "
+        f"`python benchmarks/learning_teams.py {argv}`. Every number is the "
         "final deterministic policy at every placement of `D`. Gaps are against the certified optimum over integer "
         f"speeds where it was computed (n ≤ {EXACT_UP_TO}); beyond, the cost is compared with the paper's baseline "
         "at every placement and with the group planner (`groups`, K = 3, an upper bound on the optimum) at the "
@@ -291,23 +295,24 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
         for n in (3, 4):
             s = size_summary(results[key], n)
             if s is not None:
-                radius_rows.append((job.radius, trained_with, n, job.algo, s.get("mean_gap")))
+                finished = f"{s['finished']}/{s['placements']}"
+                radius_rows.append((job.radius, trained_with, n, job.algo, finished, s.get("mean_gap_finished")))
     if radius_rows:
         lines += [
             "",
             "### Partial observation: each robot sees only the teammates within R",
             "",
-            "| R at evaluation | R in training | n | learner | mean gap over D |",
-            "|---|---|---|---|---|",
+            "| R at evaluation | R in training | n | learner | finished | mean gap over the finished placements |",
+            "|---|---|---|---|---|---|",
         ]
 
         def _r(value: float | None) -> str:
             return "∞" if value is None else f"{value:g}"
 
-        for radius, trained_with, n, algo, gap in sorted(
+        for radius, trained_with, n, algo, finished, gap in sorted(
             radius_rows, key=lambda r: (r[3], -(r[0] or 1e9), -(r[1] or 1e9), r[2])
         ):
-            lines.append(f"| {_r(radius)} | {_r(trained_with)} | {n} | shared {algo} | {_pct(gap)} |")
+            lines.append(f"| {_r(radius)} | {_r(trained_with)} | {n} | shared {algo} | {finished} | {_pct(gap)} |")
     return "\n".join(lines) + "\n"
 
 
@@ -319,9 +324,10 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
 
     from covermove.plots import save_figure
 
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, ax = plt.subplots(figsize=(10, 4.5), layout="constrained")
     styles = {"dppo": ("tab:blue", "o"), "hppo": ("tab:red", "s")}
     trained_sizes: set[int] = set()
+    unfinished: list[str] = []
     for algo, (colour, marker) in styles.items():
         members = [
             j
@@ -344,6 +350,8 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
                 elif s.get("groups_gap_at_reference") is not None:
                     values.append(s["groups_gap_at_reference"])
                     kind = "groups"
+            if not values and any(size_summary(results[job.name], n) is not None for job in members):
+                unfinished.append(f"{n} ({algo.upper()[:1]}-PPO)")
             if values:
                 xs.append(n)
                 ys.append(100 * np.mean(values))
@@ -371,8 +379,9 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
         if s is not None:
             value = s.get("mean_gap") if s.get("mean_gap") is not None else s.get("groups_gap_at_reference")
             if value is not None:
-                ax.plot(job.sizes[0], 100 * value, marker="*", color="black", ms=11, ls="none")
-    ax.plot([], [], marker="*", color="black", ls="none", label="shared policy trained at that size alone")
+                colour = styles.get(job.algo, ("black", ""))[0]
+                ax.plot(job.sizes[0], 100 * value, marker="*", color=colour, mec="black", ms=12, ls="none")
+    ax.plot([], [], marker="*", color="grey", mec="black", ls="none", label="shared policy trained at that size alone")
     ax.plot(
         [],
         [],
@@ -393,12 +402,21 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
     )
     if trained_sizes:
         ax.axvspan(min(trained_sizes) - 0.5, max(trained_sizes) + 0.5, color="grey", alpha=0.12, lw=0)
-        ax.text(np.mean(sorted(trained_sizes)), ax.get_ylim()[1], "trained sizes", ha="center", va="top", fontsize=8)
+        ax.text(np.mean(sorted(trained_sizes)), ax.get_ylim()[0], "trained sizes", ha="center", va="bottom", fontsize=8)
+    if unfinished:
+        ax.text(
+            1.01,
+            0.02,
+            "the reference episode did not finish at\nn = " + ", ".join(unfinished),
+            transform=ax.transAxes,
+            fontsize=7,
+            va="bottom",
+        )
     ax.axhline(0, color="black", lw=0.8)
     ax.set_xlabel("team size n")
     ax.set_ylabel("gap (%)")
     ax.set_title("M1: one shared policy, every team size (held-out sizes zero-shot)")
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     save_figure(fig, FIGURE)
 
     # The radius figure.
@@ -407,22 +425,49 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
 
     radius_jobs = [j for j in jobs if _key(j) in results and len(j.sizes) > 1 and j.algo == "dppo"]
     if len({j.radius for j in radius_jobs}) > 1:
-        fig, ax = plt.subplots(figsize=(6, 3.8))
+        fig, ax = plt.subplots(figsize=(6.5, 4))
+        order = sorted({j.radius for j in radius_jobs}, key=lambda r: -1e9 if r is None else -r)
+        zero_shot_failed: set[int] = set()
         for n, colour in ((3, "tab:blue"), (4, "tab:green")):
-            points = {}
-            for job in radius_jobs:
-                s = size_summary(results[_key(job)], n)
-                if s is not None and s.get("mean_gap") is not None:
-                    points.setdefault(job.radius, []).append(s["mean_gap"])
-            order = sorted(points, key=lambda r: 1e9 if r is None else r)
-            labels = ["∞" if r is None else f"{r:g}" for r in order]
-            ax.plot(
-                range(len(order)), [100 * np.mean(points[r]) for r in order], marker="o", color=colour, label=f"n = {n}"
+            for trained, style in ((False, "-"), (True, "--")):
+                xs, ys, notes = [], [], []
+                for x, radius in enumerate(order):
+                    members = [
+                        j
+                        for j in radius_jobs
+                        if j.radius == radius and (radius is None or (j.evaluated_only != trained))
+                    ]
+                    summaries = [size_summary(results[_key(j)], n) for j in members]
+                    summaries = [s for s in summaries if s is not None and s.get("mean_gap_finished") is not None]
+                    if not summaries:
+                        continue
+                    xs.append(x)
+                    ys.append(100 * np.mean([s["mean_gap_finished"] for s in summaries]))
+                    done = sum(s["finished"] for s in summaries)
+                    total = sum(s["placements"] for s in summaries)
+                    notes.append("" if done == total else f"{done}/{total} finish")
+                if len(xs) < 2:
+                    if not trained and any(j.evaluated_only for j in radius_jobs):
+                        zero_shot_failed.add(n)
+                    continue
+                how = "trained with R" if trained else "trained with R = ∞"
+                ax.plot(xs, ys, style, marker="o", color=colour, label=f"n = {n}, {how}")
+                for x, y, note in zip(xs, ys, notes, strict=True):
+                    if note:
+                        ax.annotate(note, (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7, color=colour)
+        ax.set_xticks(range(len(order)), ["∞" if r is None else f"{r:g}" for r in order])
+        ax.set_xlabel("observation radius R at evaluation")
+        if zero_shot_failed:
+            ax.text(
+                0.4,
+                0.06,
+                f"trained with R = ∞ and evaluated with a finite R:\nno placement finished "
+                f"(n = {', '.join(map(str, sorted(zero_shot_failed)))})",
+                transform=ax.transAxes,
+                fontsize=7,
             )
-            ax.set_xticks(range(len(order)), labels)
-        ax.set_xlabel("observation radius R")
-        ax.set_ylabel("mean gap over D to the optimum (%)")
-        ax.set_title("M1, shared D-PPO trained on n = 2–4 with radius R")
+        ax.set_ylabel("mean gap over the finished placements (%)")
+        ax.set_title("M1, shared D-PPO trained on n = 2–4: teammates beyond R hidden", fontsize=10)
         ax.legend(fontsize=8)
         save_figure(fig, RADIUS_FIGURE)
 

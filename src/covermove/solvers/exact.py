@@ -134,10 +134,10 @@ def _duration(log10_seconds: float) -> str:
 
 _NUMPY_SECONDS_PER_TRANSITION = 2e-7
 """The numpy reference on the project's machine (M2, 4 robots: 2.9e8 transitions in about 55 s)."""
-_KERNEL_NS = (25.0, 18.0, 9.0)
-"""The compiled kernel's CPU time per transition on the project's machine, ``a + b·m + c·E[candidates]``
-nanoseconds (m adversaries; E[candidates] the guard products the guard search tries per transition), measured by
-``benchmarks/exact_solver.py``."""
+_KERNEL_NS = (72.0, 22.0, 26.0)
+"""The compiled kernel's CPU time per transition on the project's 2-core machine, ``a + b·m + c·E[candidates]``
+nanoseconds (m adversaries; E[candidates] the guard products the guard search tries per transition), fitted to
+the 4- and 5-robot cases of ``benchmarks/exact_solver.py`` (2026-12-17, within 16 %)."""
 _KERNEL_NS_PER_STATE = 400.0
 """Per state: unranking it and starting its enumeration."""
 _KERNEL_OVERHEAD_SECONDS = 1.0
