@@ -200,11 +200,8 @@ def _parse_move(text: str) -> tuple[int, list[float]]:
     return int(step), _floats(positions, "--move")
 
 
-def _notice(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
-
-
 def cmd_solve(args: argparse.Namespace) -> int:
+    from covermove.report import notice
     from covermove.solvers import solve
 
     _check_plot_path(args)
@@ -216,7 +213,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
         moves = [_parse_move(text) for text in args.move]
         _report(run(scenario, args.method, moves, **options), args)
         return 0
-    _report(solve(scenario, args.method, notify=_notice, **options), args)
+    _report(solve(scenario, args.method, notify=notice, **options), args)
     return 0
 
 

@@ -14,7 +14,8 @@ from covermove.io import write_text_atomic
 from covermove.scenario import load_scenario
 
 
-def _notice(line: str) -> None:
+def notice(line: str) -> None:
+    """Say ``line`` on stderr at once (progress and notices of the command line and of :func:`compare`)."""
     print(line, file=sys.stderr, flush=True)
 
 
@@ -60,7 +61,7 @@ def compare(
             label = _file_stems([spec])[0]
             row: dict[str, Any] = {"scenario": scenario.name, "n_robots": scenario.n_robots, "method": spec}
             try:
-                result = solve(scenario, spec, notify=_notice, **per_method[spec])
+                result = solve(scenario, spec, notify=notice, **per_method[spec])
             except CovermoveError as exc:  # too large, or this method does not apply: the others still run
                 row["refused"] = str(exc)
                 rows.append(row)
