@@ -227,6 +227,12 @@ def _workers(parent: int) -> list[int]:
     return found
 
 
+def _default_sigint() -> None:
+    """In the child: SIGINT at its default, as in a terminal. A suite started in the background (``make test &``)
+    passes SIGINT on ignored, and Python then leaves it ignored, so Ctrl-C would never reach the reproduction."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_solving(tmp_path: Path, tiny: str) -> tuple[subprocess.Popen, Path, list[int]]:
     """``covermove reproduce`` of two scenarios with two workers, returned once both workers are inside SCIP.
 
@@ -241,6 +247,7 @@ def _start_solving(tmp_path: Path, tiny: str) -> tuple[subprocess.Popen, Path, l
         [*CLI, "reproduce", "--scenarios", f"{tiny},{twin}", "--robots", "2", "--seeds", "1", "--train-minutes",
          "0.05", "--workers", "2", "--out", str(out), "--quiet"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "TMPDIR": str(scratch)},
+        preexec_fn=_default_sigint,
     )  # fmt: skip
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
