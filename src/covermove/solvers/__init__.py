@@ -75,21 +75,23 @@ NOTICE_SECONDS = 10.0
 def expected_work(scenario: Scenario, method: str, **options: Any) -> tuple[float, str] | None:
     """The estimated wall time of ``method``'s plan and a sentence saying what it will do, for the methods that
     know their work up front (``exact``, ``groups``); ``None`` for the others."""
-    if method == "exact":
-        from covermove.solvers import exact
+    limit, memory = options.get("max_transitions"), options.get("memory_limit")
+    try:  # each solver's own size check: a solve it refuses at once is not announced
+        if method == "exact":
+            from covermove.solvers import exact
 
-        levels = exact.check_levels(scenario, options.get("speed_levels"))
-        size = exact.problem_size(scenario, levels, kernel=options.get("kernel", exact.DEFAULT_KERNEL))
-        limit = options.get("max_transitions") or exact.MAX_TRANSITIONS
-        if size.transitions > limit or size.memory_bytes > exact.MEMORY_LIMIT_BYTES:
-            return None  # refused at once
-    elif method == "groups":
-        from covermove.solvers import groups
+            levels = exact.check_levels(scenario, options.get("speed_levels"))
+            kernel = options.get("kernel", exact.DEFAULT_KERNEL)
+            size = exact._checked_size(scenario, levels, limit, memory or exact.MEMORY_LIMIT_BYTES, kernel)
+        elif method == "groups":
+            from covermove.solvers import groups
 
-        size = groups.problem_size(scenario, options.get("groups", groups.DEFAULT_GROUPS), options.get("speed_levels"))
-        if size.transitions > (options.get("max_transitions") or groups.MAX_TRANSITIONS):
-            return None  # refused at once
-    else:
+            levels = groups.check_levels(scenario, options.get("speed_levels"))
+            count = options.get("groups", groups.DEFAULT_GROUPS)
+            size = groups._checked_size(scenario, count, levels, limit, memory or groups.MEMORY_LIMIT_BYTES)
+        else:
+            return None
+    except ProblemTooLarge:
         return None
     return size.seconds, size.describe()
 
