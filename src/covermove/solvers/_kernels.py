@@ -541,7 +541,8 @@ def _sweep_rows(
     order,
     lo,
     hi,
-    value,
+    source,
+    target,
     best,
     goal,
     cap,
@@ -565,8 +566,10 @@ def _sweep_rows(
     penalty,
     tie,
 ):
-    """Evaluate the states ``order[lo:hi]`` of one stage (one thread's share) into ``value`` and ``best``; return
-    the number of transitions evaluated."""
+    """Evaluate the states ``order[lo:hi]`` (one thread's share of a stage or a layer) from the values ``source``
+    of their successors into ``target`` and ``best``; return the number of transitions evaluated. The backward
+    sweep reads and writes one array (a stage's successors lie in later stages); a time layer reads the previous
+    layer."""
     ints, floats, cand = _scratch(len(weight), raw_t.shape[0], next_idx.shape[1], cap)
     total = 0
     for i in range(lo, hi):
@@ -575,7 +578,7 @@ def _sweep_rows(
             continue
         v, b, t = _evaluate(
             r,
-            value,
+            source,
             ints,
             floats,
             cand,
@@ -599,7 +602,7 @@ def _sweep_rows(
             penalty,
             tie,
         )
-        value[r] = v
+        target[r] = v
         best[r] = b
         total += t
     return total
@@ -650,6 +653,7 @@ def sweep(
                 lo,
                 hi,
                 value,
+                value,
                 best,
                 goal,
                 cap,
@@ -681,6 +685,7 @@ def sweep(
                 order,
                 lo + ch * per,
                 min(hi, lo + (ch + 1) * per),
+                value,
                 value,
                 best,
                 goal,
@@ -736,43 +741,39 @@ def sweep_layer(
     tie,
 ):
     """One time layer: ``new[s]`` = least cost to finish from ``s`` within one step more than ``old`` allows."""
-    n_slots = len(weight)
-    m = raw_t.shape[0]
     n_states = len(old)
+    order = np.arange(n_states)
+    new[goal] = 0.0
+    best[goal] = -1
     n_chunks = min(n_states, 64)
     per = (n_states + n_chunks - 1) // n_chunks
     for ch in prange(n_chunks):
-        ints, floats, cand = _scratch(n_slots, m, next_idx.shape[1], cap)
-        for r in range(ch * per, min(n_states, (ch + 1) * per)):
-            if r == goal:
-                new[r] = 0.0
-                best[r] = -1
-                continue
-            v, b, _ = _evaluate(
-                r,
-                old,
-                ints,
-                floats,
-                cand,
-                cls_of,
-                cls_start,
-                cls_end,
-                stride,
-                count,
-                weight,
-                radix,
-                comb,
-                top,
-                next_idx,
-                max_lvl,
-                raw_t,
-                ntarg,
-                targ,
-                tfac,
-                finish,
-                dt,
-                penalty,
-                tie,
-            )
-            new[r] = v
-            best[r] = b
+        _sweep_rows(
+            order,
+            ch * per,
+            min(n_states, (ch + 1) * per),
+            old,
+            new,
+            best,
+            goal,
+            cap,
+            cls_of,
+            cls_start,
+            cls_end,
+            stride,
+            count,
+            weight,
+            radix,
+            comb,
+            top,
+            next_idx,
+            max_lvl,
+            raw_t,
+            ntarg,
+            targ,
+            tfac,
+            finish,
+            dt,
+            penalty,
+            tie,
+        )
