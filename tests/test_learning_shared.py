@@ -92,6 +92,34 @@ def test_permuting_the_robots_permutes_the_actions(algo, critic):
         torch.testing.assert_close(a[4], b[4], atol=1e-5, rtol=1e-5)
 
 
+@pytest.mark.parametrize("policy", ["shared", "central"])
+def test_the_entropy_bonus_is_the_teams_for_both_learners(policy):
+    """The entropy PPO maximises is the team's — the sum over its robots still on the route — averaged over the
+    worlds, for the shared policy (per-robot ratios) as for the centralised learner (the joint ratio)."""
+    from covermove.learning import runs
+    from covermove.learning.ppo import GroupBatch, update
+
+    scenario = load_scenario("M1", n_robots=3)
+    config = TrainConfig(scenario="M1", policy=policy, epochs=1, minibatches=1, learning_rate=1e-12)
+    agent = runs.build(config, scenario)
+    robots, adversaries = states(scenario, 64, seed=4, distinct=False)
+    obs, _ = agent.observe(robots, adversaries)
+    action, speed_lp, guard_lp = agent.sample(obs)
+    acting = torch.from_numpy(robots < scenario.route_length)
+    assert 0 < int(acting.sum()) < acting.numel()  # some robots have finished
+    with torch.no_grad():
+        value = agent.value(obs)
+    zeros = torch.zeros_like(value)
+    batch = GroupBatch(obs, action, speed_lp, guard_lp, acting, value, zeros, zeros)
+    optimizer = torch.optim.SGD(agent.parameters(), lr=0.0)
+    stats = update(agent, optimizer, [batch], config, 0.01, torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        dist, _ = agent(obs, critic=False)
+        per_robot = dist.entropy()  # (B, n): speed and guard heads of each robot
+    expected = float((per_robot * acting).sum(-1).mean())
+    assert stats["entropy"] == pytest.approx(expected, rel=1e-5)
+
+
 def test_co_located_robots_act_as_a_set():
     """Robots at one position are told apart only by their index order: permuting the robots gives, at every
     position, the same multiset of actions (which robot does which may change)."""

@@ -179,6 +179,7 @@ def test_a_partial_metrics_row_from_a_kill_is_dropped_on_resume(run, tiny, capsy
         (["--seed", "5"], "--seed 5 contradicts"),
         (["--random-starts", "0.2"], "--random-starts 0.2 contradicts"),
         (["--policy", "shared"], "--policy shared contradicts"),
+        (["--value-norm", "on"], "--value-norm on contradicts"),
     ],
 )
 def test_resume_refuses_flags_that_contradict_the_run(run, tiny, capsys, flags, named):

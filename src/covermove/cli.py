@@ -365,7 +365,7 @@ def _check_resume(args: argparse.Namespace, given: dict[str, Any], stored: Any, 
 
             mine = run_scenario(out).n_robots
         if value != mine:
-            shown = "off" if value is False else value
+            shown = "off" if value is False else "on" if value is True else value
             theirs = "on" if mine is True else "off" if mine is False else mine
             raise CovermoveError(
                 f"{flags[name]} {_shown(shown)} contradicts the run in {out}, which has {_shown(theirs)}"

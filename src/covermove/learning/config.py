@@ -90,6 +90,13 @@ def parse_team_sizes(text: str) -> int | tuple[int, ...]:
     return sizes[0] if len(sizes) == 1 else tuple(sizes)
 
 
+def parse_value_norm(text: str) -> bool:
+    """``--value-norm``: ``on`` or ``off``."""
+    if text not in ("on", "off"):
+        raise CovermoveError(f"--value-norm: expected on or off, got {text!r}")
+    return text == "on"
+
+
 def parse_radius(text: str) -> float | None:
     """A positive distance, or ``inf`` (every teammate visible)."""
     try:
@@ -147,6 +154,10 @@ class TrainConfig:
     entropy_coef_final: float = setting(0.0, "weight of the entropy bonus at the end of the budget (linear schedule)")
     max_grad_norm: float = setting(0.5, "global gradient-norm clip")
     normalize_advantages: bool = setting(True, "normalise advantages per minibatch")
+    value_norm: bool = setting(
+        False, "on: the critic learns its targets normalised by their running mean and deviation (MAPPO's value "
+        "normalisation)", "--value-norm", metavar="on|off", parse=parse_value_norm,
+    )  # fmt: skip
     hidden: int | None = setting(None, "width of the hidden layers (default 256 central, 64 shared)", "--hidden")
     layers: int = setting(2, "hidden layers of the centralised actor and critic", "--layers")
     encoding: str = setting(
@@ -295,7 +306,8 @@ def _problems(c: TrainConfig) -> list[str]:
                  "speed_margin"):  # fmt: skip
         if not (number(getattr(c, name)) and getattr(c, name) >= 0):
             out.append(f"{name} must be a non-negative number, got {getattr(c, name)!r}")
-    for name in ("anneal_lr", "clip_value", "normalize_advantages", "shaping", "sort_robots", "speed_atoms"):
+    for name in ("anneal_lr", "clip_value", "normalize_advantages", "shaping", "sort_robots", "speed_atoms",
+                 "value_norm"):  # fmt: skip
         if not isinstance(getattr(c, name), bool):
             out.append(f"{name} must be true or false, got {getattr(c, name)!r}")
     return out

@@ -4,7 +4,8 @@ One update = ``rollout_steps`` steps of ``num_envs`` worlds (no Python loop per 
 team size when the shared policy trains on several), then :func:`covermove.learning.ppo.update`. The step after
 an episode ends only resets that world; it is dropped from the batch. Truncation at ``max_steps`` bootstraps the
 value of the state reached. With ``random_starts`` some episodes begin away from the start (exploring starts,
-docs/model.md §6.3).
+docs/model.md §6.3). With ``value_norm`` the critic learns the returns scaled by their running statistics
+(:mod:`covermove.learning.value_norm`).
 
 A run owns its folder (:class:`~covermove.locks.FolderLock`) and checks everything — settings, scenario, memory,
 device, the folder itself — before it writes anything. Every ``checkpoint_seconds``, and when it is interrupted
@@ -38,6 +39,7 @@ from covermove.learning.config import TrainConfig
 from covermove.learning.distributions import Action
 from covermove.learning.ppo import GroupBatch, update
 from covermove.learning.shaping import plain_reward, shaped_reward
+from covermove.learning.value_norm import ValueNorm
 from covermove.locks import LOCK_NAME, FolderLock
 from covermove.scenario import Scenario, load_scenario, save_scenario
 
@@ -143,6 +145,7 @@ class Trainer:
         # Adam's update in one pass over each parameter (fused; the same formula, rounded differently).
         self.optimizer = torch.optim.Adam(self.agent.parameters(), lr=config.learning_rate, eps=1e-5, fused=True)
         self.generator = torch.Generator().manual_seed(config.seed)
+        self.value_norm = ValueNorm() if config.value_norm else None
         shares = np.array_split(np.arange(config.num_envs), len(sizes))
         if min(len(share) for share in shares) == 0:
             raise CovermoveError(f"--envs {config.num_envs}: fewer worlds than team sizes ({len(sizes)})")
@@ -399,8 +402,12 @@ class Trainer:
         for group, store in zip(self.groups, stores, strict=True):
             with torch.no_grad():
                 obs, _ = agent.observe(group.envs.robot_positions, group.envs.adversary_positions)
-                next_value = agent.value(obs)
-            batches.append(store.batch(next_value.cpu(), config))
+                next_value = agent.value(obs).cpu()
+            batches.append(store.batch(next_value, config, self.value_norm))
+        if self.value_norm is not None:  # the critic learns the returns normalised by the statistics up to now
+            self.value_norm.update(torch.cat([b.ret.reshape(-1) for b in batches]))
+            for b in batches:
+                b.ret = self.value_norm.normalize(b.ret)
         return batches, episodes
 
     def _explore_starts(self, group: WorldGroup, reset: np.ndarray, probability: float) -> None:
@@ -476,6 +483,7 @@ class Trainer:
             "torch_rng": torch.get_rng_state(),
             "generator": self.generator.get_state(),
             "start_rng": self.start_rng.bit_generator.state,
+            "value_norm": None if self.value_norm is None else self.value_norm.state_dict(),
             "groups": [group.get_state() for group in self.groups],
             "progress": {
                 "update": self.progress.update,
@@ -504,6 +512,11 @@ class Trainer:
             self.start_rng.bit_generator.state = state[key]
         except (KeyError, RuntimeError, ValueError, TypeError) as exc:
             raise CovermoveError(f"{path}: {key}: does not fit this run ({_first_line(exc)})") from None
+        if self.value_norm is not None:
+            try:
+                self.value_norm.load_state_dict(state.get("value_norm"))
+            except CovermoveError as exc:
+                raise CovermoveError(f"{path}: value_norm: {exc}") from None
         groups = state.get("groups")
         if not isinstance(groups, list) or len(groups) != len(self.groups):
             raise CovermoveError(f"{path}: groups: expected the worlds of {len(self.groups)} team size(s)")
@@ -543,12 +556,17 @@ class _Rollout:
         self.guard_lp.append(guard_lp.cpu())
         self.acting[t] = acting
 
-    def batch(self, next_value: torch.Tensor, config: TrainConfig) -> GroupBatch:
+    def batch(self, next_value: torch.Tensor, config: TrainConfig, value_norm: ValueNorm | None) -> GroupBatch:
+        """The roll-out as a batch: GAE over the critic's values (denormalised by ``value_norm`` if given; the
+        batch keeps the critic's own outputs, and the returns in the values' scale)."""
         n, m = self.robots.shape[-1], self.adversaries.shape[-1]
         obs, _ = self.agent.observe(self.robots.reshape(-1, n), self.adversaries.reshape(-1, m))  # every state
         with torch.no_grad():  # the critic over the whole roll-out at once
-            values = self.agent.value(obs).cpu()
-        values = values.reshape(self.steps, self.worlds, *values.shape[1:])  # (T, B) or (T, B, n)
+            outputs = self.agent.value(obs).cpu()
+        outputs = outputs.reshape(self.steps, self.worlds, *outputs.shape[1:])  # (T, B) or (T, B, n)
+        values = outputs if value_norm is None else value_norm.denormalize(outputs)
+        if value_norm is not None:
+            next_value = value_norm.denormalize(next_value)
         extra = (slice(None), slice(None)) + ((None,) if values.dim() == 3 else ())
 
         def per_unit(array: np.ndarray) -> torch.Tensor:
@@ -578,7 +596,7 @@ class _Rollout:
             speed_log_prob=flat(self.speed_lp),
             guard_log_prob=flat(self.guard_lp),
             acting=torch.from_numpy(self.acting.reshape(-1, n)[keep]).to(device),
-            value=flat(values),
+            value=flat(outputs),
             advantage=flat(advantages),
             ret=flat(returns),
         )
