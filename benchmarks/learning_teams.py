@@ -16,13 +16,14 @@ size) and ``learning_teams_radius.png`` (gap against the observation radius).
     python benchmarks/learning_teams.py --jobs M1:dppo:shared:2-4:1:5 --sizes 2-8   # a short look
     python benchmarks/learning_teams.py --report-only            # evaluate and write from the existing runs
 
-A job is ``SCENARIO:ALGO:POLICY:SIZES:SEEDS:MINUTES[:RADIUS]``; runs already trained (a finished run folder under
-``--out``) are not trained again.
+A job is ``SCENARIO:ALGO:POLICY:SIZES:SEEDS:MINUTES[:RADIUS][:vn]`` (``vn``: with ``--value-norm on``); runs
+already trained (a finished run folder under ``--out``) are not trained again.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -73,12 +74,15 @@ class Job:
     """The radius the run was trained with, where it differs from the one it is evaluated with (``radius``)."""
     evaluated_only: bool = False
     """A run trained without a radius, evaluated here with ``radius`` (zero-shot partial observation)."""
+    value_norm: bool = False
+    """Trained with value normalisation (``vn`` as the job's last field)."""
 
     @property
     def name(self) -> str:
         sizes = f"{self.sizes[0]}-{self.sizes[-1]}" if len(self.sizes) > 1 else str(self.sizes[0])
         radius = "" if self.radius is None or self.evaluated_only else f"-R{self.radius:g}"
-        return f"{self.scenario}-{self.policy}-{self.algo}-n{sizes}{radius}-seed{self.seed}-{self.minutes:g}min"
+        norm = "-vn" if self.value_norm else ""
+        return f"{self.scenario}-{self.policy}-{self.algo}-n{sizes}{radius}{norm}-seed{self.seed}-{self.minutes:g}min"
 
 
 def parse_jobs(text: str) -> list[Job]:
@@ -87,12 +91,15 @@ def parse_jobs(text: str) -> list[Job]:
     jobs = []
     for spec in text.split(","):
         parts = spec.split(":")
+        norm = parts[-1] == "vn"
+        if norm:
+            parts = parts[:-1]
         scenario, algo, policy, sizes, seeds, minutes = parts[:6]
         radius = float(parts[6]) if len(parts) > 6 else None
         parsed = parse_team_sizes(sizes)
         sizes_tuple = (parsed,) if isinstance(parsed, int) else parsed
         for seed in range(int(seeds)):
-            jobs.append(Job(scenario, algo, policy, sizes_tuple, seed, float(minutes), radius))
+            jobs.append(Job(scenario, algo, policy, sizes_tuple, seed, float(minutes), radius, value_norm=norm))
     return jobs
 
 
@@ -113,6 +120,7 @@ def train_job(job: Job, out: str) -> str:
         minutes=job.minutes,
         total_steps=10**12,
         observe_radius=job.radius,
+        value_norm=job.value_norm,
         torch_threads=1,
     )
     resume = (run_dir / "checkpoint.pt").exists()
@@ -236,11 +244,12 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
     groups: dict[tuple, list[Job]] = {}
     for job in jobs:
         if job.name in results and not job.evaluated_only:
-            groups.setdefault((job.scenario, job.algo, job.policy, job.sizes, job.minutes, job.radius), []).append(job)
-    for (scenario, algo, _, trained, minutes, radius), members in groups.items():
+            key = (job.scenario, job.algo, job.policy, job.sizes, job.minutes, job.radius, job.value_norm)
+            groups.setdefault(key, []).append(job)
+    for (scenario, algo, _, trained, minutes, radius, norm), members in groups.items():
         if len(trained) < 2 or radius is not None:
             continue
-        learner = algo.upper().replace("PPO", "-PPO")
+        learner = algo.upper().replace("PPO", "-PPO") + (" with value normalisation" if norm else "")
         lines += [
             "",
             f"### {scenario}, shared {learner}, trained on n ∈ {{{', '.join(map(str, trained))}}}, "
@@ -275,18 +284,18 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
         "| scenario | learner | seeds × minutes | gap at reference | mean gap over D |",
         "|---|---|---|---|---|",
     ]
-    for (scenario, algo, policy, trained, minutes, radius), members in groups.items():
+    for (scenario, algo, policy, trained, minutes, radius, norm), members in groups.items():
         if trained != (3,) or radius is not None:
             continue
         per_seed = [size_summary(results[j.name], 3) for j in members]
-        name = f"{policy} {algo}"
+        name = f"{policy} {algo}" + (" (value norm)" if norm else "")
         at_reference = _mean_pct([s.get("gap_at_reference") for s in per_seed])
         mean_gap = _mean_pct([s.get("mean_gap") for s in per_seed])
         lines.append(f"| {scenario} | {name} | {len(members)} × {minutes:g} | {at_reference} | {mean_gap} |")
     # Partial observation: runs trained with a radius, and team runs trained without one evaluated with it.
     radius_rows = []
     for job in jobs:
-        if len(job.sizes) < 2 or job.scenario != "M1":
+        if len(job.sizes) < 2 or job.scenario != "M1" or job.value_norm:
             continue
         key = job.name + (f"@R{job.radius:g}" if job.evaluated_only else "")
         if key not in results:
@@ -332,7 +341,12 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
         members = [
             j
             for j in jobs
-            if j.name in results and j.algo == algo and len(j.sizes) > 1 and j.radius is None and not j.evaluated_only
+            if j.name in results
+            and j.algo == algo
+            and len(j.sizes) > 1
+            and j.radius is None
+            and not j.evaluated_only
+            and not j.value_norm
         ]
         if not members:
             continue
@@ -372,7 +386,12 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
     alone = [
         j
         for j in jobs
-        if j.name in results and len(j.sizes) == 1 and j.policy == "shared" and j.scenario == "M1" and j.radius is None
+        if j.name in results
+        and len(j.sizes) == 1
+        and j.policy == "shared"
+        and j.scenario == "M1"
+        and j.radius is None
+        and not j.value_norm
     ]
     for job in alone:
         s = size_summary(results[job.name], job.sizes[0])
@@ -423,7 +442,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
     def _key(job: Job) -> str:
         return job.name + (f"@R{job.radius:g}" if job.evaluated_only else "")
 
-    radius_jobs = [j for j in jobs if _key(j) in results and len(j.sizes) > 1 and j.algo == "dppo"]
+    radius_jobs = [j for j in jobs if _key(j) in results and len(j.sizes) > 1 and j.algo == "dppo" and not j.value_norm]
     if len({j.radius for j in radius_jobs}) > 1:
         fig, ax = plt.subplots(figsize=(6.5, 4))
         order = sorted({j.radius for j in radius_jobs}, key=lambda r: -1e9 if r is None else -r)
@@ -514,9 +533,9 @@ def main() -> None:
             write_text_atomic(cache, json.dumps(stored))
             print("evaluated", job.name, flush=True)
         results[job.name] = stored[key]
-        if len(job.sizes) > 1 and job.scenario == "M1" and job.radius is None:
+        if len(job.sizes) > 1 and job.scenario == "M1" and job.radius is None and not job.value_norm:
             for radius in [float(r) for r in filter(None, args.eval_radii.split(","))]:
-                extra = Job(job.scenario, job.algo, job.policy, job.sizes, job.seed, job.minutes, radius, None, True)
+                extra = dataclasses.replace(job, radius=radius, trained_radius=None, evaluated_only=True)
                 rkey = f"{key}@R{radius:g}"
                 if rkey not in stored:
                     stored[rkey] = evaluate_run(run_dir, [3, 4], radius)
