@@ -1,15 +1,15 @@
 """Value normalisation (MAPPO's ValueNorm): the critic learns its targets scaled by their running mean and deviation.
 
-A team's return here is a few tens of reward units (M2 and M3) and falls as the policy improves. A small critic
-whose last layer starts near zero then spends most of a short run growing its output to that size, and while its
-value loss is large it also owns the global gradient-norm clip, so the actor's steps shrink with it. With
-normalisation the critic's output is ``(V − μ)/σ`` of running statistics of the returns: it starts at the right
-scale, and a change of scale over the run is absorbed by ``μ`` and ``σ``.
+A team's return on M2 and M3 is a few tens of reward units. A small critic whose last layer starts near zero spends
+much of a short run growing its output to that size (the shared policy's 64-wide critic still had a value loss of
+4.6 after 10 minutes on M3). With normalisation the critic's output is ``(V − μ)/σ`` of running statistics of the
+returns: it starts at the right scale. Off by default (``TrainConfig.value_norm``); docs/learning.md has what it
+changes.
 
 The statistics are exponential averages of each update's returns with a debiasing term (Yu et al., *The Surprising
 Effectiveness of PPO in Cooperative Multi-Agent Games*, 2022; their ``beta = 0.99999`` makes the average close to
 the mean of every update so far). GAE uses the denormalised values; the value loss compares the critic's output with
-the normalised returns (see :mod:`covermove.learning.ppo`).
+the normalised returns (the trainer normalises them before :func:`covermove.learning.ppo.update`).
 """
 
 from __future__ import annotations
