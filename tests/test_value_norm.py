@@ -125,3 +125,5 @@ def test_the_flag_takes_on_or_off(tiny, tmp_path, capsys):
     assert main(["train", str(tiny), "--policy", "shared", "--value-norm", "maybe", "--out", str(tmp_path / "x")]) == 2
     assert "--value-norm: expected on or off" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+    assert main(["train", "--help"]) == 0
+    assert "normalisation) (default off)" in " ".join(capsys.readouterr().out.split())

@@ -592,7 +592,9 @@ def _train_flags(p: argparse.ArgumentParser) -> None:
         if flag.startswith("--no-"):
             where.add_argument(flag, dest=f.name, action="store_const", const=False, default=None, help=help_text)
             continue
-        if default is not None and default is not dataclasses.MISSING:
+        if isinstance(default, bool):
+            help_text += f" (default {'on' if default else 'off'})"
+        elif default is not None and default is not dataclasses.MISSING:
             help_text += f" (default {default:,})" if isinstance(default, int) else f" (default {default})"
         where.add_argument(flag, dest=f.name, type=_from_config(flag_parser(f), f.name), choices=f.metadata["choices"],
                            metavar=f.metadata["metavar"] or _metavar(f),
