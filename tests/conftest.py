@@ -5,6 +5,8 @@
 * ``spec_step``: docs/model.md §1 written out once more in plain Python loops, as an independent oracle for the one
   batched cost model in ``covermove.cost``. It reads the scenario parameters from the same plain dictionary
   the TOML was rendered from, never from the parsed ``Scenario``.
+* ``TINY`` and the ``tiny`` fixture (its TOML file): a short route, two robots and one adversary, where the optimum
+  waits and guards and full speed does not — the learners' quick end-to-end scenario.
 * ``instances``: a hypothesis strategy of small random instances (scenario parameters + a batch of worlds).
   All numbers are integers or quarters, so positions, zone edges and offsets are exact in floating point and
   the oracle and the model agree on every closed-interval test.
@@ -13,6 +15,7 @@
 from __future__ import annotations
 
 import itertools
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -32,6 +35,31 @@ settings.register_profile(
 settings.load_profile("covermove")
 
 BASE = {"route_length": 50, "n_robots": 1, "max_speed": 3.0, "time_penalty": 1.0, "guard_strength": 0.6}
+
+
+TINY = """
+name = "tiny"
+route_length = 16
+n_robots = 2
+max_speed = 2.0
+time_penalty = 1.0
+guard_strength = 0.6
+max_steps = 30
+
+[[adversaries]]
+name = "red"
+positions = [7, 8, 9]
+left = 5
+right = 5
+peak = 10
+"""
+
+
+@pytest.fixture
+def tiny(tmp_path: Path) -> Path:
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    return path
 
 
 def toml_value(value: Any) -> str:

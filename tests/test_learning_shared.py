@@ -15,29 +15,14 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from conftest import TINY  # noqa: E402
+
 from covermove.learning.config import TrainConfig  # noqa: E402
 from covermove.learning.distributions import speed_head  # noqa: E402
 from covermove.learning.shared import SharedAgent  # noqa: E402
 from covermove.learning.trainer import Trainer  # noqa: E402
 from covermove.scenario import load_scenario  # noqa: E402
 from covermove.solvers import solve  # noqa: E402
-
-TINY = """
-name = "tiny"
-route_length = 16
-n_robots = 2
-max_speed = 2.0
-time_penalty = 1.0
-guard_strength = 0.6
-max_steps = 30
-
-[[adversaries]]
-name = "red"
-positions = [7, 8, 9]
-left = 5
-right = 5
-peak = 10
-"""
 
 
 def agent_for(scenario, algo: str = "hppo", critic: str = "central", radius: float | None = None, seed: int = 0,

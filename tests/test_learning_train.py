@@ -21,31 +21,6 @@ from covermove.learning.config import TrainConfig  # noqa: E402
 from covermove.learning.trainer import Trainer  # noqa: E402
 from covermove.solvers import solve  # noqa: E402
 
-# A short route, two robots and one adversary: the optimum waits and guards; full speed does not.
-TINY = """
-name = "tiny"
-route_length = 16
-n_robots = 2
-max_speed = 2.0
-time_penalty = 1.0
-guard_strength = 0.6
-max_steps = 30
-
-[[adversaries]]
-name = "red"
-positions = [7, 8, 9]
-left = 5
-right = 5
-peak = 10
-"""
-
-
-@pytest.fixture
-def tiny(tmp_path: Path) -> Path:
-    path = tmp_path / "tiny.toml"
-    path.write_text(TINY)
-    return path
-
 
 def small(tiny: Path, **overrides) -> TrainConfig:
     settings = dict(

@@ -17,7 +17,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from conftest import scenario_toml  # noqa: E402
+from conftest import TINY, scenario_toml  # noqa: E402
 
 from covermove.cli import main  # noqa: E402
 from covermove.errors import CovermoveError  # noqa: E402
@@ -25,30 +25,6 @@ from covermove.learning import references  # noqa: E402
 from covermove.learning.config import TrainConfig  # noqa: E402
 from covermove.learning.trainer import Trainer, train  # noqa: E402
 from covermove.scenario import load_scenario  # noqa: E402
-
-TINY = """
-name = "tiny"
-route_length = 16
-n_robots = 2
-max_speed = 2.0
-time_penalty = 1.0
-guard_strength = 0.6
-max_steps = 30
-
-[[adversaries]]
-name = "red"
-positions = [7, 8, 9]
-left = 5
-right = 5
-peak = 10
-"""
-
-
-@pytest.fixture
-def tiny(tmp_path: Path) -> Path:
-    path = tmp_path / "tiny.toml"
-    path.write_text(TINY)
-    return path
 
 
 def small(tiny: Path, **overrides) -> TrainConfig:
