@@ -84,6 +84,30 @@ def stage_order(n_states, cls_start, cls_end, stride, count, comb, top):
     return order, bounds
 
 
+TABLES = (
+    "cls_of",
+    "cls_start",
+    "cls_end",
+    "stride",
+    "count",
+    "weight",
+    "radix",
+    "comb",
+    "top",
+    "next_idx",
+    "max_lvl",
+    "raw_t",
+    "ntarg",
+    "targ",
+    "tfac",
+    "finish",
+    "dt",
+    "penalty",
+    "tie",
+)
+"""The model's arrays and constants that every sweep reads, in the order of the ``tables`` tuple the kernels take
+(:meth:`covermove.solvers.lattice.SweepModel._args` builds it)."""
+_WEIGHT, _NEXT_IDX, _RAW_T = (TABLES.index(name) for name in ("weight", "next_idx", "raw_t"))
 SERIAL_STAGE = 256
 """Stages with fewer states than this are swept by one thread."""
 
@@ -101,37 +125,34 @@ def _ipow(f, w):
 
 
 @njit(cache=True)
-def _evaluate(
-    rank,
-    value,
-    ints,
-    floats,
-    cand,
-    cls_of,
-    cls_start,
-    cls_end,
-    stride,
-    count,
-    weight,
-    radix,
-    comb,
-    top,
-    next_idx,
-    max_lvl,
-    raw_t,
-    ntarg,
-    targ,
-    tfac,
-    finish,
-    dt,
-    penalty,
-    tie,
-):
+def _evaluate(rank, value, ints, floats, cand, tables):
     """Least ``step cost + value[next]`` over the joint speeds of one state, the joint index that attains it, and
     the number of transitions tried.
 
-    ``ints``, ``floats`` and ``cand`` are the caller's scratch (:func:`_scratch`).
+    ``ints``, ``floats`` and ``cand`` are the caller's scratch (:func:`_scratch`); ``tables`` the model's arrays and
+    constants (:data:`TABLES`, in that order).
     """
+    (
+        cls_of,
+        cls_start,
+        cls_end,
+        stride,
+        count,
+        weight,
+        radix,
+        comb,
+        top,
+        next_idx,
+        max_lvl,
+        raw_t,
+        ntarg,
+        targ,
+        tfac,
+        finish,
+        dt,
+        penalty,
+        tie,
+    ) = tables
     n_slots = len(weight)
     m = raw_t.shape[0]
     width = next_idx.shape[1]
@@ -525,8 +546,9 @@ def _expand(cand, ncand, src, dst, q, w, r, targ, tfac, comp, m, cap, hstamp, hi
 
 
 @njit(cache=True)
-def _scratch(n_slots, m, width, cap):
+def _scratch(tables, cap):
     """One thread's scratch: ints, floats and the guard-product vectors (see :func:`_evaluate`)."""
+    n_slots, m, width = len(tables[_WEIGHT]), tables[_RAW_T].shape[0], tables[_NEXT_IDX].shape[1]
     ints = np.zeros(
         2 * n_slots + 7 * (n_slots + 1) + m + 1 + 4 * width + (n_slots + 1) * n_slots + 2 * _hash_size(cap) + 1,
         dtype=np.int64,
@@ -537,71 +559,18 @@ def _scratch(n_slots, m, width, cap):
 
 
 @njit(cache=True)
-def _sweep_rows(
-    order,
-    lo,
-    hi,
-    source,
-    target,
-    best,
-    goal,
-    cap,
-    cls_of,
-    cls_start,
-    cls_end,
-    stride,
-    count,
-    weight,
-    radix,
-    comb,
-    top,
-    next_idx,
-    max_lvl,
-    raw_t,
-    ntarg,
-    targ,
-    tfac,
-    finish,
-    dt,
-    penalty,
-    tie,
-):
+def _sweep_rows(order, lo, hi, source, target, best, goal, cap, tables):
     """Evaluate the states ``order[lo:hi]`` (one thread's share of a stage or a layer) from the values ``source``
     of their successors into ``target`` and ``best``; return the number of transitions evaluated. The backward
     sweep reads and writes one array (a stage's successors lie in later stages); a time layer reads the previous
     layer."""
-    ints, floats, cand = _scratch(len(weight), raw_t.shape[0], next_idx.shape[1], cap)
+    ints, floats, cand = _scratch(tables, cap)
     total = 0
     for i in range(lo, hi):
         r = order[i]
         if r == goal:
             continue
-        v, b, t = _evaluate(
-            r,
-            source,
-            ints,
-            floats,
-            cand,
-            cls_of,
-            cls_start,
-            cls_end,
-            stride,
-            count,
-            weight,
-            radix,
-            comb,
-            top,
-            next_idx,
-            max_lvl,
-            raw_t,
-            ntarg,
-            targ,
-            tfac,
-            finish,
-            dt,
-            penalty,
-            tie,
-        )
+        v, b, t = _evaluate(r, source, ints, floats, cand, tables)
         target[r] = v
         best[r] = b
         total += t
@@ -609,33 +578,7 @@ def _sweep_rows(
 
 
 @njit(cache=True, parallel=True)
-def sweep(
-    order,
-    bounds,
-    value,
-    best,
-    goal,
-    cap,
-    cls_of,
-    cls_start,
-    cls_end,
-    stride,
-    count,
-    weight,
-    radix,
-    comb,
-    top,
-    next_idx,
-    max_lvl,
-    raw_t,
-    ntarg,
-    targ,
-    tfac,
-    finish,
-    dt,
-    penalty,
-    tie,
-):
+def sweep(order, bounds, value, best, goal, cap, tables):
     """Fill ``value`` (optimal cost-to-go) and ``best`` (its joint index) for every state, stage by stage; return
     the number of transitions evaluated."""
     value[goal] = 0.0
@@ -648,98 +591,19 @@ def sweep(
         if size == 0:
             continue
         if size < SERIAL_STAGE:  # a parallel launch costs more than it saves here
-            total += _sweep_rows(
-                order,
-                lo,
-                hi,
-                value,
-                value,
-                best,
-                goal,
-                cap,
-                cls_of,
-                cls_start,
-                cls_end,
-                stride,
-                count,
-                weight,
-                radix,
-                comb,
-                top,
-                next_idx,
-                max_lvl,
-                raw_t,
-                ntarg,
-                targ,
-                tfac,
-                finish,
-                dt,
-                penalty,
-                tie,
-            )
+            total += _sweep_rows(order, lo, hi, value, value, best, goal, cap, tables)
             continue
         n_chunks = min(size, 32)
         per = (size + n_chunks - 1) // n_chunks
         for ch in prange(n_chunks):
             total += _sweep_rows(
-                order,
-                lo + ch * per,
-                min(hi, lo + (ch + 1) * per),
-                value,
-                value,
-                best,
-                goal,
-                cap,
-                cls_of,
-                cls_start,
-                cls_end,
-                stride,
-                count,
-                weight,
-                radix,
-                comb,
-                top,
-                next_idx,
-                max_lvl,
-                raw_t,
-                ntarg,
-                targ,
-                tfac,
-                finish,
-                dt,
-                penalty,
-                tie,
+                order, lo + ch * per, min(hi, lo + (ch + 1) * per), value, value, best, goal, cap, tables
             )
     return total
 
 
 @njit(cache=True, parallel=True)
-def sweep_layer(
-    old,
-    new,
-    best,
-    goal,
-    cap,
-    cls_of,
-    cls_start,
-    cls_end,
-    stride,
-    count,
-    weight,
-    radix,
-    comb,
-    top,
-    next_idx,
-    max_lvl,
-    raw_t,
-    ntarg,
-    targ,
-    tfac,
-    finish,
-    dt,
-    penalty,
-    tie,
-):
+def sweep_layer(old, new, best, goal, cap, tables):
     """One time layer: ``new[s]`` = least cost to finish from ``s`` within one step more than ``old`` allows."""
     n_states = len(old)
     order = np.arange(n_states)
@@ -748,32 +612,4 @@ def sweep_layer(
     n_chunks = min(n_states, 64)
     per = (n_states + n_chunks - 1) // n_chunks
     for ch in prange(n_chunks):
-        _sweep_rows(
-            order,
-            ch * per,
-            min(n_states, (ch + 1) * per),
-            old,
-            new,
-            best,
-            goal,
-            cap,
-            cls_of,
-            cls_start,
-            cls_end,
-            stride,
-            count,
-            weight,
-            radix,
-            comb,
-            top,
-            next_idx,
-            max_lvl,
-            raw_t,
-            ntarg,
-            targ,
-            tfac,
-            finish,
-            dt,
-            penalty,
-            tie,
-        )
+        _sweep_rows(order, ch * per, min(n_states, (ch + 1) * per), old, new, best, goal, cap, tables)

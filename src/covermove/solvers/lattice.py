@@ -269,6 +269,7 @@ class SweepModel:
         self.goal = self.layout.rank(np.full(n, self.grid.finish_index))[0]
 
     def _args(self) -> tuple:
+        """The kernels' ``tables``, in the order of :data:`covermove.solvers._kernels.TABLES`."""
         lay, grid = self.layout, self.grid
         return (
             lay.class_of,
@@ -303,7 +304,7 @@ class SweepModel:
         )
         value = np.full(lay.n_states, np.inf)
         best = np.full(lay.n_states, -1, dtype=np.int64)
-        self.evaluated = int(_kernels.sweep(order, bounds, value, best, self.goal, self.cap, *self._args()))
+        self.evaluated = int(_kernels.sweep(order, bounds, value, best, self.goal, self.cap, self._args()))
         return value, best
 
     def layers(self, horizon: int) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -316,7 +317,7 @@ class SweepModel:
         for _ in range(horizon):
             new = np.empty_like(old)
             best = np.empty(len(old), dtype=np.int64)
-            _kernels.sweep_layer(old, new, best, self.goal, self.cap, *self._args())
+            _kernels.sweep_layer(old, new, best, self.goal, self.cap, self._args())
             layers.append(best)
             old = new
         return old, layers
