@@ -365,14 +365,14 @@ def _check_resume(args: argparse.Namespace, given: dict[str, Any], stored: Any, 
 
             mine = run_scenario(out).n_robots
         if value != mine:
-            shown = "off" if value is False else "on" if value is True else value
-            theirs = "on" if mine is True else "off" if mine is False else mine
-            raise CovermoveError(
-                f"{flags[name]} {_shown(shown)} contradicts the run in {out}, which has {_shown(theirs)}"
-            )
+            ours, theirs = _shown(value), _shown(mine)
+            raise CovermoveError(f"{flags[name]} {ours} contradicts the run in {out}, which has {theirs}")
 
 
 def _shown(value: Any) -> str:
+    """A setting as its flag spells it: on/off, N,M,… for team sizes, inf for no radius."""
+    if isinstance(value, bool):
+        return "on" if value else "off"
     if isinstance(value, tuple | list):
         return ",".join(str(v) for v in value)
     return "inf" if value is None else str(value)
