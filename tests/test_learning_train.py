@@ -137,15 +137,19 @@ def test_a_killed_run_resumes_from_its_last_checkpoint(tiny, tmp_path):
 
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.Popen(argv(3_000_000), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 60
-    while time.time() < deadline and not (out / "checkpoint.pt").exists():
+    # Kill once a checkpoint with progress exists (the first one is written before any update); polling on
+    # what is on disk rather than sleeping a fixed time keeps this independent of the machine's speed.
+    deadline, seen = time.time() + 120, 0
+    while time.time() < deadline and seen == 0 and proc.poll() is None:
         time.sleep(0.2)
-    time.sleep(1.5)
+        if (out / "checkpoint.pt").exists():
+            seen = torch.load(out / "checkpoint.pt", weights_only=True)["progress"]["env_steps"]
+    time.sleep(0.3)  # mid-interval, so the kill can land during a roll-out, an update or a write
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert (out / "checkpoint.pt").exists()
+    assert seen > 0, "no checkpoint with progress within 120 s"
     done = torch.load(out / "checkpoint.pt", weights_only=True)["progress"]["env_steps"]
-    assert done > 0
+    assert done >= seen
     leftovers = [p.name for p in out.iterdir() if p.name.endswith(".tmp")]
     assert leftovers == [] or all(p.startswith(".") for p in leftovers)
     resumed = subprocess.run([*argv(done + 64 * 64 * 2), "--resume"], env=env, capture_output=True, text=True)
