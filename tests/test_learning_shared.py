@@ -175,6 +175,54 @@ def test_each_robot_acts_on_its_own_observation():
             torch.testing.assert_close(sub_guard[0, me], guard[row, i], atol=1e-5, rtol=1e-5)
 
 
+def _hot(values: np.ndarray, cells: int) -> np.ndarray:
+    """The weighted-hot code of every value (docs/model.md §6.1), built here from its definition."""
+    x = np.clip(values, 0.0, cells - 1.0)
+    low = np.minimum(np.floor(x), cells - 2).astype(int)
+    code = np.zeros((*x.shape, cells))
+    np.put_along_axis(code, low[..., None], (1.0 - (x - low))[..., None], axis=-1)
+    np.put_along_axis(code, low[..., None] + 1, (x - low)[..., None], axis=-1)
+    return code
+
+
+@pytest.mark.parametrize("radius", [None, 6.0])
+def test_the_encoder_is_its_dense_definition(radius):
+    """The encoder's robot states and robot–adversary features equal the dense layers of its docstring applied to
+    weighted-hot vectors built here: own position; each visible teammate's offset (a co-located teammate with a
+    lower index in a cell of its own) and position, averaged; own and visible teammates' offsets to each adversary."""
+    scenario = load_scenario("M3", n_robots=5)
+    agent = agent_for(scenario, radius=radius, sharp=False)
+    encoder, span = agent.actor_encoder, agent.actor_encoder.span
+    robots, adversaries = states(scenario, 40, seed=11, distinct=False)
+    robots[:5, 1] = robots[:5, 3]  # co-located pairs
+    robots[5:9, 2] = scenario.route_length  # finished robots
+    obs, _ = agent.observe(robots, adversaries)
+    with torch.no_grad():
+        state, pair = encoder(obs.actor, agent.descriptors)
+    n, m = robots.shape[1], adversaries.shape[1]
+    offset = robots[:, None, :] - robots[:, :, None]  # (B, i, k): s_k − s_i
+    visible = ~np.eye(n, dtype=bool)[None] & (np.abs(offset) <= (np.inf if radius is None else radius))
+    share = visible / np.maximum(visible.sum(-1, keepdims=True), 1)
+    colocated = (offset == 0) & (np.arange(n)[None, :] < np.arange(n)[:, None])[None]
+    mates = np.concatenate([_hot(offset + span, encoder.offsets), colocated[..., None]], axis=-1)
+    mates[colocated] = np.eye(encoder.offsets + 1)[-1]
+    own = _hot(robots, encoder.cells)
+    row = np.concatenate([own, np.einsum("bik,bikc->bic", share, mates), np.einsum("bik,bkc->bic", share, own)], -1)
+    relative = _hot(robots[:, :, None] - adversaries[:, None, :] + span, encoder.offsets)  # (B, i, j, cells)
+    pair_row = np.concatenate([relative, np.einsum("bik,bkjc->bijc", share, relative)], axis=-1)
+    with torch.no_grad():
+        as_t = lambda a: torch.as_tensor(a, dtype=torch.float32)  # noqa: E731
+        count = torch.log1p(as_t(visible.sum(-1)))
+        dense = torch.stack([as_t(robots >= scenario.route_length), count], dim=-1)
+        robot = torch.tanh(as_t(row) @ encoder.robot_in.weight.t() + encoder.robot_in.bias + encoder.robot_dense(dense))
+        kind = encoder.adversary_kind(agent.descriptors)
+        expected_pair = torch.tanh(as_t(pair_row) @ encoder.pair_in.weight.t() + encoder.pair_in.bias + kind)
+        expected_state = encoder.body(torch.cat([robot, expected_pair.mean(dim=-2)], dim=-1))
+    assert pair.shape == (40, n, m, 16)
+    torch.testing.assert_close(pair, expected_pair, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(state, expected_state, atol=1e-5, rtol=1e-5)
+
+
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
     """A short shared H-PPO run on M3 (three adversaries), exported to ONNX, with its output layers sharpened so
