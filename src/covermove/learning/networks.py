@@ -121,27 +121,22 @@ class SparseLinear(nn.Module):
     def forward(self, x: torch.Tensor | SparseObs) -> torch.Tensor:
         if not isinstance(x, SparseObs):
             return torch.addmm(self.table[-1], x, self.table[:-1])
-        return gather_rows(self.table[:-1], x.index, x.weight) + self.table[-1]
+        if torch.onnx.is_in_onnx_export():  # ONNX has no weighted bag: scatter into the dense row
+            return self(x.weight.new_zeros((x.index.shape[0], self.in_features)).scatter_add(1, x.index, x.weight))
+        index, weight = x.index, x.weight
+        rows, cells = index.shape[0], self.table[:-1]
+        if torch.is_grad_enabled():
+            keep = weight != 0
+            if int(keep.sum()) <= ZERO_DROP * keep.numel():  # zeros add nothing: leave them out (same sums)
+                offsets = index.new_zeros(rows + 1)
+                torch.cumsum(keep.sum(dim=1), dim=0, out=offsets[1:])
+                return _WeightedGather.apply(cells, index[keep], offsets, weight[keep]) + self.table[-1]
+        width = index.shape[1]
+        offsets = torch.arange(0, rows * width + 1, width, dtype=index.dtype, device=index.device)
+        return _WeightedGather.apply(cells, index.reshape(-1), offsets, weight.reshape(-1)) + self.table[-1]
 
     def extra_repr(self) -> str:
         return f"in_features={self.in_features}, out_features={self.out_features}"
-
-
-def gather_rows(table: torch.Tensor, index: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
-    """``(R, out)``: row ``r`` is ``Σ_k weight[r, k]·table[index[r, k]]`` — a dense ``(R, rows)`` input times
-    ``table``, for inputs of a few non-zero cells per row (``index``, ``weight``: ``(R, K)``)."""
-    if torch.onnx.is_in_onnx_export():  # ONNX has no weighted bag: scatter into the dense rows
-        return weight.new_zeros((index.shape[0], table.shape[0])).scatter_add(1, index, weight) @ table
-    rows = index.shape[0]
-    if torch.is_grad_enabled():
-        keep = weight != 0
-        if int(keep.sum()) <= ZERO_DROP * keep.numel():  # zeros add nothing: leave them out (same sums)
-            offsets = index.new_zeros(rows + 1)
-            torch.cumsum(keep.sum(dim=1), dim=0, out=offsets[1:])
-            return _WeightedGather.apply(table, index[keep], offsets, weight[keep])
-    width = index.shape[1]
-    offsets = torch.arange(0, rows * width + 1, width, dtype=index.dtype, device=index.device)
-    return _WeightedGather.apply(table, index.reshape(-1), offsets, weight.reshape(-1))
 
 
 class _WeightedGather(torch.autograd.Function):

@@ -36,15 +36,7 @@ from torch import nn
 
 from covermove.learning.agent import Context, TeamAgent
 from covermove.learning.distributions import ActionDistribution, SpeedHead
-from covermove.learning.networks import (
-    Activation,
-    SparseLinear,
-    activate,
-    gather_rows,
-    linear,
-    pool,
-    weighted_hot_cells,
-)
+from covermove.learning.networks import Activation, SparseLinear, SparseObs, activate, linear, pool, weighted_hot_cells
 from covermove.scenario import Scenario
 
 CRITICS = ("central", "robot")
@@ -70,16 +62,9 @@ class RobotEncoder(nn.Module):
     """Each robot's view of the team and the adversaries: ``(B, n, H)``, and its view of each adversary
     ``(B, n, m, H)`` (for the guard pointer).
 
-    Two linear layers read the weighted-hot codes (docs/model.md §6.1). A robot's row (``robot_in``) is its own
-    position, its visible teammates' offsets ``s_k − s_i`` (a co-located teammate with a lower index in a cell of
-    its own) and their positions, the teammates' codes averaged (a Deep Sets mean over one-hot histograms). A
-    robot–adversary pair's row (``pair_in``) is the robot's own offset ``s_i − z_j`` and its visible teammates'
-    ``s_k − z_j``, averaged.
-
-    Both are computed without building those rows. A teammate's position and its offsets to the adversaries are
-    embedded once per robot (a few table rows, :func:`~covermove.learning.networks.gather_rows`), and every robot's
-    average over its visible teammates is one batched product with the team's ``(n, n)`` matrix of visibility
-    weights. Only the teammates' offsets ``s_k − s_i``, which belong to a pair of robots, are gathered per pair.
+    The weighted-hot codes are read by :class:`~covermove.learning.networks.SparseLinear` layers: a robot's own
+    position and its teammates' codes (offsets and positions, each weighted by ``1/count``: their mean, a Deep Sets
+    sum over a one-hot histogram) form one sparse row, a robot–adversary pair another.
     """
 
     def __init__(self, route_length: float, hidden: int, descriptor_size: int = 3) -> None:
@@ -113,35 +98,38 @@ class RobotEncoder(nn.Module):
         if radius is not None:
             visible = visible & (offset.abs() <= radius)
         count = visible.sum(-1, keepdim=True).float()  # (B, n, 1)
-        share = visible.float() / count.clamp_min(1.0)  # (B, i, k): teammate k's weight in robot i's mean
+        share = (visible.float() / count.clamp_min(1.0)).unsqueeze(-1)  # each visible teammate's weight in the mean
         own_index, own_weight = _cells(s, self.cells, self.own_start)  # (B, n, 2)
         off_index, off_weight = _cells(offset + self.span, self.offsets, self.offset_start)  # (B, n, n, 2)
         off_index = torch.where(colocated.unsqueeze(-1), torch.full_like(off_index, self.colocated), off_index)
         one_hot = torch.stack([torch.ones_like(offset), torch.zeros_like(offset)], -1)
-        off_weight = torch.where(colocated.unsqueeze(-1), one_hot, off_weight) * share.unsqueeze(-1)
-        row_index = torch.cat([own_index, off_index.flatten(-2)], dim=-1)
-        row_weight = torch.cat([own_weight, off_weight.flatten(-2)], dim=-1)
-        position_index, position_weight = _cells(s, self.cells, self.position_start)  # (B, n, 2)
+        off_weight = torch.where(colocated.unsqueeze(-1), one_hot, off_weight)
+        pos_index, pos_weight = _cells(s, self.cells, self.position_start)  # (B, n, 2): teammate k's position
+        pos_index = pos_index.unsqueeze(-3).expand(off_index.shape)
+        pos_weight = pos_weight.unsqueeze(-3).expand(off_weight.shape)
+        row_index = torch.cat([own_index, off_index.flatten(-2), pos_index.flatten(-2)], dim=-1)
+        row_weight = torch.cat([own_weight, (off_weight * share).flatten(-2), (pos_weight * share).flatten(-2)], -1)
         dense = torch.stack([finished, torch.log1p(count.squeeze(-1))], dim=-1)
         relative = s.unsqueeze(-1) - adversaries.float().unsqueeze(-2) + self.span  # s_i − z_j, the relative code
-        pair_index, pair_weight = _cells(relative, self.offsets, 0)  # (B, n, m, 2)
-        return RobotView(row_index, row_weight, position_index, position_weight, share, dense, pair_index, pair_weight)
+        own_pair_index, own_pair_weight = _cells(relative, self.offsets, 0)  # (B, n, m, 2)
+        # Where the robot's visible teammates stand relative to each adversary: teammate k's s_k − z_j in row i.
+        mate_index, mate_weight = _cells(relative, self.offsets, self.offsets)  # (B, k, m, 2)
+        mate_index = mate_index.transpose(-2, -3).unsqueeze(-4)  # (B, 1, m, k, 2)
+        mate_weight = mate_weight.transpose(-2, -3).unsqueeze(-4) * share.unsqueeze(-3)  # (B, i, m, k, 2)
+        mate_index = mate_index.expand(mate_weight.shape).flatten(-2)  # (B, i, m, 2k)
+        mate_weight = mate_weight.flatten(-2)
+        pair_index = torch.cat([own_pair_index, mate_index], dim=-1)
+        pair_weight = torch.cat([own_pair_weight, mate_weight], dim=-1)
+        return RobotView(row_index, row_weight, dense, pair_index, pair_weight)
 
     def forward(self, view: RobotView, descriptors: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         batch, n, width = view.row_index.shape
         m = view.pair_index.shape[-2]
-        robot_cells, robot_bias = self.robot_in.table[:-1], self.robot_in.table[-1]
-        rows = gather_rows(robot_cells, view.row_index.reshape(-1, width), view.row_weight.reshape(-1, width))
-        positions = gather_rows(robot_cells, view.position_index.reshape(-1, 2), view.position_weight.reshape(-1, 2))
-        rows = rows.reshape(batch, n, -1) + torch.bmm(view.share, positions.reshape(batch, n, -1))
-        own = activate(rows + robot_bias + self.robot_dense(view.dense))
-        # Each robot's offsets to the adversaries, through the own-offset and the teammate-offset halves of pair_in.
-        pair_cells, pair_bias = self.pair_in.table[:-1], self.pair_in.table[-1]
-        index, weight = view.pair_index.reshape(-1, 2), view.pair_weight.reshape(-1, 2)
-        mine = gather_rows(pair_cells[: self.offsets], index, weight).reshape(batch, n, m, -1)
-        theirs = gather_rows(pair_cells[self.offsets :], index, weight).reshape(batch, n, -1)
-        mates = torch.bmm(view.share, theirs).reshape(mine.shape)
-        pair = activate(mine + mates + (pair_bias + self.adversary_kind(descriptors)))
+        rows = self.robot_in(SparseObs(view.row_index.reshape(-1, width), view.row_weight.reshape(-1, width)))
+        own = activate(rows.reshape(batch, n, -1) + self.robot_dense(view.dense))
+        entries = view.pair_index.shape[-1]
+        pairs = self.pair_in(SparseObs(view.pair_index.reshape(-1, entries), view.pair_weight.reshape(-1, entries)))
+        pair = activate(pairs.reshape(batch, n, m, -1) + self.adversary_kind(descriptors))
         state = self.body(torch.cat([own, pair.mean(dim=-2)], dim=-1))  # the adversaries pooled by their mean
         return state, pair
 
@@ -149,14 +137,11 @@ class RobotEncoder(nn.Module):
 @dataclass
 class RobotView:
     """Each robot's observation in the encoder's compact form, ``(B, n, …)``: its row of weighted-hot entries (its
-    position and its visible teammates' offsets), its position's code, the visibility weights of its teammates in
-    its means, its dense features (finished, teammates seen) and its offsets' codes to each adversary."""
+    position, its visible teammates' offsets and positions), its dense features (finished, teammates seen) and its
+    robot–adversary pairs."""
 
-    row_index: torch.Tensor  # (B, n, 2 + 2n) long
-    row_weight: torch.Tensor  # (B, n, 2 + 2n)
-    position_index: torch.Tensor  # (B, n, 2) long
-    position_weight: torch.Tensor  # (B, n, 2)
-    share: torch.Tensor  # (B, n, n): 1/count for each visible teammate, else 0
+    row_index: torch.Tensor  # (B, n, K) long
+    row_weight: torch.Tensor  # (B, n, K)
     dense: torch.Tensor  # (B, n, 2)
     pair_index: torch.Tensor  # (B, n, m, 2) long
     pair_weight: torch.Tensor  # (B, n, m, 2)
