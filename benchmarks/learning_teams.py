@@ -325,6 +325,12 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
     return "\n".join(lines) + "\n"
 
 
+def _longest(jobs: list[Job]) -> list[Job]:
+    """The runs of the longest budget among ``jobs``."""
+    most = max(j.minutes for j in jobs)
+    return [j for j in jobs if j.minutes == most]
+
+
 def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None:
     import matplotlib
 
@@ -350,6 +356,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
         ]
         if not members:
             continue
+        members = _longest(members)  # runs of different budgets are not averaged together
         trained_sizes |= set(members[0].sizes)
         xs, ys, lows, highs, kinds = [], [], [], [], []
         for n in sizes:
@@ -378,7 +385,8 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
             ys,
             color=colour,
             lw=1.5,
-            label=f"shared {algo.upper()[:1]}-PPO trained on {min(trained_sizes)}–{max(trained_sizes)}",
+            label=f"shared {algo.upper()[:1]}-PPO trained on {min(trained_sizes)}–{max(trained_sizes)}, "
+            f"{members[0].minutes:g} min",
         )
         ax.fill_between(xs, lows, highs, color=colour, alpha=0.15, lw=0)
         for x, y, kind in zip(xs, ys_arr, kinds, strict=True):
@@ -443,6 +451,9 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
         return job.name + (f"@R{job.radius:g}" if job.evaluated_only else "")
 
     radius_jobs = [j for j in jobs if _key(j) in results and len(j.sizes) > 1 and j.algo == "dppo" and not j.value_norm]
+    full_sight = [j for j in radius_jobs if j.radius is None or j.evaluated_only]  # trained with R = ∞
+    kept = _longest(full_sight) if full_sight else []
+    radius_jobs = [j for j in radius_jobs if j in kept or j not in full_sight]
     if len({j.radius for j in radius_jobs}) > 1:
         fig, ax = plt.subplots(figsize=(6.5, 4))
         order = sorted({j.radius for j in radius_jobs}, key=lambda r: -1e9 if r is None else -r)
