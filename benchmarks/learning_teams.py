@@ -305,23 +305,26 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
             s = size_summary(results[key], n)
             if s is not None:
                 finished = f"{s['finished']}/{s['placements']}"
-                radius_rows.append((job.radius, trained_with, n, job.algo, finished, s.get("mean_gap_finished")))
+                gap = s.get("mean_gap_finished")
+                radius_rows.append((job.radius, trained_with, n, job.algo, job.minutes, finished, gap))
     if radius_rows:
         lines += [
             "",
             "### Partial observation: each robot sees only the teammates within R",
             "",
-            "| R at evaluation | R in training | n | learner | finished | mean gap over the finished placements |",
-            "|---|---|---|---|---|---|",
+            "| R at evaluation | R in training | n | learner | minutes | finished | mean gap over the finished "
+            "placements |",
+            "|---|---|---|---|---|---|---|",
         ]
 
         def _r(value: float | None) -> str:
             return "∞" if value is None else f"{value:g}"
 
-        for radius, trained_with, n, algo, finished, gap in sorted(
-            radius_rows, key=lambda r: (r[3], -(r[0] or 1e9), -(r[1] or 1e9), r[2])
+        for radius, trained_with, n, algo, minutes, finished, gap in sorted(
+            radius_rows, key=lambda r: (r[3], -(r[0] or 1e9), -(r[1] or 1e9), r[2], r[4])
         ):
-            lines.append(f"| {_r(radius)} | {_r(trained_with)} | {n} | shared {algo} | {finished} | {_pct(gap)} |")
+            cells = [_r(radius), _r(trained_with), str(n), f"shared {algo}", f"{minutes:g}", finished, _pct(gap)]
+            lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
