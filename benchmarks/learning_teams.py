@@ -84,6 +84,12 @@ class Job:
         norm = "-vn" if self.value_norm else ""
         return f"{self.scenario}-{self.policy}-{self.algo}-n{sizes}{radius}{norm}-seed{self.seed}-{self.minutes:g}min"
 
+    @property
+    def result_key(self) -> str:
+        """The key of this job's evaluation in the results: the run's name, with ``@R…`` for a run trained without
+        a radius and evaluated with one."""
+        return self.name + (f"@R{self.radius:g}" if self.evaluated_only else "")
+
 
 def parse_jobs(text: str) -> list[Job]:
     from covermove.learning.config import parse_team_sizes
@@ -297,7 +303,7 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
     for job in jobs:
         if len(job.sizes) < 2 or job.scenario != "M1" or job.value_norm:
             continue
-        key = job.name + (f"@R{job.radius:g}" if job.evaluated_only else "")
+        key = job.result_key
         if key not in results:
             continue
         trained_with = job.trained_radius if job.evaluated_only else job.radius
@@ -450,10 +456,9 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
     save_figure(fig, FIGURE)
 
     # The radius figure.
-    def _key(job: Job) -> str:
-        return job.name + (f"@R{job.radius:g}" if job.evaluated_only else "")
-
-    radius_jobs = [j for j in jobs if _key(j) in results and len(j.sizes) > 1 and j.algo == "dppo" and not j.value_norm]
+    radius_jobs = [
+        j for j in jobs if j.result_key in results and len(j.sizes) > 1 and j.algo == "dppo" and not j.value_norm
+    ]
     full_sight = [j for j in radius_jobs if j.radius is None or j.evaluated_only]  # trained with R = ∞
     kept = _longest(full_sight) if full_sight else []
     radius_jobs = [j for j in radius_jobs if j in kept or j not in full_sight]
@@ -470,7 +475,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
                         for j in radius_jobs
                         if j.radius == radius and (radius is None or (j.evaluated_only != trained))
                     ]
-                    summaries = [size_summary(results[_key(j)], n) for j in members]
+                    summaries = [size_summary(results[j.result_key], n) for j in members]
                     summaries = [s for s in summaries if s is not None and s.get("mean_gap_finished") is not None]
                     if not summaries:
                         continue
@@ -555,7 +560,7 @@ def main() -> None:
                     stored[rkey] = evaluate_run(run_dir, [3, 4], radius)
                     write_text_atomic(cache, json.dumps(stored))
                     print("evaluated", job.name, "with R =", radius, flush=True)
-                results[f"{job.name}@R{radius:g}"] = stored[rkey]
+                results[extra.result_key] = stored[rkey]
                 extras.append(extra)
     argv = " ".join(
         f"--{k.replace('_', '-')} {v}"
