@@ -7,7 +7,8 @@ worker process), then evaluates every final deterministic policy at every placem
   it can be computed (n ≤ 5), beside the paper's baseline at every placement and the group planner (``groups``,
   K = 3) at the reference placement;
 * ``n = 3`` runs of the shared and the centralised learner on M1, M2, M3: against the exact optimum;
-* partial observation: the team runs trained and evaluated with ``--observe-radius R``, at n = 3, 4.
+* partial observation: the team runs trained and evaluated with ``--observe-radius R`` (one radius, or a mixture of
+  radii evaluated at each), at n = 3, 4.
 
 Writes ``benchmarks/results/learning_teams.md`` and the figures ``learning_teams.png`` (mean gap against the team
 size) and ``learning_teams_radius.png`` (gap against the observation radius).
@@ -16,8 +17,9 @@ size) and ``learning_teams_radius.png`` (gap against the observation radius).
     python benchmarks/learning_teams.py --jobs M1:dppo:shared:2-4:1:5 --sizes 2-8   # a short look
     python benchmarks/learning_teams.py --report-only            # evaluate and write from the existing runs
 
-A job is ``SCENARIO:ALGO:POLICY:SIZES:SEEDS:MINUTES[:RADIUS][:vn]`` (``vn``: with ``--value-norm on``); runs
-already trained (a finished run folder under ``--out``) are not trained again.
+A job is ``SCENARIO:ALGO:POLICY:SIZES:SEEDS:MINUTES[:RADIUS][:vn]`` (``vn``: with ``--value-norm on``; ``RADIUS``
+may be a mixture such as ``20/10/5/inf``, evaluated at each of its radii); runs already trained (a finished run
+folder under ``--out``) are not trained again.
 """
 
 from __future__ import annotations
@@ -76,11 +78,15 @@ class Job:
     """A run trained without a radius, evaluated here with ``radius`` (zero-shot partial observation)."""
     value_norm: bool = False
     """Trained with value normalisation (``vn`` as the job's last field)."""
+    mixture: tuple[float | None, ...] = ()
+    """The radii of a run trained on a mixture of them (``radius`` is then the one it is evaluated with)."""
 
     @property
     def name(self) -> str:
         sizes = f"{self.sizes[0]}-{self.sizes[-1]}" if len(self.sizes) > 1 else str(self.sizes[0])
         radius = "" if self.radius is None or self.evaluated_only else f"-R{self.radius:g}"
+        if self.mixture:
+            radius = "-Rmix" + "+".join(_radius_text(r) for r in self.mixture)
         norm = "-vn" if self.value_norm else ""
         return f"{self.scenario}-{self.policy}-{self.algo}-n{sizes}{radius}{norm}-seed{self.seed}-{self.minutes:g}min"
 
@@ -88,7 +94,19 @@ class Job:
     def result_key(self) -> str:
         """The key of this job's evaluation in the results: the run's name, with ``@R…`` for a run trained without
         a radius and evaluated with one."""
-        return self.name + (f"@R{self.radius:g}" if self.evaluated_only else "")
+        return self.name + (f"@R{_radius_text(self.radius)}" if self.evaluated_only else "")
+
+    @property
+    def sight(self) -> str:
+        """How the run was trained to see: ``full`` (every teammate), ``radius`` (the radius it is evaluated with)
+        or ``mixture``."""
+        if self.mixture:
+            return "mixture"
+        return "full" if self.radius is None or self.evaluated_only else "radius"
+
+
+def _radius_text(radius: float | None) -> str:
+    return "inf" if radius is None else f"{radius:g}"
 
 
 def parse_jobs(text: str) -> list[Job]:
@@ -101,11 +119,13 @@ def parse_jobs(text: str) -> list[Job]:
         if norm:
             parts = parts[:-1]
         scenario, algo, policy, sizes, seeds, minutes = parts[:6]
-        radius = float(parts[6]) if len(parts) > 6 else None
+        radii = [None if r == "inf" else float(r) for r in parts[6].split("/")] if len(parts) > 6 else [None]
+        mixture = tuple(radii) if len(radii) > 1 else ()
         parsed = parse_team_sizes(sizes)
         sizes_tuple = (parsed,) if isinstance(parsed, int) else parsed
         for seed in range(int(seeds)):
-            jobs.append(Job(scenario, algo, policy, sizes_tuple, seed, float(minutes), radius, value_norm=norm))
+            job = Job(scenario, algo, policy, sizes_tuple, seed, float(minutes), radii[0], value_norm=norm)
+            jobs.append(dataclasses.replace(job, mixture=mixture))
     return jobs
 
 
@@ -125,7 +145,7 @@ def train_job(job: Job, out: str) -> str:
         seed=job.seed,
         minutes=job.minutes,
         total_steps=10**12,
-        observe_radius=job.radius,
+        observe_radius=job.mixture or job.radius,
         value_norm=job.value_norm,
         torch_threads=1,
     )
@@ -140,7 +160,7 @@ def train_job(job: Job, out: str) -> str:
 
 def evaluate_run(run_dir: Path, sizes: list[int], radius: float | None = None) -> dict:
     """Every size's per-placement costs, references (exact ≤ EXACT_UP_TO), baseline and, at the reference placement
-    beyond, the group planner."""
+    beyond, the group planner; ``radius``: the observation radius (``inf``: every teammate; ``None``: the run's)."""
     import torch
 
     from covermove.learning import evaluation, references
@@ -150,7 +170,7 @@ def evaluate_run(run_dir: Path, sizes: list[int], radius: float | None = None) -
     torch.set_num_threads(2)
     agent, config = load_agent(run_dir)
     if radius is not None:
-        agent.observe_radius = radius
+        agent.observe_radius = None if radius == float("inf") else radius
     out: dict[str, dict] = {}
     for n in sizes:
         scenario = agent.scenario.with_overrides(n_robots=n)
@@ -250,10 +270,10 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
     groups: dict[tuple, list[Job]] = {}
     for job in jobs:
         if job.name in results and not job.evaluated_only:
-            key = (job.scenario, job.algo, job.policy, job.sizes, job.minutes, job.radius, job.value_norm)
+            key = (job.scenario, job.algo, job.policy, job.sizes, job.minutes, job.radius, job.value_norm, job.mixture)
             groups.setdefault(key, []).append(job)
-    for (scenario, algo, _, trained, minutes, radius, norm), members in groups.items():
-        if len(trained) < 2 or radius is not None:
+    for (scenario, algo, _, trained, minutes, radius, norm, mixture), members in groups.items():
+        if len(trained) < 2 or radius is not None or mixture:
             continue
         learner = algo.upper().replace("PPO", "-PPO") + (" with value normalisation" if norm else "")
         lines += [
@@ -290,8 +310,8 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
         "| scenario | learner | seeds × minutes | gap at reference | mean gap over D |",
         "|---|---|---|---|---|",
     ]
-    for (scenario, algo, policy, trained, minutes, radius, norm), members in groups.items():
-        if trained != (3,) or radius is not None:
+    for (scenario, algo, policy, trained, minutes, radius, norm, mixture), members in groups.items():
+        if trained != (3,) or radius is not None or mixture:
             continue
         per_seed = [size_summary(results[j.name], 3) for j in members]
         name = f"{policy} {algo}" + (" (value norm)" if norm else "")
@@ -306,7 +326,10 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
         key = job.result_key
         if key not in results:
             continue
-        trained_with = job.trained_radius if job.evaluated_only else job.radius
+        if job.sight == "mixture":
+            trained_with = "mixture of " + ", ".join(_r(r) for r in job.mixture)
+        else:
+            trained_with = _r(job.trained_radius if job.evaluated_only else job.radius)
         for n in (3, 4):
             s = size_summary(results[key], n)
             if s is not None:
@@ -322,16 +345,23 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
             "placements |",
             "|---|---|---|---|---|---|---|",
         ]
-
-        def _r(value: float | None) -> str:
-            return "∞" if value is None else f"{value:g}"
-
         for radius, trained_with, n, algo, minutes, finished, gap in sorted(
-            radius_rows, key=lambda r: (r[3], -(r[0] or 1e9), -(r[1] or 1e9), r[2], r[4])
+            radius_rows, key=lambda r: (r[3], -(r[0] or 1e9), _trained_order(r[1]), r[2], r[4])
         ):
-            cells = [_r(radius), _r(trained_with), str(n), f"shared {algo}", f"{minutes:g}", finished, _pct(gap)]
+            cells = [_r(radius), trained_with, str(n), f"shared {algo}", f"{minutes:g}", finished, _pct(gap)]
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _r(value: float | None) -> str:
+    return "∞" if value is None else f"{value:g}"
+
+
+def _trained_order(text: str) -> tuple[int, float]:
+    """Rows of the radius table: trained with full sight, then with one radius (largest first), then mixtures."""
+    if text == "∞":
+        return (0, 0.0)
+    return (2, 0.0) if text.startswith("mixture") else (1, -float(text))
 
 
 def _longest(jobs: list[Job]) -> list[Job]:
@@ -362,6 +392,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
             and j.radius is None
             and not j.evaluated_only
             and not j.value_norm
+            and not j.mixture
         ]
         if not members:
             continue
@@ -409,6 +440,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
         and j.scenario == "M1"
         and j.radius is None
         and not j.value_norm
+        and not j.mixture
     ]
     for job in alone:
         s = size_summary(results[job.name], job.sizes[0])
@@ -459,21 +491,23 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
     radius_jobs = [
         j for j in jobs if j.result_key in results and len(j.sizes) > 1 and j.algo == "dppo" and not j.value_norm
     ]
-    full_sight = [j for j in radius_jobs if j.radius is None or j.evaluated_only]  # trained with R = ∞
+    full_sight = [j for j in radius_jobs if j.sight == "full"]
     kept = _longest(full_sight) if full_sight else []
     radius_jobs = [j for j in radius_jobs if j in kept or j not in full_sight]
     if len({j.radius for j in radius_jobs}) > 1:
         fig, ax = plt.subplots(figsize=(6.5, 4))
         order = sorted({j.radius for j in radius_jobs}, key=lambda r: -1e9 if r is None else -r)
         zero_shot_failed: set[int] = set()
+        series = (("full", "-", "trained with R = ∞"), ("radius", "--", "trained with R"),
+                  ("mixture", ":", "trained on a mixture of R"))  # fmt: skip
         for n, colour in ((3, "tab:blue"), (4, "tab:green")):
-            for trained, style in ((False, "-"), (True, "--")):
+            for sight, style, how in series:
                 xs, ys, notes = [], [], []
                 for x, radius in enumerate(order):
                     members = [
                         j
                         for j in radius_jobs
-                        if j.radius == radius and (radius is None or (j.evaluated_only != trained))
+                        if j.radius == radius and (j.sight == sight or (sight == "radius" and j.sight == "full"))
                     ]
                     summaries = [size_summary(results[j.result_key], n) for j in members]
                     summaries = [s for s in summaries if s is not None and s.get("mean_gap_finished") is not None]
@@ -485,10 +519,9 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
                     total = sum(s["placements"] for s in summaries)
                     notes.append("" if done == total else f"{done}/{total} finish")
                 if len(xs) < 2:
-                    if not trained and any(j.evaluated_only for j in radius_jobs):
+                    if sight == "full" and any(j.evaluated_only and j.sight == "full" for j in radius_jobs):
                         zero_shot_failed.add(n)
                     continue
-                how = "trained with R" if trained else "trained with R = ∞"
                 ax.plot(xs, ys, style, marker="o", color=colour, label=f"n = {n}, {how}")
                 for x, y, note in zip(xs, ys, notes, strict=True):
                     if note:
@@ -544,15 +577,24 @@ def main() -> None:
         key = f"{job.name}@{(run_dir / 'model.pt').stat().st_mtime_ns}"
         if key not in stored:
             evaluate_at = (
-                sizes if len(job.sizes) > 1 and job.scenario == "M1" and job.radius is None else list(job.sizes)
+                sizes if len(job.sizes) > 1 and job.scenario == "M1" and job.sight == "full" else list(job.sizes)
             )
-            if job.radius is not None:
+            if job.sight != "full":
                 evaluate_at = [n for n in (3, 4) if n in sizes or n in job.sizes]
             stored[key] = evaluate_run(run_dir, evaluate_at, job.radius)
             write_text_atomic(cache, json.dumps(stored))
             print("evaluated", job.name, flush=True)
         results[job.name] = stored[key]
-        if len(job.sizes) > 1 and job.scenario == "M1" and job.radius is None and not job.value_norm:
+        for radius in job.mixture[1:]:  # a mixture run at its other radii
+            extra = dataclasses.replace(job, radius=radius, evaluated_only=True)
+            rkey = f"{key}@R{_radius_text(radius)}"
+            if rkey not in stored:
+                stored[rkey] = evaluate_run(run_dir, [3, 4], float("inf") if radius is None else radius)
+                write_text_atomic(cache, json.dumps(stored))
+                print("evaluated", job.name, "with R =", _radius_text(radius), flush=True)
+            results[extra.result_key] = stored[rkey]
+            extras.append(extra)
+        if len(job.sizes) > 1 and job.scenario == "M1" and job.sight == "full" and not job.value_norm:
             for radius in [float(r) for r in filter(None, args.eval_radii.split(","))]:
                 extra = dataclasses.replace(job, radius=radius, trained_radius=None, evaluated_only=True)
                 rkey = f"{key}@R{radius:g}"

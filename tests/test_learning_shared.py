@@ -185,23 +185,26 @@ def _hot(values: np.ndarray, cells: int) -> np.ndarray:
     return code
 
 
-@pytest.mark.parametrize("radius", [None, 6.0])
+@pytest.mark.parametrize("radius", [None, 6.0, "each"])
 def test_the_encoder_is_its_dense_definition(radius):
     """The encoder's robot states and robot–adversary features equal the dense layers of its docstring applied to
     weighted-hot vectors built here: own position; each visible teammate's offset (a co-located teammate with a
-    lower index in a cell of its own) and position, averaged; own and visible teammates' offsets to each adversary."""
+    lower index in a cell of its own) and position, averaged; own and visible teammates' offsets to each adversary.
+    ``each``: every state with its own radius (a mixture of radii in training), given to ``observe``."""
     scenario = load_scenario("M3", n_robots=5)
-    agent = agent_for(scenario, radius=radius, sharp=False)
+    agent = agent_for(scenario, radius=None if radius == "each" else radius, sharp=False)
     encoder, span = agent.actor_encoder, agent.actor_encoder.span
     robots, adversaries = states(scenario, 40, seed=11, distinct=False)
     robots[:5, 1] = robots[:5, 3]  # co-located pairs
     robots[5:9, 2] = scenario.route_length  # finished robots
-    obs, _ = agent.observe(robots, adversaries)
+    each = np.resize([np.inf, 6.0, 2.0, 15.0], len(robots)) if radius == "each" else None
+    obs, _ = agent.observe(robots, adversaries, each)
     with torch.no_grad():
         state, pair = encoder(obs.actor, agent.descriptors)
     n, m = robots.shape[1], adversaries.shape[1]
     offset = robots[:, None, :] - robots[:, :, None]  # (B, i, k): s_k − s_i
-    visible = ~np.eye(n, dtype=bool)[None] & (np.abs(offset) <= (np.inf if radius is None else radius))
+    reach = each[:, None, None] if radius == "each" else (np.inf if radius is None else radius)
+    visible = ~np.eye(n, dtype=bool)[None] & (np.abs(offset) <= reach)
     share = visible / np.maximum(visible.sum(-1, keepdims=True), 1)
     colocated = (offset == 0) & (np.arange(n)[None, :] < np.arange(n)[:, None])[None]
     mates = np.concatenate([_hot(offset + span, encoder.offsets), colocated[..., None]], axis=-1)
@@ -283,6 +286,34 @@ def test_an_exported_policy_runs_without_torch(exported, tmp_path):
     assert int(steps) >= 1 and robots == "8" and loaded == "False"
 
 
+def test_export_builds_in_the_radius_it_is_given(exported, tmp_path):
+    """``export_onnx(..., observe_radius=3)`` writes the actor that hides teammates beyond 3: onnxruntime matches
+    torch at that radius, and the file differs from the run's own (full sight) where a far teammate moves."""
+    from covermove.deploy import OnnxPolicy
+    from covermove.learning.export import export_onnx
+    from covermove.learning.runs import load_agent
+
+    run, full = exported
+    near = OnnxPolicy(export_onnx(run, tmp_path / "near.onnx", 3.0))
+    agent, _ = load_agent(run)
+    agent.observe_radius = 3.0
+    scenario = load_scenario("M3", n_robots=4)
+    robots, adversaries = states(scenario, 500, seed=4, distinct=False)
+    obs, context = agent.observe(robots, adversaries)
+    speeds, guards = agent.robot_actions(agent.act(obs), context)
+    onnx_speeds, onnx_guards = near(robots, adversaries)
+    np.testing.assert_array_equal(onnx_guards, guards)
+    np.testing.assert_allclose(onnx_speeds, np.where(robots < scenario.route_length, speeds, 0.0), atol=1e-5)
+    rows = (np.abs(robots[:, 1:] - robots[:, :1]) > 3.0).all(axis=1)  # robot 0's teammates all beyond 3
+    assert rows.sum() >= 10
+    team, alone, z = robots[rows], robots[rows, :1], adversaries[rows]
+    for in_team, by_itself in zip(near(team, z), near(alone, z), strict=True):
+        np.testing.assert_allclose(in_team[:, 0], by_itself[:, 0], atol=1e-6)  # at R = 3 robot 0 sees no one
+    whole = OnnxPolicy(full)
+    in_team, by_itself = whole(team, z), whole(alone, z)
+    assert not all(np.array_equal(a[:, 0], b[:, 0]) for a, b in zip(in_team, by_itself, strict=True))
+
+
 def test_export_refuses_a_central_run_and_a_bad_suffix(tmp_path):
     from covermove.errors import CovermoveError
     from covermove.learning.export import export_onnx
@@ -313,6 +344,44 @@ def test_a_mixed_size_run_beats_full_speed_at_every_size(tmp_path):
         full_speed = solve(scenario, "full-speed", adversary_positions=row["adversary_positions"]).cost
         assert row["cost"] < full_speed - 1.0, (row, full_speed)
         assert row["reference"] == "exact" and row["gap"] >= -1e-9  # integer speeds: never below the optimum
+
+
+def test_a_mixture_of_radii_gives_each_world_its_own(tmp_path):
+    """``observe_radius = (2, inf)``: in each team size half the worlds see teammates within 2, half see them all,
+    in every call of the roll-out and of the batch; the run keeps the mixture in config.json and its policy acts
+    with the first radius."""
+    from covermove.learning.runs import load_agent
+
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    config = TrainConfig(scenario=str(path), policy="shared", algo="dppo", n_robots=(2, 3), observe_radius=(2.0, None),
+                         num_envs=8, rollout_steps=3, total_steps=48, eval_placements=1, torch_threads=1)  # fmt: skip
+    trainer = Trainer(config, tmp_path / "run", log=lambda line: None)
+    for group in trainer.groups:
+        np.testing.assert_array_equal(group.radius, [2.0, 2.0, np.inf, np.inf])
+    seen = []
+    observe = trainer.agent.observe
+
+    def spy(robots, adversaries, radius=None):
+        seen.append((len(robots), None if radius is None else np.asarray(radius).copy()))
+        return observe(robots, adversaries, radius)
+
+    trainer.agent.observe = spy
+    trainer._collect()
+    assert len(seen) == 2 * 3 + 2 + 2  # each group: a call per step, the next value, the batch
+    for rows, radius in seen:
+        assert radius is not None and len(radius) == rows
+        np.testing.assert_array_equal(radius, np.tile([2.0, 2.0, np.inf, np.inf], rows // 4))
+    del trainer.agent.observe
+    trainer.train(progress_bar=False)
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["observe_radius"] == [2.0, None]
+    agent, loaded = load_agent(tmp_path / "run")
+    assert loaded.radii == (2.0, None) and agent.observe_radius == 2.0
+    from covermove.errors import CovermoveError
+
+    for bad, words in (([2.0, -1.0], "a positive number"), ([2.0, 2.0], "lists a radius twice"), ([], "a list")):
+        with pytest.raises(CovermoveError, match=words):
+            TrainConfig.from_json({**loaded.to_json(), "observe_radius": bad})
 
 
 def test_cli_trains_evaluates_at_other_sizes_solves_and_exports(tmp_path):

@@ -492,7 +492,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     require_torch()
     from covermove.learning.export import export_onnx
 
-    path = export_onnx(args.run_dir, args.out)
+    path = export_onnx(args.run_dir, args.out, args.observe_radius)
     print(f"wrote {path}", file=sys.stderr)
     return 0
 
@@ -724,6 +724,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export", help="write a shared policy's deterministic actor as ONNX (any batch and team size)")
     p.add_argument("run_dir", help="a run folder of a shared policy (covermove train --policy shared)")
     p.add_argument("--out", "-o", required=True, metavar="FILE", help="the .onnx file to write")
+    p.add_argument("--observe-radius", type=_radius, metavar="R",
+                   help="hide teammates farther than R in the exported actor (default: the run's)")  # fmt: skip
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("curves", help="draw training curves (or the ablation figure) of run folders")

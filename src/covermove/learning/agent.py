@@ -63,9 +63,13 @@ class TeamAgent(nn.Module):
         """The actor's weights alone (the critic only trains)."""
         return {k: v for k, v in self.state_dict().items() if k.split(".")[0] in self.ACTOR}
 
-    def observe(self, robots: np.ndarray, adversaries: np.ndarray) -> tuple[Any, Context]:
+    def observe(
+        self, robots: np.ndarray, adversaries: np.ndarray, radius: np.ndarray | None = None
+    ) -> tuple[Any, Context]:
         """The network's input for robot positions ``(B, n)`` and adversary positions ``(B, m)``, on the agent's
-        device, and the :class:`Context` that :meth:`robot_actions` needs."""
+        device, and the :class:`Context` that :meth:`robot_actions` needs. ``radius`` ``(B,)`` gives each state its
+        own observation radius (``inf``: every teammate; a shared policy trained on a mixture of radii); ``None``:
+        the agent's own."""
         raise NotImplementedError
 
     def forward(self, obs: Any, critic: bool = True) -> tuple[ActionDistribution, torch.Tensor | None]:

@@ -48,7 +48,11 @@ class CentralAgent(TeamAgent):
             )
         return super().accepts(scenario)
 
-    def observe(self, robots: np.ndarray, adversaries: np.ndarray) -> tuple[Any, Context]:
+    def observe(
+        self, robots: np.ndarray, adversaries: np.ndarray, radius: np.ndarray | None = None
+    ) -> tuple[Any, Context]:
+        if radius is not None:
+            raise ValueError("a centralised policy sees the whole team: it has no observation radius")
         obs, order = self.team.state(robots, adversaries, self.device)
         edge = self.edge_speeds(robots, adversaries) if getattr(self.head, "atoms", False) else None
         return obs, Context(order, edge)

@@ -98,7 +98,7 @@ def parse_value_norm(text: str) -> bool:
 
 
 def parse_radius(text: str) -> float | None:
-    """A positive distance, or ``inf`` (every teammate visible)."""
+    """A positive distance, or ``inf`` (every teammate visible): ``None``."""
     try:
         value = float(text) if text.isascii() else math.nan
     except ValueError:
@@ -108,6 +108,15 @@ def parse_radius(text: str) -> float | None:
     if not (value > 0):
         raise CovermoveError(f"--observe-radius: expected a positive distance or inf, got {text!r}")
     return value
+
+
+def parse_radii(text: str) -> float | tuple[float | None, ...] | None:
+    """``"10"`` → 10.0, ``"inf"`` → ``None``; ``"20,10,inf"`` → ``(20.0, 10.0, None)`` (several radii: the shared
+    policy trains on a mixture, each world with one of them)."""
+    radii = [parse_radius(part.strip()) for part in text.split(",")]
+    if len(set(radii)) != len(radii):
+        raise CovermoveError(f"--observe-radius: a radius is listed twice in {text!r}")
+    return radii[0] if len(radii) == 1 else tuple(radii)
 
 
 @dataclass(frozen=True)
@@ -132,9 +141,10 @@ class TrainConfig:
         "central", "shared policy: a centralised critic over the pooled team (MAPPO), or robot: one per robot (IPPO)",
         "--critic", CRITICS,
     )  # fmt: skip
-    observe_radius: float | None = setting(
-        None, "shared policy: each robot sees only the teammates within this distance (default inf: all)",
-        "--observe-radius", metavar="R", parse=parse_radius,
+    observe_radius: float | tuple[float | None, ...] | None = setting(
+        None, "shared policy: each robot sees only the teammates within this distance (default inf: all); several, "
+        "e.g. 20,10,5,inf, train on a mixture (the worlds split evenly over them; the run evaluates and exports at "
+        "the first)", "--observe-radius", metavar="R|R,R2,…", parse=parse_radii,
     )  # fmt: skip
     seed: int = setting(0, "seeds torch, the placements, the exploring starts and the action samples", "--seed")
     total_steps: int = setting(3_000_000, "budget in environment steps (one step of one world)", "--steps")
@@ -193,8 +203,9 @@ class TrainConfig:
     torch_threads: int | None = setting(None, "CPU threads of torch (default: torch's choice)", "--threads")
 
     def __post_init__(self) -> None:
-        if isinstance(self.n_robots, list):
-            object.__setattr__(self, "n_robots", tuple(self.n_robots))
+        for name in ("n_robots", "observe_radius"):
+            if isinstance(getattr(self, name), list):
+                object.__setattr__(self, name, tuple(getattr(self, name)))
         problems = _problems(self)
         if problems:
             raise CovermoveError(f"training config: {problems[0]}")
@@ -207,6 +218,12 @@ class TrainConfig:
         return (self.n_robots,) if isinstance(self.n_robots, int) else tuple(self.n_robots)
 
     @property
+    def radii(self) -> tuple[float | None, ...]:
+        """The observation radii trained with (``None``: every teammate); the first is the run's own, at which it is
+        evaluated and exported."""
+        return self.observe_radius if isinstance(self.observe_radius, tuple) else (self.observe_radius,)
+
+    @property
     def width(self) -> int:
         """The hidden width: ``hidden``, or the policy's default."""
         return self.hidden if self.hidden is not None else (256 if self.policy == "central" else 64)
@@ -217,8 +234,9 @@ class TrainConfig:
 
     def to_json(self) -> dict[str, Any]:
         data = dataclasses.asdict(self)
-        if isinstance(data["n_robots"], tuple):
-            data["n_robots"] = list(data["n_robots"])
+        for name in ("n_robots", "observe_radius"):
+            if isinstance(data[name], tuple):
+                data[name] = list(data[name])
         return data
 
     @classmethod
@@ -290,8 +308,12 @@ def _problems(c: TrainConfig) -> list[str]:
         out.append(f"seed must be an integer in 0..{MAX_SEED}, got {c.seed!r}")
     if c.minutes is not None and not (number(c.minutes) and c.minutes > 0):
         out.append(f"minutes must be a positive number, got {c.minutes!r}")
-    if c.observe_radius is not None and not (number(c.observe_radius) and c.observe_radius > 0):
-        out.append(f"observe_radius must be a positive number (or null: all teammates), got {c.observe_radius!r}")
+    radii = c.radii
+    if not radii or not all(r is None or (number(r) and r > 0) for r in radii):
+        out.append("observe_radius must be a positive number (or null: all teammates) or a list of them, got "
+                   f"{c.observe_radius!r}")  # fmt: skip
+    elif len(set(radii)) != len(radii):
+        out.append(f"observe_radius lists a radius twice: {list(radii)}")
     if c.policy == "central" and (c.observe_radius is not None or c.critic != "central"):
         out.append("observe_radius and critic = robot belong to the shared policy (--policy shared)")
     for name in ("learning_rate", "clip_coef", "max_grad_norm", "reward_scale", "checkpoint_seconds"):

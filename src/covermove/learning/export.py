@@ -10,6 +10,7 @@ its own observation only, so a robot can run the file on its own view. onnxrunti
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import torch
@@ -45,8 +46,9 @@ class DeterministicActor(nn.Module):
         return speeds, action.guard
 
 
-def export_onnx(run_dir: str | Path, path: str | Path) -> Path:
-    """Write the run's deterministic per-robot actor to ``path`` (atomically); a centralised run is refused."""
+def export_onnx(run_dir: str | Path, path: str | Path, observe_radius: float | None = None) -> Path:
+    """Write the run's deterministic per-robot actor to ``path`` (atomically); a centralised run is refused.
+    ``observe_radius`` is built into the file: ``None`` the run's own, ``math.inf`` every teammate."""
     from covermove.io import write_bytes_atomic
     from covermove.learning.runs import load_agent
 
@@ -63,6 +65,8 @@ def export_onnx(run_dir: str | Path, path: str | Path) -> Path:
             f"{run_dir}: a centralised policy ({config.policy}) is built for one team size; export needs a shared "
             "policy (covermove train --policy shared)"
         )
+    if observe_radius is not None:
+        agent.observe_radius = None if math.isinf(observe_radius) else float(observe_radius)
     actor = DeterministicActor(agent).eval()
     n, m = max(2, agent.scenario.n_robots), agent.scenario.n_adversaries
     example = (torch.zeros((2, n), dtype=torch.float64), torch.zeros((2, m), dtype=torch.float64))

@@ -84,9 +84,9 @@ class RobotEncoder(nn.Module):
         self.adversary_kind = linear(descriptor_size, hidden, bias=False)
         self.body = nn.Sequential(linear(2 * hidden, hidden), Activation(), linear(hidden, hidden), Activation())
 
-    def view(self, robots: torch.Tensor, adversaries: torch.Tensor, radius: float | None) -> RobotView:
+    def view(self, robots: torch.Tensor, adversaries: torch.Tensor, radius: float | torch.Tensor | None) -> RobotView:
         """What each robot sees, from the positions alone (no parameters): computed once per batch, read by every
-        pass of the network."""
+        pass of the network. ``radius``: one for every state, or each state's own ``(B,)`` (``inf``: all)."""
         s = robots.float()
         finished = (robots >= self.route_length).float()
         # Teammates: offset s_k − s_i of teammate k in row i, the co-located lower-index ones in their own cell.
@@ -95,6 +95,8 @@ class RobotEncoder(nn.Module):
         lower = index.unsqueeze(-2) < index.unsqueeze(-1)  # (B, i, k): k < i
         colocated = (robots.unsqueeze(-2) == robots.unsqueeze(-1)) & lower
         visible = index.unsqueeze(-2) != index.unsqueeze(-1)
+        if isinstance(radius, torch.Tensor):
+            radius = radius.to(offset.dtype).reshape(-1, 1, 1)
         if radius is not None:
             visible = visible & (offset.abs() <= radius)
         count = visible.sum(-1, keepdim=True).float()  # (B, n, 1)
@@ -205,17 +207,22 @@ class SharedAgent(TeamAgent):
         team = 2 * hidden + 1 if critic == "central" else hidden
         self.value_out = nn.Sequential(linear(team, hidden), Activation(), linear(hidden, 1, 1.0))
 
-    def observe(self, robots: np.ndarray, adversaries: np.ndarray) -> tuple[Any, Context]:
+    def observe(
+        self, robots: np.ndarray, adversaries: np.ndarray, radius: np.ndarray | None = None
+    ) -> tuple[Any, Context]:
         device = self.device
         r = torch.as_tensor(np.asarray(robots, dtype=np.float64), device=device)
         z = torch.as_tensor(np.asarray(adversaries, dtype=np.float64), device=device)
         edge = self.edge_speeds(robots, adversaries) if getattr(self.head, "atoms", False) else None
-        return self.views(r, z), Context(None, edge)
+        each = None if radius is None else torch.as_tensor(np.asarray(radius, dtype=np.float64), device=device)
+        return self.views(r, z, each), Context(None, edge)
 
-    def views(self, robots: torch.Tensor, adversaries: torch.Tensor) -> SharedObs:
-        """The actor's and the critic's views of positions (the critic sees everyone unless it is per robot)."""
-        actor = self.actor_encoder.view(robots, adversaries, self.observe_radius)
-        central = self.critic_kind == "central" and self.observe_radius is not None
+    def views(self, robots: torch.Tensor, adversaries: torch.Tensor, radius: torch.Tensor | None = None) -> SharedObs:
+        """The actor's and the critic's views of positions (the critic sees everyone unless it is per robot);
+        ``radius`` ``(B,)``: each state's own observation radius instead of the agent's."""
+        seen = self.observe_radius if radius is None else radius
+        actor = self.actor_encoder.view(robots, adversaries, seen)
+        central = self.critic_kind == "central" and seen is not None
         critic = self.critic_encoder.view(robots, adversaries, None) if central else actor
         unfinished = torch.log1p((robots < self.scenario.route_length).sum(-1, keepdim=True).float())
         return SharedObs(actor, critic, unfinished)

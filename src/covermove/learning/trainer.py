@@ -65,12 +65,21 @@ class Progress:
 class WorldGroup:
     """The training worlds of one team size: a native vector environment and what the learner tracks about them."""
 
-    def __init__(self, scenario: Scenario, worlds: int, seed: int) -> None:
+    def __init__(
+        self, scenario: Scenario, worlds: int, seed: int, radii: tuple[float | None, ...] = (None,)
+    ) -> None:
         self.scenario, self.size = scenario, scenario.n_robots
         self.envs = RouteVectorEnv(worlds, scenario, action_mode="hybrid", encoding="scalar")
         self.envs.reset(seed=seed)
         self.episode_cost = np.zeros(worlds)
         self.random_start = np.zeros(worlds, dtype=bool)  # the world's episode began away from the start
+        # A mixture of observation radii: the worlds split evenly over them, each keeping its radius (inf: all).
+        self.radius: np.ndarray | None = None
+        if len(radii) > 1:
+            split = np.array_split(np.arange(worlds), len(radii))
+            self.radius = np.concatenate(
+                [np.full(len(rows), np.inf if r is None else r) for rows, r in zip(split, radii, strict=True)]
+            )
 
     @property
     def worlds(self) -> int:
@@ -150,7 +159,7 @@ class Trainer:
         if min(len(share) for share in shares) == 0:
             raise CovermoveError(f"--envs {config.num_envs}: fewer worlds than team sizes ({len(sizes)})")
         self.groups = [
-            WorldGroup(each, len(share), config.seed + 7919 * k)
+            WorldGroup(each, len(share), config.seed + 7919 * k, config.radii)
             for k, (each, share) in enumerate(zip(self.scenarios, shares, strict=True))
         ]
         self.start_rng = np.random.default_rng([config.seed, 1])  # exploring starts' own random stream
@@ -377,7 +386,7 @@ class Trainer:
                 robots, adversaries = envs.robot_positions, envs.adversary_positions
                 store.robots[t], store.adversaries[t] = robots, adversaries
                 store.valid[t] = ~envs.autoreset_mask
-                obs, context = agent.observe(robots, adversaries)
+                obs, context = agent.observe(robots, adversaries, group.radius)
                 action, speed_lp, guard_lp = agent.sample(obs)
                 store.keep(t, action, speed_lp, guard_lp, _slot_acting(robots, context.order, group.scenario))
                 speeds, guards = agent.robot_actions(action, context)
@@ -401,7 +410,7 @@ class Trainer:
         batches = []
         for group, store in zip(self.groups, stores, strict=True):
             with torch.no_grad():
-                obs, _ = agent.observe(group.envs.robot_positions, group.envs.adversary_positions)
+                obs, _ = agent.observe(group.envs.robot_positions, group.envs.adversary_positions, group.radius)
                 next_value = agent.value(obs).cpu()
             batches.append(store.batch(next_value, config, self.value_norm))
         if self.value_norm is not None:  # the critic learns the returns normalised by the statistics up to now
@@ -549,6 +558,7 @@ class _Rollout:
         self.speed_lp: list[torch.Tensor] = []
         self.guard_lp: list[torch.Tensor] = []
         self.acting = np.zeros((steps, worlds, n), dtype=bool)
+        self.radius = None if group.radius is None else np.tile(group.radius, steps)  # every state's, step-major
 
     def keep(self, t: int, action: Action, speed_lp: torch.Tensor, guard_lp: torch.Tensor, acting: np.ndarray) -> None:
         self.actions.append(action)
@@ -560,7 +570,7 @@ class _Rollout:
         """The roll-out as a batch: GAE over the critic's values (denormalised by ``value_norm`` if given; the
         batch keeps the critic's own outputs, and the returns in the values' scale)."""
         n, m = self.robots.shape[-1], self.adversaries.shape[-1]
-        obs, _ = self.agent.observe(self.robots.reshape(-1, n), self.adversaries.reshape(-1, m))  # every state
+        obs, _ = self.agent.observe(self.robots.reshape(-1, n), self.adversaries.reshape(-1, m), self.radius)
         with torch.no_grad():  # the critic over the whole roll-out at once
             outputs = self.agent.value(obs).cpu()
         outputs = outputs.reshape(self.steps, self.worlds, *outputs.shape[1:])  # (T, B) or (T, B, n)
