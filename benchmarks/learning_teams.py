@@ -17,7 +17,8 @@ size) and ``learning_teams_radius.png`` (gap against the observation radius).
     python benchmarks/learning_teams.py --jobs M1:dppo:shared:2-4:1:5 --sizes 2-8   # a short look
     python benchmarks/learning_teams.py --report-only            # evaluate and write from the existing runs
 
-A job is ``SCENARIO:ALGO:POLICY:SIZES:SEEDS:MINUTES[:RADIUS][:vn]`` (``vn``: with ``--value-norm on``; ``RADIUS``
+A job is ``SCENARIO:ALGO:POLICY:SIZES:SEEDS:MINUTES[:RADIUS][:vn][:ae]`` (``vn``: with ``--value-norm on``; ``ae``:
+with ``--critic-encoder actor``; ``RADIUS``
 may be a mixture such as ``20/10/5/inf``, evaluated at each of its radii); runs already trained (a finished run
 folder under ``--out``) are not trained again.
 """
@@ -78,6 +79,8 @@ class Job:
     """A run trained without a radius, evaluated here with ``radius`` (zero-shot partial observation)."""
     value_norm: bool = False
     """Trained with value normalisation (``vn`` as the job's last field)."""
+    critic_encoder: str = "own"
+    """``actor``: the critic reads the actor's encoder (``ae`` as a last field)."""
     mixture: tuple[float | None, ...] = ()
     """The radii of a run trained on a mixture of them (``radius`` is then the one it is evaluated with)."""
 
@@ -87,7 +90,7 @@ class Job:
         radius = "" if self.radius is None or self.evaluated_only else f"-R{self.radius:g}"
         if self.mixture:
             radius = "-Rmix" + "+".join(_radius_text(r) for r in self.mixture)
-        norm = "-vn" if self.value_norm else ""
+        norm = ("-vn" if self.value_norm else "") + ("-ae" if self.critic_encoder == "actor" else "")
         return f"{self.scenario}-{self.policy}-{self.algo}-n{sizes}{radius}{norm}-seed{self.seed}-{self.minutes:g}min"
 
     @property
@@ -115,9 +118,10 @@ def parse_jobs(text: str) -> list[Job]:
     jobs = []
     for spec in text.split(","):
         parts = spec.split(":")
-        norm = parts[-1] == "vn"
-        if norm:
-            parts = parts[:-1]
+        flags = set()
+        while parts[-1] in ("vn", "ae"):
+            flags.add(parts.pop())
+        norm = "vn" in flags
         scenario, algo, policy, sizes, seeds, minutes = parts[:6]
         radii = [None if r == "inf" else float(r) for r in parts[6].split("/")] if len(parts) > 6 else [None]
         mixture = tuple(radii) if len(radii) > 1 else ()
@@ -125,7 +129,7 @@ def parse_jobs(text: str) -> list[Job]:
         sizes_tuple = (parsed,) if isinstance(parsed, int) else parsed
         for seed in range(int(seeds)):
             job = Job(scenario, algo, policy, sizes_tuple, seed, float(minutes), radii[0], value_norm=norm)
-            jobs.append(dataclasses.replace(job, mixture=mixture))
+            jobs.append(dataclasses.replace(job, mixture=mixture, critic_encoder="actor" if "ae" in flags else "own"))
     return jobs
 
 
@@ -147,6 +151,7 @@ def train_job(job: Job, out: str) -> str:
         total_steps=10**12,
         observe_radius=job.mixture or job.radius,
         value_norm=job.value_norm,
+        critic_encoder=job.critic_encoder,
         torch_threads=1,
     )
     resume = (run_dir / "checkpoint.pt").exists()
@@ -270,12 +275,14 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
     groups: dict[tuple, list[Job]] = {}
     for job in jobs:
         if job.name in results and not job.evaluated_only:
-            key = (job.scenario, job.algo, job.policy, job.sizes, job.minutes, job.radius, job.value_norm, job.mixture)
+            key = (job.scenario, job.algo, job.policy, job.sizes, job.minutes, job.radius, job.value_norm, job.mixture,
+                   job.critic_encoder)  # fmt: skip
             groups.setdefault(key, []).append(job)
-    for (scenario, algo, _, trained, minutes, radius, norm, mixture), members in groups.items():
+    for (scenario, algo, _, trained, minutes, radius, norm, mixture, encoder), members in groups.items():
         if len(trained) < 2 or radius is not None or mixture:
             continue
         learner = algo.upper().replace("PPO", "-PPO") + (" with value normalisation" if norm else "")
+        learner += " with the critic on the actor's encoder" if encoder == "actor" else ""
         lines += [
             "",
             f"### {scenario}, shared {learner}, trained on n ∈ {{{', '.join(map(str, trained))}}}, "
@@ -310,18 +317,19 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
         "| scenario | learner | seeds × minutes | gap at reference | mean gap over D |",
         "|---|---|---|---|---|",
     ]
-    for (scenario, algo, policy, trained, minutes, radius, norm, mixture), members in groups.items():
+    for (scenario, algo, policy, trained, minutes, radius, norm, mixture, encoder), members in groups.items():
         if trained != (3,) or radius is not None or mixture:
             continue
         per_seed = [size_summary(results[j.name], 3) for j in members]
         name = f"{policy} {algo}" + (" (value norm)" if norm else "")
+        name += " (actor's encoder)" if encoder == "actor" else ""
         at_reference = _mean_pct([s.get("gap_at_reference") for s in per_seed])
         mean_gap = _mean_pct([s.get("mean_gap") for s in per_seed])
         lines.append(f"| {scenario} | {name} | {len(members)} × {minutes:g} | {at_reference} | {mean_gap} |")
     # Partial observation: runs trained with a radius, and team runs trained without one evaluated with it.
     radius_rows = []
     for job in jobs:
-        if len(job.sizes) < 2 or job.scenario != "M1" or job.value_norm:
+        if len(job.sizes) < 2 or job.scenario != "M1" or job.value_norm or job.critic_encoder != "own":
             continue
         key = job.result_key
         if key not in results:
@@ -393,6 +401,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
             and not j.evaluated_only
             and not j.value_norm
             and not j.mixture
+            and j.critic_encoder == "own"
         ]
         if not members:
             continue
@@ -441,6 +450,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
         and j.radius is None
         and not j.value_norm
         and not j.mixture
+        and j.critic_encoder == "own"
     ]
     for job in alone:
         s = size_summary(results[job.name], job.sizes[0])
@@ -489,7 +499,13 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
 
     # The radius figure.
     radius_jobs = [
-        j for j in jobs if j.result_key in results and len(j.sizes) > 1 and j.algo == "dppo" and not j.value_norm
+        j
+        for j in jobs
+        if j.result_key in results
+        and len(j.sizes) > 1
+        and j.algo == "dppo"
+        and not j.value_norm
+        and j.critic_encoder == "own"
     ]
     full_sight = [j for j in radius_jobs if j.sight == "full"]
     kept = _longest(full_sight) if full_sight else []
@@ -594,7 +610,8 @@ def main() -> None:
                 print("evaluated", job.name, "with R =", _radius_text(radius), flush=True)
             results[extra.result_key] = stored[rkey]
             extras.append(extra)
-        if len(job.sizes) > 1 and job.scenario == "M1" and job.sight == "full" and not job.value_norm:
+        plain = not job.value_norm and job.critic_encoder == "own"
+        if len(job.sizes) > 1 and job.scenario == "M1" and job.sight == "full" and plain:
             for radius in [float(r) for r in filter(None, args.eval_radii.split(","))]:
                 extra = dataclasses.replace(job, radius=radius, trained_radius=None, evaluated_only=True)
                 rkey = f"{key}@R{radius:g}"

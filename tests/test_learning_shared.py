@@ -26,10 +26,11 @@ from covermove.solvers import solve  # noqa: E402
 
 
 def agent_for(scenario, algo: str = "hppo", critic: str = "central", radius: float | None = None, seed: int = 0,
-              sharp: bool = True) -> SharedAgent:  # fmt: skip
+              sharp: bool = True, critic_encoder: str = "own") -> SharedAgent:  # fmt: skip
     """A randomly initialised shared agent; ``sharp`` scales its output layers so that argmax ties are rare."""
     torch.manual_seed(seed)
-    agent = SharedAgent(scenario, speed_head(algo, scenario.max_speed, 0.3, True), 16, critic, radius).eval()
+    head = speed_head(algo, scenario.max_speed, 0.3, True)
+    agent = SharedAgent(scenario, head, 16, critic, radius, critic_encoder).eval()
     if sharp:
         with torch.no_grad():
             for layer in (agent.speed_out, agent.guard_query):
@@ -57,12 +58,13 @@ def outputs(agent: SharedAgent, robots: np.ndarray, adversaries: np.ndarray):
     return speed, guard, speeds, guards, value
 
 
-@pytest.mark.parametrize(("algo", "critic"), [("hppo", "central"), ("dppo", "robot")])
-def test_permuting_the_robots_permutes_the_actions(algo, critic):
+@pytest.mark.parametrize(("algo", "critic", "encoder"), [("hppo", "central", "own"), ("dppo", "robot", "own"),
+                                                     ("hppo", "central", "actor")])  # fmt: skip
+def test_permuting_the_robots_permutes_the_actions(algo, critic, encoder):
     """At robot positions that are all distinct, permuting the robots permutes every per-robot output (heads,
     deterministic speeds and guards, per-robot values) and leaves a team value unchanged."""
     scenario = load_scenario("M3", n_robots=5)
-    agent = agent_for(scenario, algo, critic)
+    agent = agent_for(scenario, algo, critic, critic_encoder=encoder)
     robots, adversaries = states(scenario, 64, seed=1)
     perm = np.random.default_rng(2).permutation(5)
     a = outputs(agent, robots, adversaries)
@@ -103,6 +105,33 @@ def test_the_entropy_bonus_is_the_teams_for_both_learners(policy):
         per_robot = dist.entropy()  # (B, n): speed and guard heads of each robot
     expected = float((per_robot * acting).sum(-1).mean())
     assert stats["entropy"] == pytest.approx(expected, rel=1e-5)
+
+
+@pytest.mark.parametrize("radius", [None, 4.0])
+def test_a_critic_on_the_actors_encoder(radius):
+    """``critic_encoder="actor"``: no encoder of the critic's own (the parameters are the actor's and the value
+    head's); the value of the training pass (one encoding for both heads) equals the critic's own evaluation, and
+    with a radius the critic still sees the whole team; the value loss trains the actor's encoder."""
+    scenario = load_scenario("M3", n_robots=4)
+    own = agent_for(scenario, radius=radius, sharp=False)
+    one = agent_for(scenario, radius=radius, sharp=False, critic_encoder="actor")
+    names = {k.split(".")[0] for k, _ in one.named_parameters()}
+    assert names == {"actor_encoder", "speed_out", "guard_query", "value_out"}
+    assert sum(p.numel() for p in one.parameters()) == sum(
+        p.numel() for k, p in own.named_parameters() if not k.startswith("critic_encoder")
+    )
+    robots, adversaries = states(scenario, 32, seed=6, distinct=False)
+    obs, _ = one.observe(robots, adversaries)
+    _, value = one(obs)
+    torch.testing.assert_close(value, one.value(obs), atol=0, rtol=0)
+    if radius is not None:  # the centralised critic reads the whole team's view, not the actor's within R
+        assert obs.critic is not obs.actor
+        assert (obs.critic.dense[..., 1] >= obs.actor.dense[..., 1]).all()  # log(1 + teammates seen)
+        assert (obs.critic.dense[..., 1] > obs.actor.dense[..., 1]).any()
+    one.zero_grad()
+    value.sum().backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in one.actor_encoder.parameters())
+    assert one.speed_out.weight.grad is None
 
 
 def test_co_located_robots_act_as_a_set():
@@ -228,15 +257,15 @@ def test_the_encoder_is_its_dense_definition(radius):
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
-    """A short shared H-PPO run on M3 (three adversaries), exported to ONNX, with its output layers sharpened so
-    that the parity check compares well-separated decisions."""
+    """A short shared H-PPO run on M3 (three adversaries; the critic on the actor's encoder), exported to ONNX, with
+    its output layers sharpened so that the parity check compares well-separated decisions."""
     pytest.importorskip("onnxruntime")
     from covermove.learning import runs
     from covermove.learning.export import export_onnx
 
     folder = tmp_path_factory.mktemp("onnx")
     config = TrainConfig(scenario="M3", policy="shared", n_robots=(2, 3), num_envs=8, rollout_steps=4, total_steps=32,
-                         eval_placements=1, torch_threads=1, hidden=16)  # fmt: skip
+                         eval_placements=1, torch_threads=1, hidden=16, critic_encoder="actor")  # fmt: skip
     Trainer(config, folder / "run", log=lambda line: None).train(progress_bar=False)
     state = torch.load(folder / "run" / "model.pt", weights_only=True)
     for key in ("speed_out.weight", "guard_query.weight"):

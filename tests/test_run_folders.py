@@ -312,6 +312,7 @@ def test_a_scenario_edited_after_training_is_refused(run, capsys):
         (["train", "M1", "--robots", "0"], ["team sizes must lie in 1..64"]),
         (["train", "M1", "--policy", "shared", "--observe-radius", "-1"], ["positive distance"]),
         (["train", "M1", "--observe-radius", "5"], ["belong to the shared policy"]),
+        (["train", "M1", "--critic-encoder", "actor"], ["belong to the shared policy"]),
         (["train", "M1", "--policy", "shared", "--observe-radius", "5,inf,5"], ["listed twice"]),
         (["train", "M1", "--policy", "shared", "--observe-radius", "5,,inf"], ["positive distance or inf"]),
         (["evaluate", "no-run", "--robots", "2-1"], ["N ≤ M"]),

@@ -22,6 +22,7 @@ from covermove.errors import CovermoveError
 ALGOS = ("hppo", "dppo")
 POLICIES = ("central", "shared")
 CRITICS = ("central", "robot")
+CRITIC_ENCODERS = ("own", "actor")
 ENCODINGS = ("relative", "weighted_hot", "scalar")
 DEVICES = ("cpu", "cuda")
 MAX_SEED = 2**32 - 1
@@ -140,6 +141,10 @@ class TrainConfig:
     critic: str = setting(
         "central", "shared policy: a centralised critic over the pooled team (MAPPO), or robot: one per robot (IPPO)",
         "--critic", CRITICS,
+    )  # fmt: skip
+    critic_encoder: str = setting(
+        "own", "shared policy: own: the critic has an encoder of its own; actor: it reads the actor's (one encoder, "
+        "trained by both losses: less work per update)", "--critic-encoder", CRITIC_ENCODERS,
     )  # fmt: skip
     observe_radius: float | tuple[float | None, ...] | None = setting(
         None, "shared policy: each robot sees only the teammates within this distance (default inf: all); several, "
@@ -283,7 +288,7 @@ def _problems(c: TrainConfig) -> list[str]:
     if not isinstance(c.scenario, str) or not c.scenario:
         out.append("scenario must be a preset name or a file")
     for name, choices in (("algo", ALGOS), ("policy", POLICIES), ("critic", CRITICS), ("encoding", ENCODINGS),
-                          ("device", DEVICES)):  # fmt: skip
+                          ("device", DEVICES), ("critic_encoder", CRITIC_ENCODERS)):  # fmt: skip
         if getattr(c, name) not in choices:
             out.append(f"{name} must be one of {', '.join(choices)}, got {getattr(c, name)!r}")
     for name in ("total_steps", "num_envs", "rollout_steps", "epochs", "minibatches", "layers", "eval_every",
@@ -314,8 +319,9 @@ def _problems(c: TrainConfig) -> list[str]:
                    f"{c.observe_radius!r}")  # fmt: skip
     elif len(set(radii)) != len(radii):
         out.append(f"observe_radius lists a radius twice: {list(radii)}")
-    if c.policy == "central" and (c.observe_radius is not None or c.critic != "central"):
-        out.append("observe_radius and critic = robot belong to the shared policy (--policy shared)")
+    if c.policy == "central" and (c.observe_radius is not None or c.critic != "central" or c.critic_encoder != "own"):
+        out.append("observe_radius, critic = robot and critic_encoder = actor belong to the shared policy "
+                   "(--policy shared)")  # fmt: skip
     for name in ("learning_rate", "clip_coef", "max_grad_norm", "reward_scale", "checkpoint_seconds"):
         if not (number(getattr(c, name)) and getattr(c, name) > 0):
             out.append(f"{name} must be a positive number, got {getattr(c, name)!r}")

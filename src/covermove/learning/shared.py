@@ -20,7 +20,8 @@ execution).
 
 The critic is centralised by default (MAPPO-style): each robot's encoding without a radius, pooled over the team,
 gives the team's value. ``critic="robot"`` gives each robot a value from its own observation (IPPO-style). The team
-reward is the environment's.
+reward is the environment's. The critic has an encoder of its own by default; ``critic_encoder="actor"`` has it read
+the actor's encoder instead (one encoder, trained by both losses: about half the update's work).
 """
 
 from __future__ import annotations
@@ -35,11 +36,10 @@ import torch
 from torch import nn
 
 from covermove.learning.agent import Context, TeamAgent
+from covermove.learning.config import CRITIC_ENCODERS, CRITICS
 from covermove.learning.distributions import ActionDistribution, SpeedHead
 from covermove.learning.networks import Activation, SparseLinear, SparseObs, activate, linear, pool, weighted_hot_cells
 from covermove.scenario import Scenario
-
-CRITICS = ("central", "robot")
 
 
 def adversary_descriptors(scenario: Scenario) -> torch.Tensor:
@@ -190,10 +190,11 @@ class SharedAgent(TeamAgent):
         hidden: int,
         critic: str = "central",
         observe_radius: float | None = None,
+        critic_encoder: str = "own",
     ) -> None:
         super().__init__(scenario, head)
-        if critic not in CRITICS:
-            raise ValueError(f"critic must be one of {', '.join(CRITICS)}")
+        if critic not in CRITICS or critic_encoder not in CRITIC_ENCODERS:
+            raise ValueError(f"critic must be one of {', '.join(CRITICS)}; critic_encoder {', '.join(CRITIC_ENCODERS)}")
         self.critic_kind, self.observe_radius = critic, observe_radius
         self.value_per_robot = critic == "robot"
         self.register_buffer("descriptors", adversary_descriptors(scenario), persistent=False)
@@ -203,7 +204,7 @@ class SharedAgent(TeamAgent):
         with torch.no_grad():
             self.speed_out.bias += head.init_bias()
         self.guard_query = linear(hidden, hidden, 0.01 / math.sqrt(hidden))
-        self.critic_encoder = RobotEncoder(length, hidden)
+        self.critic_encoder = RobotEncoder(length, hidden) if critic_encoder == "own" else None  # None: the actor's
         team = 2 * hidden + 1 if critic == "central" else hidden
         self.value_out = nn.Sequential(linear(team, hidden), Activation(), linear(hidden, 1, 1.0))
 
@@ -223,24 +224,33 @@ class SharedAgent(TeamAgent):
         seen = self.observe_radius if radius is None else radius
         actor = self.actor_encoder.view(robots, adversaries, seen)
         central = self.critic_kind == "central" and seen is not None
-        critic = self.critic_encoder.view(robots, adversaries, None) if central else actor
+        critic = self.actor_encoder.view(robots, adversaries, None) if central else actor
         unfinished = torch.log1p((robots < self.scenario.route_length).sum(-1, keepdim=True).float())
         return SharedObs(actor, critic, unfinished)
 
     def policy(self, view: RobotView) -> tuple[torch.Tensor, torch.Tensor]:
         """The speed head's parameters ``(B, n, P)`` and the guard scores ``(B, n, m)`` of every robot."""
-        state, pair = self.actor_encoder(view, self.descriptors)
+        return self._heads(*self.actor_encoder(view, self.descriptors))
+
+    def _heads(self, state: torch.Tensor, pair: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         guard = (pair * self.guard_query(state).unsqueeze(-2)).sum(-1)  # a pointer: the robot's query · each pair
         return self.speed_out(state), guard
 
     def forward(self, obs: SharedObs, critic: bool = True) -> tuple[ActionDistribution, torch.Tensor | None]:
-        speed, guard = self.policy(obs.actor)
-        value = self.value(obs) if critic else None
+        state, pair = self.actor_encoder(obs.actor, self.descriptors)
+        speed, guard = self._heads(state, pair)
+        value = None
+        if critic:  # one encoding serves both where the critic reads the actor's encoder and sees what it sees
+            shared = self.critic_encoder is None and obs.critic is obs.actor
+            value = self.value(obs, state if shared else None)
         return ActionDistribution(self.head, speed, guard), value
 
-    def value(self, obs: SharedObs) -> torch.Tensor:
-        """The team's value ``(B,)`` (centralised critic) or each robot's ``(B, n)`` (per-robot critic)."""
-        state, _ = self.critic_encoder(obs.critic, self.descriptors)
+    def value(self, obs: SharedObs, state: torch.Tensor | None = None) -> torch.Tensor:
+        """The team's value ``(B,)`` (centralised critic) or each robot's ``(B, n)`` (per-robot critic); ``state``:
+        the critic encoder's output for ``obs.critic``, where already computed."""
+        if state is None:
+            encoder = self.actor_encoder if self.critic_encoder is None else self.critic_encoder
+            state, _ = encoder(obs.critic, self.descriptors)
         if self.critic_kind == "robot":
             return self.value_out(state).squeeze(-1)
         return self.value_out(torch.cat([pool(state, None, dim=-2), obs.unfinished], dim=-1)).squeeze(-1)

@@ -65,9 +65,7 @@ class Progress:
 class WorldGroup:
     """The training worlds of one team size: a native vector environment and what the learner tracks about them."""
 
-    def __init__(
-        self, scenario: Scenario, worlds: int, seed: int, radii: tuple[float | None, ...] = (None,)
-    ) -> None:
+    def __init__(self, scenario: Scenario, worlds: int, seed: int, radii: tuple[float | None, ...] = (None,)) -> None:
         self.scenario, self.size = scenario, scenario.n_robots
         self.envs = RouteVectorEnv(worlds, scenario, action_mode="hybrid", encoding="scalar")
         self.envs.reset(seed=seed)
