@@ -11,6 +11,7 @@ gives the seconds per update spent in the roll-out and in ``ppo.update``.
     python benchmarks/learning_throughput.py --baseline HEAD~3      # the same, interleaved with another revision
     python benchmarks/learning_throughput.py --scenarios M2 --algos hppo --threads 2 --repeats 3
     python benchmarks/learning_throughput.py --policies shared --robots 3,8,16 --scenarios M2   # the shared policy
+    python benchmarks/learning_throughput.py --policies shared --critic-encoders own,actor --scenarios M2
 
 ``--baseline REV`` also measures the learner (``src/covermove/learning``) of a git revision, with everything else
 from this checkout, in the same run, alternating with this checkout measurement by measurement so that both see the
@@ -51,6 +52,7 @@ def worker(job: dict) -> dict:
         scenario=job["scenario"], algo=job["algo"], seed=job["seed"], device=job["device"],
         torch_threads=job["threads"], total_steps=256 * 64 * (job["warmup"] + job["updates"]),
         eval_every=10**9, eval_placements=1, checkpoint_seconds=1e9, policy=job["policy"], n_robots=job["robots"],
+        **({"critic_encoder": job["critic_encoder"]} if job["critic_encoder"] != "own" else {}),  # older trees: own
     )  # fmt: skip
     run_dir = Path(tempfile.mkdtemp(prefix="throughput-"))
     try:
@@ -139,6 +141,8 @@ def main() -> None:
     parser.add_argument("--scenarios", default="M1,M2,M3")
     parser.add_argument("--algos", default="hppo,dppo")
     parser.add_argument("--policies", default="central", help="central, shared or both, comma-separated")
+    parser.add_argument("--critic-encoders", default="own",
+                        help="shared policy: own, actor or both, comma-separated (--critic-encoder)")  # fmt: skip
     parser.add_argument("--robots", default="3", help="team sizes, comma-separated (the scenario's default: 3)")
     parser.add_argument("--threads", default="1,2", help="torch threads, comma-separated")
     parser.add_argument("--updates", type=int, default=6, help="timed updates per measurement")
@@ -157,8 +161,9 @@ def main() -> None:
 
     settings = [
         {"scenario": s, "algo": a, "policy": p, "robots": int(n), "threads": int(t), "updates": args.updates,
-         "warmup": args.warmup, "device": args.device, "seed": args.seed}
+         "warmup": args.warmup, "device": args.device, "seed": args.seed, "critic_encoder": e}
         for s in args.scenarios.split(",") for a in args.algos.split(",") for p in args.policies.split(",")
+        for e in (args.critic_encoders.split(",") if p == "shared" else ["own"])
         for n in args.robots.split(",") for t in args.threads.split(",")
     ]  # fmt: skip
     started = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
@@ -170,7 +175,8 @@ def main() -> None:
         results: dict[tuple, dict[str, list[dict]]] = {}
         for repeat in range(args.repeats):
             for job in settings:
-                key = (job["scenario"], job["algo"], job["policy"], job["robots"], job["threads"])
+                policy = job["policy"] + (" (actor's encoder)" if job["critic_encoder"] == "actor" else "")
+                key = (job["scenario"], job["algo"], policy, job["robots"], job["threads"])
                 # Alternate which tree goes first, so that neither always follows the other.
                 names = list(sources) if repeat % 2 == 0 else list(reversed(sources))
                 for name in names:

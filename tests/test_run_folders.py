@@ -315,6 +315,10 @@ def test_a_scenario_edited_after_training_is_refused(run, capsys):
         (["train", "M1", "--critic-encoder", "actor"], ["belong to the shared policy"]),
         (["train", "M1", "--policy", "shared", "--observe-radius", "5,inf,5"], ["listed twice"]),
         (["train", "M1", "--policy", "shared", "--observe-radius", "5,,inf"], ["positive distance or inf"]),
+        (
+            ["train", "M1", "--policy", "shared", "--robots", "2,3", "--envs", "4", "--observe-radius", "5,10,inf"],
+            ["--envs 4: fewer worlds per team size than observation radii (3)"],
+        ),
         (["evaluate", "no-run", "--robots", "2-1"], ["N ≤ M"]),
     ],
 )

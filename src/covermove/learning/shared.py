@@ -21,7 +21,7 @@ execution).
 The critic is centralised by default (MAPPO-style): each robot's encoding without a radius, pooled over the team,
 gives the team's value. ``critic="robot"`` gives each robot a value from its own observation (IPPO-style). The team
 reward is the environment's. The critic has an encoder of its own by default; ``critic_encoder="actor"`` has it read
-the actor's encoder instead (one encoder, trained by both losses: about half the update's work).
+the actor's encoder instead (one encoder, trained by both losses: each pass of the update encodes the robots once).
 """
 
 from __future__ import annotations

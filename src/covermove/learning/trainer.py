@@ -156,6 +156,10 @@ class Trainer:
         shares = np.array_split(np.arange(config.num_envs), len(sizes))
         if min(len(share) for share in shares) == 0:
             raise CovermoveError(f"--envs {config.num_envs}: fewer worlds than team sizes ({len(sizes)})")
+        if min(len(share) for share in shares) < len(config.radii):
+            raise CovermoveError(
+                f"--envs {config.num_envs}: fewer worlds per team size than observation radii ({len(config.radii)})"
+            )
         self.groups = [
             WorldGroup(each, len(share), config.seed + 7919 * k, config.radii)
             for k, (each, share) in enumerate(zip(self.scenarios, shares, strict=True))
