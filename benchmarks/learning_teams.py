@@ -56,6 +56,8 @@ PROTOCOL = ",".join(
         "M1:dppo:shared:2-4:1:20:20",
         "M1:dppo:shared:2-4:1:20:10",
         "M1:dppo:shared:2-4:1:20:5",
+        "M1:dppo:shared:2-4:1:20:20/10/5/inf",
+        "M1:hppo:shared:2-4:3:20:ae",
         "M1:dppo:shared:5:1:20",
         "M1:dppo:shared:8:1:20",
     ]
@@ -390,7 +392,9 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
     styles = {"dppo": ("tab:blue", "o"), "hppo": ("tab:red", "s")}
     trained_sizes: set[int] = set()
     unfinished: list[str] = []
-    for algo, (colour, marker) in styles.items():
+    for (algo, (colour, marker)), encoder in ((a, e) for e in ("own", "actor") for a in styles.items()):
+        if encoder == "actor":
+            colour = {"tab:blue": "tab:cyan", "tab:red": "tab:orange"}[colour]
         members = [
             j
             for j in jobs
@@ -401,7 +405,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
             and not j.evaluated_only
             and not j.value_norm
             and not j.mixture
-            and j.critic_encoder == "own"
+            and j.critic_encoder == encoder
         ]
         if not members:
             continue
@@ -421,7 +425,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
                     values.append(s["groups_gap_at_reference"])
                     kind = "groups"
             if not values and any(size_summary(results[job.name], n) is not None for job in members):
-                unfinished.append(f"{n} ({algo.upper()[:1]}-PPO)")
+                unfinished.append(f"{n} ({algo.upper()[:1]}-PPO{', actor encoder' if encoder == 'actor' else ''})")
             if values:
                 xs.append(n)
                 ys.append(100 * np.mean(values))
@@ -434,8 +438,10 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
             ys,
             color=colour,
             lw=1.5,
+            ls="-" if encoder == "own" else "--",
             label=f"shared {algo.upper()[:1]}-PPO trained on {min(trained_sizes)}–{max(trained_sizes)}, "
-            f"{members[0].minutes:g} min",
+            f"{members[0].minutes:g} min, {len(members)} seed(s)"
+            + (", critic on the actor's encoder" if encoder == "actor" else ""),
         )
         ax.fill_between(xs, lows, highs, color=colour, alpha=0.15, lw=0)
         for x, y, kind in zip(xs, ys_arr, kinds, strict=True):
