@@ -317,7 +317,8 @@ def test_an_exported_policy_runs_without_torch(exported, tmp_path):
 
 def test_export_builds_in_the_radius_it_is_given(exported, tmp_path):
     """``export_onnx(..., observe_radius=3)`` writes the actor that hides teammates beyond 3: onnxruntime matches
-    torch at that radius, and the file differs from the run's own (full sight) where a far teammate moves."""
+    torch at that radius, and robot 0 with every teammate beyond 3 acts as it does alone; in the run's own file
+    (full sight) it does not."""
     from covermove.deploy import OnnxPolicy
     from covermove.learning.export import export_onnx
     from covermove.learning.runs import load_agent
