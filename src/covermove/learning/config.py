@@ -315,8 +315,8 @@ def _problems(c: TrainConfig) -> list[str]:
         out.append(f"minutes must be a positive number, got {c.minutes!r}")
     radii = c.radii
     if not radii or not all(r is None or (number(r) and r > 0) for r in radii):
-        out.append("observe_radius must be a positive number (or null: all teammates) or a list of them, got "
-                   f"{c.observe_radius!r}")  # fmt: skip
+        shown = list(radii) if isinstance(c.observe_radius, tuple) else c.observe_radius
+        out.append(f"observe_radius must be a positive number (or null: all teammates) or a list of them, got {shown}")
     elif len(set(radii)) != len(radii):
         out.append(f"observe_radius lists a radius twice: {list(radii)}")
     if c.policy == "central" and (c.observe_radius is not None or c.critic != "central" or c.critic_encoder != "own"):
