@@ -75,8 +75,6 @@ class Job:
     seed: int
     minutes: float
     radius: float | None
-    trained_radius: float | None = None
-    """The radius the run was trained with, where it differs from the one it is evaluated with (``radius``)."""
     evaluated_only: bool = False
     """A run trained without a radius, evaluated here with ``radius`` (zero-shot partial observation)."""
     value_norm: bool = False
@@ -339,7 +337,7 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
         if job.sight == "mixture":
             trained_with = "mixture of " + ", ".join(_r(r) for r in job.mixture)
         else:
-            trained_with = _r(job.trained_radius if job.evaluated_only else job.radius)
+            trained_with = "∞" if job.sight == "full" else _r(job.radius)
         for n in (3, 4):
             s = size_summary(results[key], n)
             if s is not None:
@@ -607,7 +605,12 @@ def main() -> None:
             write_text_atomic(cache, json.dumps(stored))
             print("evaluated", job.name, flush=True)
         results[job.name] = stored[key]
-        for radius in job.mixture[1:]:  # a mixture run at its other radii
+        # Other radii: a mixture run at the rest of its radii; an M1 team run trained with full sight at --eval-radii.
+        other: list[float | None] = list(job.mixture[1:])
+        plain = not job.value_norm and job.critic_encoder == "own"
+        if len(job.sizes) > 1 and job.scenario == "M1" and job.sight == "full" and plain:
+            other += [float(r) for r in filter(None, args.eval_radii.split(","))]
+        for radius in other:
             extra = dataclasses.replace(job, radius=radius, evaluated_only=True)
             rkey = f"{key}@R{_radius_text(radius)}"
             if rkey not in stored:
@@ -616,17 +619,6 @@ def main() -> None:
                 print("evaluated", job.name, "with R =", _radius_text(radius), flush=True)
             results[extra.result_key] = stored[rkey]
             extras.append(extra)
-        plain = not job.value_norm and job.critic_encoder == "own"
-        if len(job.sizes) > 1 and job.scenario == "M1" and job.sight == "full" and plain:
-            for radius in [float(r) for r in filter(None, args.eval_radii.split(","))]:
-                extra = dataclasses.replace(job, radius=radius, trained_radius=None, evaluated_only=True)
-                rkey = f"{key}@R{radius:g}"
-                if rkey not in stored:
-                    stored[rkey] = evaluate_run(run_dir, [3, 4], radius)
-                    write_text_atomic(cache, json.dumps(stored))
-                    print("evaluated", job.name, "with R =", radius, flush=True)
-                results[extra.result_key] = stored[rkey]
-                extras.append(extra)
     argv = " ".join(
         f"--{k.replace('_', '-')} {v}"
         for k, v in (("jobs", args.jobs), ("sizes", args.sizes), ("eval_radii", args.eval_radii))
