@@ -154,9 +154,10 @@ class Trainer:
         self.generator = torch.Generator().manual_seed(config.seed)
         self.value_norm = ValueNorm() if config.value_norm else None
         shares = np.array_split(np.arange(config.num_envs), len(sizes))
-        if min(len(share) for share in shares) == 0:
+        fewest = min(len(share) for share in shares)
+        if fewest == 0:
             raise CovermoveError(f"--envs {config.num_envs}: fewer worlds than team sizes ({len(sizes)})")
-        if min(len(share) for share in shares) < len(config.radii):
+        if fewest < len(config.radii):
             raise CovermoveError(
                 f"--envs {config.num_envs}: fewer worlds per team size than observation radii ({len(config.radii)})"
             )
