@@ -17,10 +17,14 @@ size) and ``learning_teams_radius.png`` (gap against the observation radius).
     python benchmarks/learning_teams.py --jobs M1:dppo:shared:2-4:1:5 --sizes 2-8   # a short look
     python benchmarks/learning_teams.py --report-only            # evaluate and write from the existing runs
 
-A job is ``SCENARIO:ALGO:POLICY:SIZES:SEEDS:MINUTES[:RADIUS][:vn][:ae]`` (``vn``: with ``--value-norm on``; ``ae``:
-with ``--critic-encoder actor``; ``RADIUS``
-may be a mixture such as ``20/10/5/inf``, evaluated at each of its radii); runs already trained (a finished run
-folder under ``--out``) are not trained again.
+A job is ``SCENARIO:ALGO:POLICY:SIZES:SEEDS:MINUTES[:RADIUS][:vn][:ae][:lrRATE]``:
+
+- ``SIZES``: ``3``, ``2-4`` or ``2-4+6+8`` (the sizes 2, 3, 4, 6 and 8);
+- ``RADIUS``: one, or a mixture such as ``20/10/5/inf``, evaluated at each of its radii;
+- ``vn``: with ``--value-norm on``; ``ae``: with ``--critic-encoder actor`` (otherwise ``own``); ``lr1e-3``: with
+  ``--lr 1e-3``.
+
+Runs already trained (a finished run folder under ``--out``) are not trained again.
 """
 
 from __future__ import annotations
@@ -83,14 +87,17 @@ class Job:
     """``actor``: the critic reads the actor's encoder (``ae`` as a last field)."""
     mixture: tuple[float | None, ...] = ()
     """The radii of a run trained on a mixture of them (``radius`` is then the one it is evaluated with)."""
+    learning_rate: str | None = None
+    """Adam's step size at the start, as the job spells it (``lr1e-3`` as a last field; ``None``: the default)."""
 
     @property
     def name(self) -> str:
-        sizes = f"{self.sizes[0]}-{self.sizes[-1]}" if len(self.sizes) > 1 else str(self.sizes[0])
+        sizes = _sizes_text(self.sizes)
         radius = "" if self.radius is None or self.evaluated_only else f"-R{self.radius:g}"
         if self.mixture:
             radius = "-Rmix" + "+".join(_radius_text(r) for r in self.mixture)
         norm = ("-vn" if self.value_norm else "") + ("-ae" if self.critic_encoder == "actor" else "")
+        norm += f"-lr{self.learning_rate}" if self.learning_rate else ""
         return f"{self.scenario}-{self.policy}-{self.algo}-n{sizes}{radius}{norm}-seed{self.seed}-{self.minutes:g}min"
 
     @property
@@ -108,6 +115,17 @@ class Job:
         return "full" if self.radius is None or self.evaluated_only else "radius"
 
 
+def _sizes_text(sizes: tuple[int, ...]) -> str:
+    """Team sizes as runs of consecutive sizes joined by ``+``: ``(2, 3, 4, 6, 8)`` → ``2-4+6+8``."""
+    spans: list[list[int]] = []
+    for n in sizes:
+        if spans and n == spans[-1][-1] + 1:
+            spans[-1].append(n)
+        else:
+            spans.append([n])
+    return "+".join(f"{s[0]}-{s[-1]}" if len(s) > 1 else str(s[0]) for s in spans)
+
+
 def _radius_text(radius: float | None) -> str:
     return "inf" if radius is None else f"{radius:g}"
 
@@ -118,18 +136,23 @@ def parse_jobs(text: str) -> list[Job]:
     jobs = []
     for spec in text.split(","):
         parts = spec.split(":")
-        flags = set()
-        while parts[-1] in ("vn", "ae"):
-            flags.add(parts.pop())
+        flags, rate = set(), None
+        while parts[-1] in ("vn", "ae") or parts[-1].startswith("lr"):
+            flag = parts.pop()
+            if flag.startswith("lr"):
+                rate = flag[2:]
+                float(rate)  # a number, or the job is refused
+            flags.add(flag)
         norm = "vn" in flags
         scenario, algo, policy, sizes, seeds, minutes = parts[:6]
         radii = [None if r == "inf" else float(r) for r in parts[6].split("/")] if len(parts) > 6 else [None]
         mixture = tuple(radii) if len(radii) > 1 else ()
-        parsed = parse_team_sizes(sizes)
+        parsed = parse_team_sizes(sizes.replace("+", ","))  # jobs are split on commas: 2-4+6+8 is {2, 3, 4, 6, 8}
         sizes_tuple = (parsed,) if isinstance(parsed, int) else parsed
         for seed in range(int(seeds)):
             job = Job(scenario, algo, policy, sizes_tuple, seed, float(minutes), radii[0], value_norm=norm)
-            jobs.append(dataclasses.replace(job, mixture=mixture, critic_encoder="actor" if "ae" in flags else "own"))
+            encoder = "actor" if "ae" in flags else "own"
+            jobs.append(dataclasses.replace(job, mixture=mixture, critic_encoder=encoder, learning_rate=rate))
     return jobs
 
 
@@ -153,6 +176,7 @@ def train_job(job: Job, out: str) -> str:
         value_norm=job.value_norm,
         critic_encoder=job.critic_encoder,
         torch_threads=1,
+        **({"learning_rate": float(job.learning_rate)} if job.learning_rate else {}),
     )
     resume = (run_dir / "checkpoint.pt").exists()
     trainer = Trainer(config, run_dir, resume=resume, log=lambda line: None)
@@ -272,21 +296,19 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
         gaps = [s.get("mean_gap") for s in trained if s is not None]
         lines.append(f"| {job.name} | {job.minutes:g} | {steps:,.0f} | {steps / wall:,.0f} | {_mean_pct(gaps)} |")
     # Team runs over sizes.
-    groups: dict[tuple, list[Job]] = {}
+    groups: dict[Job, list[Job]] = {}  # the seeds of one setting
     for job in jobs:
         if job.name in results and not job.evaluated_only:
-            key = (job.scenario, job.algo, job.policy, job.sizes, job.minutes, job.radius, job.value_norm, job.mixture,
-                   job.critic_encoder)  # fmt: skip
-            groups.setdefault(key, []).append(job)
-    for (scenario, algo, _, trained, minutes, radius, norm, mixture, encoder), members in groups.items():
-        if len(trained) < 2 or radius is not None or mixture:
+            groups.setdefault(dataclasses.replace(job, seed=0), []).append(job)
+    for head, members in groups.items():
+        if len(head.sizes) < 2 or head.radius is not None or head.mixture:
             continue
-        learner = algo.upper().replace("PPO", "-PPO") + (" with value normalisation" if norm else "")
-        learner += " with the critic on the actor's encoder" if encoder == "actor" else ""
+        trained = head.sizes
+        learner = head.algo.upper().replace("PPO", "-PPO") + "".join(f", {v}" for v in _variant(head))
         lines += [
             "",
-            f"### {scenario}, shared {learner}, trained on n ∈ {{{', '.join(map(str, trained))}}}, "
-            f"{len(members)} seed(s) × {minutes:g} min",
+            f"### {head.scenario}, shared {learner}, trained on n ∈ {{{', '.join(map(str, trained))}}}, "
+            f"{len(members)} seed(s) × {head.minutes:g} min",
             "",
             "| n | trained? | finished | mean gap over D (exact) | gap at reference (exact) | below baseline | "
             "gap to the group planner at reference |",
@@ -317,15 +339,14 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
         "| scenario | learner | seeds × minutes | gap at reference | mean gap over D |",
         "|---|---|---|---|---|",
     ]
-    for (scenario, algo, policy, trained, minutes, radius, norm, mixture, encoder), members in groups.items():
-        if trained != (3,) or radius is not None or mixture:
+    for head, members in groups.items():
+        if head.sizes != (3,) or head.radius is not None or head.mixture:
             continue
         per_seed = [size_summary(results[j.name], 3) for j in members]
-        name = f"{policy} {algo}" + (" (value norm)" if norm else "")
-        name += " (actor's encoder)" if encoder == "actor" else ""
+        name = f"{head.policy} {head.algo}" + "".join(f" ({v})" for v in _variant(head))
         at_reference = _mean_pct([s.get("gap_at_reference") for s in per_seed])
         mean_gap = _mean_pct([s.get("mean_gap") for s in per_seed])
-        lines.append(f"| {scenario} | {name} | {len(members)} × {minutes:g} | {at_reference} | {mean_gap} |")
+        lines.append(f"| {head.scenario} | {name} | {len(members)} × {head.minutes:g} | {at_reference} | {mean_gap} |")
     # Partial observation: runs trained with a radius, and team runs trained without one evaluated with it.
     radius_rows = []
     for job in jobs:
@@ -361,6 +382,16 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
     return "\n".join(lines) + "\n"
 
 
+def _variant(job: Job) -> list[str]:
+    """What sets a run apart from the learner's defaults, in words: value normalisation, the shared critic's encoder
+    (named either way: the default changed), a learning rate."""
+    words = ["value normalisation"] if job.value_norm else []
+    if job.policy == "shared":
+        actor = job.critic_encoder == "actor"
+        words.append("the critic on the actor's encoder" if actor else "the critic's own encoder")
+    return words + ([f"lr {job.learning_rate}"] if job.learning_rate else [])
+
+
 def _r(value: float | None) -> str:
     return "∞" if value is None else f"{value:g}"
 
@@ -390,25 +421,32 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
     styles = {"dppo": ("tab:blue", "o"), "hppo": ("tab:red", "s")}
     trained_sizes: set[int] = set()
     unfinished: list[str] = []
-    for (algo, (colour, marker)), encoder in ((a, e) for e in ("own", "actor") for a in styles.items()):
+    team_runs = [
+        j
+        for j in jobs
+        if j.name in results
+        and len(j.sizes) > 1
+        and j.radius is None
+        and not j.evaluated_only
+        and not j.value_norm
+        and not j.mixture
+        and not j.learning_rate
+    ]
+    mixtures = sorted({j.sizes for j in team_runs}, key=lambda t: (len(t), t))
+    series = [(a, e, t) for t in mixtures for e in ("own", "actor") for a in styles]
+    for algo, encoder, mixture in series:
+        colour, marker = styles[algo]
         if encoder == "actor":
             colour = {"tab:blue": "tab:cyan", "tab:red": "tab:orange"}[colour]
-        members = [
-            j
-            for j in jobs
-            if j.name in results
-            and j.algo == algo
-            and len(j.sizes) > 1
-            and j.radius is None
-            and not j.evaluated_only
-            and not j.value_norm
-            and not j.mixture
-            and j.critic_encoder == encoder
-        ]
+        if mixture != mixtures[0]:  # a wider mixture of team sizes than the first
+            wider = {"tab:blue": "tab:purple", "tab:red": "tab:brown", "tab:cyan": "tab:olive"}
+            colour = wider.get(colour, "tab:green")
+        members = [j for j in team_runs if j.algo == algo and j.critic_encoder == encoder and j.sizes == mixture]
         if not members:
             continue
         members = _longest(members)  # runs of different budgets are not averaged together
-        trained_sizes |= set(members[0].sizes)
+        if mixture == mixtures[0]:  # the shaded span; a wider mixture's sizes are in its label
+            trained_sizes |= set(mixture)
         xs, ys, lows, highs, kinds = [], [], [], [], []
         for n in sizes:
             values = []
@@ -436,8 +474,8 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
             ys,
             color=colour,
             lw=1.5,
-            ls="-" if encoder == "own" else "--",
-            label=f"shared {algo.upper()[:1]}-PPO trained on {min(trained_sizes)}–{max(trained_sizes)}, "
+            ls="-" if encoder == "own" else "--" if mixture == mixtures[0] else ":",
+            label=f"shared {algo.upper()[:1]}-PPO trained on {_sizes_text(mixture).replace('-', '–')}, "
             f"{members[0].minutes:g} min, {len(members)} seed(s)"
             + (", critic on the actor's encoder" if encoder == "actor" else ""),
         )
@@ -455,6 +493,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
         and not j.value_norm
         and not j.mixture
         and j.critic_encoder == "own"
+        and not j.learning_rate
     ]
     for job in alone:
         s = size_summary(results[job.name], job.sizes[0])
