@@ -52,7 +52,7 @@ def worker(job: dict) -> dict:
         scenario=job["scenario"], algo=job["algo"], seed=job["seed"], device=job["device"],
         torch_threads=job["threads"], total_steps=256 * 64 * (job["warmup"] + job["updates"]),
         eval_every=10**9, eval_placements=1, checkpoint_seconds=1e9, policy=job["policy"], n_robots=job["robots"],
-        **({"critic_encoder": job["critic_encoder"]} if job["critic_encoder"] != "own" else {}),  # older trees: own
+        **({"critic_encoder": job["critic_encoder"]} if job["critic_encoder"] else {}),  # the central: none
     )  # fmt: skip
     run_dir = Path(tempfile.mkdtemp(prefix="throughput-"))
     try:
@@ -141,7 +141,7 @@ def main() -> None:
     parser.add_argument("--scenarios", default="M1,M2,M3")
     parser.add_argument("--algos", default="hppo,dppo")
     parser.add_argument("--policies", default="central", help="central, shared or both, comma-separated")
-    parser.add_argument("--critic-encoders", default="own",
+    parser.add_argument("--critic-encoders", default="actor",
                         help="shared policy: own, actor or both, comma-separated (--critic-encoder)")  # fmt: skip
     parser.add_argument("--robots", default="3", help="team sizes, comma-separated (the scenario's default: 3)")
     parser.add_argument("--threads", default="1,2", help="torch threads, comma-separated")
@@ -163,7 +163,7 @@ def main() -> None:
         {"scenario": s, "algo": a, "policy": p, "robots": int(n), "threads": int(t), "updates": args.updates,
          "warmup": args.warmup, "device": args.device, "seed": args.seed, "critic_encoder": e}
         for s in args.scenarios.split(",") for a in args.algos.split(",") for p in args.policies.split(",")
-        for e in (args.critic_encoders.split(",") if p == "shared" else ["own"])
+        for e in (args.critic_encoders.split(",") if p == "shared" else [None])
         for n in args.robots.split(",") for t in args.threads.split(",")
     ]  # fmt: skip
     started = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
@@ -175,7 +175,8 @@ def main() -> None:
         results: dict[tuple, dict[str, list[dict]]] = {}
         for repeat in range(args.repeats):
             for job in settings:
-                policy = job["policy"] + (" (actor's encoder)" if job["critic_encoder"] == "actor" else "")
+                encoder = {"actor": " (actor's encoder)", "own": " (own encoder)"}.get(job["critic_encoder"], "")
+                policy = job["policy"] + encoder
                 key = (job["scenario"], job["algo"], policy, job["robots"], job["threads"])
                 # Alternate which tree goes first, so that neither always follows the other.
                 names = list(sources) if repeat % 2 == 0 else list(reversed(sources))

@@ -134,6 +134,27 @@ def test_a_critic_on_the_actors_encoder(radius):
     assert one.speed_out.weight.grad is None
 
 
+def test_the_shared_policy_reads_the_actors_encoder_by_default():
+    """A shared run left to its default has its critic on the actor's encoder, written into config.json as such
+    (so a later change of default cannot change what a run folder builds); ``own`` stays a choice; the central
+    policy has no such setting, and naming ``actor`` for it is refused."""
+    from covermove.errors import CovermoveError
+    from covermove.learning.runs import build
+
+    shared = TrainConfig(scenario="M1", policy="shared", n_robots=(2, 3))
+    assert shared.critic_encoder == "actor" and shared.to_json()["critic_encoder"] == "actor"
+    agent = build(shared, load_scenario("M1"))
+    assert agent.critic_encoder is None  # None: the actor's
+    own = build(TrainConfig(scenario="M1", policy="shared", critic_encoder="own"), load_scenario("M1"))
+    assert isinstance(own.critic_encoder, torch.nn.Module)
+    assert TrainConfig(scenario="M1").critic_encoder is None
+    assert TrainConfig(scenario="M1", critic_encoder="own").critic_encoder == "own"
+    with pytest.raises(CovermoveError, match="belong to the shared policy"):
+        TrainConfig(scenario="M1", critic_encoder="actor")
+    with pytest.raises(CovermoveError, match="critic_encoder must be one of own, actor"):
+        TrainConfig(scenario="M1", policy="shared", critic_encoder="both")
+
+
 def test_co_located_robots_act_as_a_set():
     """Robots at one position are told apart only by their index order: permuting the robots gives, at every
     position, the same multiset of actions (which robot does which may change)."""

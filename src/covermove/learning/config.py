@@ -142,9 +142,10 @@ class TrainConfig:
         "central", "shared policy: a centralised critic over the pooled team (MAPPO), or robot: one per robot (IPPO)",
         "--critic", CRITICS,
     )  # fmt: skip
-    critic_encoder: str = setting(
-        "own", "shared policy: own: the critic has an encoder of its own; actor: it reads the actor's (one encoder, "
-        "trained by both losses: less work per update)", "--critic-encoder", CRITIC_ENCODERS,
+    critic_encoder: str | None = setting(
+        None, "shared policy: actor (its default): the critic reads the actor's encoder (one encoder, trained by both "
+        "losses: less work per update); own: the critic has an encoder of its own", "--critic-encoder",
+        CRITIC_ENCODERS,
     )  # fmt: skip
     observe_radius: float | tuple[float | None, ...] | None = setting(
         None, "shared policy: each robot sees only the teammates within this distance (default inf: all); several, "
@@ -211,6 +212,8 @@ class TrainConfig:
         for name in ("n_robots", "observe_radius"):
             if isinstance(getattr(self, name), list):
                 object.__setattr__(self, name, tuple(getattr(self, name)))
+        if self.critic_encoder is None and self.policy == "shared":  # the shared policy's default, written down
+            object.__setattr__(self, "critic_encoder", "actor")
         problems = _problems(self)
         if problems:
             raise CovermoveError(f"training config: {problems[0]}")
@@ -288,7 +291,7 @@ def _problems(c: TrainConfig) -> list[str]:
     if not isinstance(c.scenario, str) or not c.scenario:
         out.append("scenario must be a preset name or a file")
     for name, choices in (("algo", ALGOS), ("policy", POLICIES), ("critic", CRITICS), ("encoding", ENCODINGS),
-                          ("device", DEVICES), ("critic_encoder", CRITIC_ENCODERS)):  # fmt: skip
+                          ("device", DEVICES)):  # fmt: skip
         if getattr(c, name) not in choices:
             out.append(f"{name} must be one of {', '.join(choices)}, got {getattr(c, name)!r}")
     for name in ("total_steps", "num_envs", "rollout_steps", "epochs", "minibatches", "layers", "eval_every",
@@ -319,7 +322,9 @@ def _problems(c: TrainConfig) -> list[str]:
         out.append(f"observe_radius must be a positive number (or null: all teammates) or a list of them, got {shown}")
     elif len(set(radii)) != len(radii):
         out.append(f"observe_radius lists a radius twice: {list(radii)}")
-    if c.policy == "central" and (c.observe_radius is not None or c.critic != "central" or c.critic_encoder != "own"):
+    if c.critic_encoder is not None and c.critic_encoder not in CRITIC_ENCODERS:
+        out.append(f"critic_encoder must be one of {', '.join(CRITIC_ENCODERS)}, got {c.critic_encoder!r}")
+    if c.policy == "central" and (c.observe_radius is not None or c.critic != "central" or c.critic_encoder == "actor"):
         out.append("observe_radius, critic = robot and critic_encoder = actor belong to the shared policy "
                    "(--policy shared)")  # fmt: skip
     for name in ("learning_rate", "clip_coef", "max_grad_norm", "reward_scale", "checkpoint_seconds"):

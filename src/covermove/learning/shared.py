@@ -20,8 +20,9 @@ execution).
 
 The critic is centralised by default (MAPPO-style): each robot's encoding without a radius, pooled over the team,
 gives the team's value. ``critic="robot"`` gives each robot a value from its own observation (IPPO-style). The team
-reward is the environment's. The critic has an encoder of its own by default; ``critic_encoder="actor"`` has it read
-the actor's encoder instead (one encoder, trained by both losses: each pass of the update encodes the robots once).
+reward is the environment's. By default (``critic_encoder="actor"``) the critic reads the actor's encoder: one
+encoder, trained by both losses, and each pass of the update encodes the robots once; ``"own"`` gives the critic an
+encoder of its own.
 """
 
 from __future__ import annotations
@@ -190,7 +191,7 @@ class SharedAgent(TeamAgent):
         hidden: int,
         critic: str = "central",
         observe_radius: float | None = None,
-        critic_encoder: str = "own",
+        critic_encoder: str = "actor",
     ) -> None:
         super().__init__(scenario, head)
         if critic not in CRITICS or critic_encoder not in CRITIC_ENCODERS:
