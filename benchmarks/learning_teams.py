@@ -61,7 +61,13 @@ PROTOCOL = ",".join(
         "M1:dppo:shared:2-4:1:20:10",
         "M1:dppo:shared:2-4:1:20:5",
         "M1:dppo:shared:2-4:1:20:20/10/5/inf",
+        "M1:dppo:shared:2-4:3:20:ae",
         "M1:hppo:shared:2-4:3:20:ae",
+        "M1:hppo:shared:3:3:10:ae",
+        "M1:hppo:shared:3:3:10:ae:lr1e-3",
+        "M2:hppo:shared:3:1:30:vn:ae",
+        "M2:hppo:shared:3:1:30:vn:ae:lr1e-3",
+        "M3:hppo:shared:3:1:30:vn:ae",
         "M1:dppo:shared:5:1:20",
         "M1:dppo:shared:8:1:20",
     ]
@@ -477,7 +483,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
             ls="-" if encoder == "own" else "--" if mixture == mixtures[0] else ":",
             label=f"shared {algo.upper()[:1]}-PPO trained on {_sizes_text(mixture).replace('-', '–')}, "
             f"{members[0].minutes:g} min, {len(members)} seed(s)"
-            + (", critic on the actor's encoder" if encoder == "actor" else ""),
+            + (", critic on the actor's encoder" if encoder == "actor" else ", critic's own encoder"),
         )
         ax.fill_between(xs, lows, highs, color=colour, alpha=0.15, lw=0)
         for x, y, kind in zip(xs, ys_arr, kinds, strict=True):
@@ -502,7 +508,15 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
             if value is not None:
                 colour = styles.get(job.algo, ("black", ""))[0]
                 ax.plot(job.sizes[0], 100 * value, marker="*", color=colour, mec="black", ms=12, ls="none")
-    ax.plot([], [], marker="*", color="grey", mec="black", ls="none", label="shared policy trained at that size alone")
+    ax.plot(
+        [],
+        [],
+        marker="*",
+        color="grey",
+        mec="black",
+        ls="none",
+        label="shared policy trained at that size alone (critic's own encoder)",
+    )
     ax.plot(
         [],
         [],
