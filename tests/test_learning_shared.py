@@ -153,6 +153,13 @@ def test_the_shared_policy_reads_the_actors_encoder_by_default():
         TrainConfig(scenario="M1", critic_encoder="actor")
     with pytest.raises(CovermoveError, match="critic_encoder must be one of own, actor"):
         TrainConfig(scenario="M1", policy="shared", critic_encoder="both")
+    # Weights with a critic encoder of their own, loaded into the default: the error says what to write.
+    from covermove.learning.runs import load_weights
+
+    with pytest.raises(CovermoveError, match=r'set "critic_encoder": "own" in config\.json'):
+        load_weights(agent, Path("model.pt"), own.state_dict())
+    with pytest.raises(CovermoveError, match=r"does not fit the run's config \(Missing key"):
+        load_weights(own, Path("model.pt"), agent.state_dict())
 
 
 def test_co_located_robots_act_as_a_set():

@@ -139,10 +139,17 @@ def load_weights(agent: TeamAgent, path: Path, state: Any, actor_only: bool = Fa
     """Load validated weights into ``agent`` (``actor_only``: the actor's alone, the critic left as built); weights
     of another network are a one-line error."""
     state = check_state_dict(path, state)
+    extra = sorted(set(state) - set(agent.state_dict()))
+    if extra and extra[0].startswith("critic_encoder."):  # a shared run from before the default became "actor"
+        raise CovermoveError(f"{path}: does not fit the run's config: the weights have a critic encoder of their "
+                             f'own ({extra[0]}): set "critic_encoder": "own" in config.json')  # fmt: skip
     try:
         missing, unexpected = agent.load_state_dict(state, strict=not actor_only)
     except (RuntimeError, KeyError) as exc:
-        raise CovermoveError(f"{path}: does not fit the run's config ({str(exc).splitlines()[0]})") from None
+        lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+        detail = lines[1] if len(lines) > 1 else lines[0] if lines else type(exc).__name__
+        detail = detail if len(detail) <= 160 else detail[:159] + "…"
+        raise CovermoveError(f"{path}: does not fit the run's config ({detail})") from None
     stray = unexpected or [k for k in missing if k.split(".")[0] in agent.ACTOR]
     if stray:
         raise CovermoveError(f"{path}: does not fit the run's config ({stray[0]} is missing or unexpected)")
