@@ -64,6 +64,7 @@ PROTOCOL = ",".join(
         "M1:dppo:shared:2-4:3:20:ae",
         "M1:hppo:shared:2-4:3:20:ae",
         "M1:hppo:shared:3:3:10:ae",
+        "M1:hppo:shared:2-4:3:20:ae:lr1e-3",
         "M1:hppo:shared:3:3:10:ae:lr1e-3",
         "M2:hppo:shared:3:1:30:vn:ae",
         "M2:hppo:shared:3:1:30:vn:ae:lr1e-3",
