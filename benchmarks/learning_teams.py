@@ -509,33 +509,13 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
             if value is not None:
                 colour = styles.get(job.algo, ("black", ""))[0]
                 ax.plot(job.sizes[0], 100 * value, marker="*", color=colour, mec="black", ms=12, ls="none")
-    ax.plot(
-        [],
-        [],
-        marker="*",
-        color="grey",
-        mec="black",
-        ls="none",
-        label="shared policy trained at that size alone (critic's own encoder)",
+    legend_only = (  # marker, face, edge, label
+        ("*", "grey", "black", "shared policy trained at that size alone (critic's own encoder)"),
+        ("o", "grey", "grey", f"gap to the exact optimum (n ≤ {EXACT_UP_TO}), mean over D"),
+        ("o", "white", "grey", "gap to the group planner (K = 3), reference placement"),
     )
-    ax.plot(
-        [],
-        [],
-        marker="o",
-        color="grey",
-        mfc="grey",
-        ls="none",
-        label=f"gap to the exact optimum (n ≤ {EXACT_UP_TO}), mean over D",
-    )
-    ax.plot(
-        [],
-        [],
-        marker="o",
-        color="grey",
-        mfc="white",
-        ls="none",
-        label="gap to the group planner (K = 3), reference placement",
-    )
+    for marker, face, edge, label in legend_only:
+        ax.plot([], [], marker=marker, color="grey", mfc=face, mec=edge, ls="none", label=label)
     if trained_sizes:
         ax.axvspan(min(trained_sizes) - 0.5, max(trained_sizes) + 0.5, color="grey", alpha=0.12, lw=0)
         ax.text(np.mean(sorted(trained_sizes)), ax.get_ylim()[0], "trained sizes", ha="center", va="bottom", fontsize=8)
