@@ -146,13 +146,19 @@ def load_weights(agent: TeamAgent, path: Path, state: Any, actor_only: bool = Fa
     try:
         missing, unexpected = agent.load_state_dict(state, strict=not actor_only)
     except (RuntimeError, KeyError) as exc:
-        lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
-        detail = lines[1] if len(lines) > 1 else lines[0] if lines else type(exc).__name__
-        detail = detail if len(detail) <= 160 else detail[:159] + "…"
-        raise CovermoveError(f"{path}: does not fit the run's config ({detail})") from None
+        raise CovermoveError(f"{path}: does not fit the run's config ({error_detail(exc, True)})") from None
     stray = unexpected or [k for k in missing if k.split(".")[0] in agent.ACTOR]
     if stray:
         raise CovermoveError(f"{path}: does not fit the run's config ({stray[0]} is missing or unexpected)")
+
+
+def error_detail(exc: BaseException, skip_header: bool = False) -> str:
+    """The line of an exception's text to show in a one-line error, at most 160 characters; ``skip_header``: the
+    second line where there is one (torch's state-dict errors name only the module on their first)."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    if skip_header and len(lines) > 1:
+        lines = lines[1:]
+    return lines[0][:160] if lines else type(exc).__name__
 
 
 def write_json(path: Path, data: Any) -> None:

@@ -523,7 +523,7 @@ class Trainer:
             key = "start_rng"
             self.start_rng.bit_generator.state = state[key]
         except (KeyError, RuntimeError, ValueError, TypeError) as exc:
-            raise CovermoveError(f"{path}: {key}: does not fit this run ({_first_line(exc)})") from None
+            raise CovermoveError(f"{path}: {key}: does not fit this run ({runs.error_detail(exc)})") from None
         if self.value_norm is not None:
             try:
                 self.value_norm.load_state_dict(state.get("value_norm"))
@@ -652,11 +652,6 @@ def _trim_metrics(path: Path, update: int) -> None:
 
 def _finite(value: Any) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    return text[0][:160] if text else type(exc).__name__
 
 
 def _mean(values: list[float]) -> Any:
