@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import os
 import subprocess
-import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +25,7 @@ import numpy as np
 
 from covermove import cost
 from covermove.errors import CovermoveError
+from covermove.io import write_atomic
 from covermove.plots import _STYLE, _label, _matplotlib, _peak_risk, _route_grid, _zone_image, adversary_colours
 from covermove.scenario import Scenario
 from covermove.trajectory import Trajectory
@@ -188,8 +188,14 @@ def save_animation(
         writer = _gif_writer(fps, HOLD_SECONDS, [*TEXT_COLOURS, *colours, *_fill_colours(colours)])
     else:
         writer = FFMpegWriter(fps=fps, codec="h264")
+
+    def save(tmp: str) -> None:
+        with warnings.catch_warnings():  # missing glyphs in odd names: draw anyway
+            warnings.simplefilter("ignore", UserWarning)
+            animation.save(tmp, writer=writer, dpi=DPI)
+
     try:
-        _save_atomically(path, lambda tmp: animation.save(tmp, writer=writer, dpi=DPI))
+        write_atomic(path, save, suffix=path.suffix.lower())
     except subprocess.CalledProcessError as exc:  # ffmpeg itself failed
         raise CovermoveError(f"{path}: ffmpeg failed (exit status {exc.returncode})") from None
     return path
@@ -235,30 +241,6 @@ def _gif_writer(fps: float, hold_seconds: float, key_colours: list[Any]) -> Any:
             indexed[0].save(self.outfile, save_all=True, append_images=indexed[1:], duration=durations, loop=0)
 
     return HoldingPillowWriter(fps=fps)
-
-
-def _save_atomically(path: Path, write: Any) -> None:
-    """Call ``write(tmp)`` on a temporary file next to ``path`` (same suffix), then rename it to ``path``."""
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix.lower())
-    except OSError as exc:
-        raise OSError(exc.errno, exc.strerror, str(path)) from None
-    os.close(fd)
-    try:
-        with warnings.catch_warnings():  # missing glyphs in odd names: draw anyway
-            warnings.simplefilter("ignore", UserWarning)
-            write(tmp)
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)  # mkstemp's 0600 would hide results from other users
-        os.replace(tmp, path)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
-        raise OSError(exc.errno, exc.strerror, str(path)) from None
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 # --------------------------------------------------------------------------- drawing
