@@ -61,20 +61,27 @@ PROTOCOL = ",".join(
         "M1:dppo:shared:2-4:1:20:10",
         "M1:dppo:shared:2-4:1:20:5",
         "M1:dppo:shared:2-4:1:20:20/10/5/inf",
+        "M1:dppo:shared:2-4:1:20:20/10/5/inf:ae",
         "M1:dppo:shared:2-4:3:20:ae",
         "M1:hppo:shared:2-4:3:20:ae",
         "M1:hppo:shared:3:3:10:ae",
         "M1:hppo:shared:2-4:3:20:ae:lr1e-3",
         "M1:hppo:shared:3:3:10:ae:lr1e-3",
         "M2:hppo:shared:3:1:30:vn:ae",
-        "M2:hppo:shared:3:1:30:vn:ae:lr1e-3",
+        "M2:hppo:shared:3:2:30:vn:ae:lr1e-3",
         "M3:hppo:shared:3:1:30:vn:ae",
-        "M1:dppo:shared:5:1:20",
-        "M1:dppo:shared:8:1:20",
+        "M3:hppo:shared:3:1:30:vn:ae:lr1e-3",
+        "M1:hppo:central:3:3:10:lr1e-3",
+        "M1:dppo:shared:5:1:20:ae",
+        "M1:dppo:shared:8:1:20:ae",
     ]
 )
 EXACT_UP_TO = 5
 """Team sizes whose references are the certified optimum (the exact solver's reach on M1 in minutes)."""
+ENCODER_WORDS = {"own": "critic's own encoder", "actor": "critic on the actor's encoder"}
+"""The shared critic's encoder in a table's learner column."""
+ACTOR_COLOURS = {"tab:blue": "tab:cyan", "tab:red": "tab:orange"}
+"""The headline figure's colour of a D-PPO (blue) or H-PPO (red) run whose critic reads the actor's encoder."""
 
 
 @dataclass(frozen=True)
@@ -160,7 +167,7 @@ def parse_jobs(text: str) -> list[Job]:
             job = Job(scenario, algo, policy, sizes_tuple, seed, float(minutes), radii[0], value_norm=norm)
             encoder = "actor" if "ae" in flags else "own"
             jobs.append(dataclasses.replace(job, mixture=mixture, critic_encoder=encoder, learning_rate=rate))
-    return jobs
+    return list(dict.fromkeys(jobs))  # a run listed twice (2 seeds, then 1 of them again) is one run
 
 
 def train_job(job: Job, out: str) -> str:
@@ -354,10 +361,11 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
         at_reference = _mean_pct([s.get("gap_at_reference") for s in per_seed])
         mean_gap = _mean_pct([s.get("mean_gap") for s in per_seed])
         lines.append(f"| {head.scenario} | {name} | {len(members)} × {head.minutes:g} | {at_reference} | {mean_gap} |")
-    # Partial observation: runs trained with a radius, and team runs trained without one evaluated with it.
-    radius_rows = []
+    # Partial observation: runs trained with a radius, and team runs trained without one evaluated with it; the
+    # seeds of one setting in one row.
+    radius_rows: dict[tuple, list[dict]] = {}
     for job in jobs:
-        if len(job.sizes) < 2 or job.scenario != "M1" or job.value_norm or job.critic_encoder != "own":
+        if len(job.sizes) < 2 or job.scenario != "M1" or job.value_norm or job.learning_rate:
             continue
         key = job.result_key
         if key not in results:
@@ -369,22 +377,28 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
         for n in (3, 4):
             s = size_summary(results[key], n)
             if s is not None:
-                finished = f"{s['finished']}/{s['placements']}"
-                gap = s.get("mean_gap_finished")
-                radius_rows.append((job.radius, trained_with, n, job.algo, job.minutes, finished, gap))
+                setting = (job.algo, job.radius, trained_with, n, job.critic_encoder, job.minutes)
+                radius_rows.setdefault(setting, []).append(s)
     if radius_rows:
         lines += [
             "",
             "### Partial observation: each robot sees only the teammates within R",
             "",
-            "| R at evaluation | R in training | n | learner | minutes | finished | mean gap over the finished "
-            "placements |",
+            "| R at evaluation | R in training | n | learner | seeds × minutes | finished | mean gap over the "
+            "finished placements |",
             "|---|---|---|---|---|---|---|",
         ]
-        for radius, trained_with, n, algo, minutes, finished, gap in sorted(
-            radius_rows, key=lambda r: (r[3], -(r[0] or 1e9), _trained_order(r[1]), r[2], r[4])
-        ):
-            cells = [_r(radius), trained_with, str(n), f"shared {algo}", f"{minutes:g}", finished, _pct(gap)]
+
+        def order(row: tuple) -> tuple:  # by learner, radius (largest first), how it was trained, n, encoder
+            algo, radius, trained_with, n, encoder, minutes = row[0]
+            return algo, -(radius or 1e9), _trained_order(trained_with), n, ENCODER_WORDS[encoder], minutes
+
+        for (algo, radius, trained_with, n, encoder, minutes), seeds in sorted(radius_rows.items(), key=order):
+            learner = f"shared {algo} ({ENCODER_WORDS[encoder]})"
+            finished = f"{sum(x['finished'] for x in seeds)}/{sum(x['placements'] for x in seeds)}"
+            gaps = [x["mean_gap_finished"] for x in seeds if x["mean_gap_finished"] is not None]
+            gap = _mean_pct(gaps) if gaps else "–"
+            cells = [_r(radius), trained_with, str(n), learner, f"{len(seeds)} × {minutes:g}", finished, gap]
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -394,8 +408,7 @@ def _variant(job: Job) -> list[str]:
     (named either way: the default changed), a learning rate."""
     words = ["value normalisation"] if job.value_norm else []
     if job.policy == "shared":
-        actor = job.critic_encoder == "actor"
-        words.append("the critic on the actor's encoder" if actor else "the critic's own encoder")
+        words.append("the " + ENCODER_WORDS[job.critic_encoder])
     return words + ([f"lr {job.learning_rate}"] if job.learning_rate else [])
 
 
@@ -444,7 +457,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
     for algo, encoder, mixture in series:
         colour, marker = styles[algo]
         if encoder == "actor":
-            colour = {"tab:blue": "tab:cyan", "tab:red": "tab:orange"}[colour]
+            colour = ACTOR_COLOURS[colour]
         if mixture != mixtures[0]:  # a wider mixture of team sizes than the first
             wider = {"tab:blue": "tab:purple", "tab:red": "tab:brown", "tab:cyan": "tab:olive"}
             colour = wider.get(colour, "tab:green")
@@ -483,8 +496,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
             lw=1.5,
             ls="-" if encoder == "own" else "--" if mixture == mixtures[0] else ":",
             label=f"shared {algo.upper()[:1]}-PPO trained on {_sizes_text(mixture).replace('-', '–')}, "
-            f"{members[0].minutes:g} min, {len(members)} seed(s)"
-            + (", critic on the actor's encoder" if encoder == "actor" else ", critic's own encoder"),
+            f"{members[0].minutes:g} min, {len(members)} seed(s), {ENCODER_WORDS[encoder]}",
         )
         ax.fill_between(xs, lows, highs, color=colour, alpha=0.15, lw=0)
         for x, y, kind in zip(xs, ys_arr, kinds, strict=True):
@@ -499,7 +511,6 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
         and j.radius is None
         and not j.value_norm
         and not j.mixture
-        and j.critic_encoder == "own"
         and not j.learning_rate
     ]
     for job in alone:
@@ -508,9 +519,13 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
             value = s.get("mean_gap") if s.get("mean_gap") is not None else s.get("groups_gap_at_reference")
             if value is not None:
                 colour = styles.get(job.algo, ("black", ""))[0]
+                if job.critic_encoder == "actor":  # the colour of the mixture's series with the same encoder
+                    colour = ACTOR_COLOURS.get(colour, colour)
                 ax.plot(job.sizes[0], 100 * value, marker="*", color=colour, mec="black", ms=12, ls="none")
+            else:
+                unfinished.append(f"{job.sizes[0]} ({job.algo.upper()[:1]}-PPO trained at that size alone)")
     legend_only = (  # marker, face, edge, label
-        ("*", "grey", "black", "shared policy trained at that size alone (critic's own encoder)"),
+        ("*", "grey", "black", "shared policy trained at that size alone (one star a seed)"),
         ("o", "grey", "grey", f"gap to the exact optimum (n ≤ {EXACT_UP_TO}), mean over D"),
         ("o", "white", "grey", "gap to the group planner (K = 3), reference placement"),
     )
@@ -535,7 +550,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     save_figure(fig, FIGURE)
 
-    # The radius figure.
+    # The radius figure: a panel per critic encoder that has runs trained with a radius.
     radius_jobs = [
         j
         for j in jobs
@@ -543,58 +558,70 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
         and len(j.sizes) > 1
         and j.algo == "dppo"
         and not j.value_norm
-        and j.critic_encoder == "own"
+        and not j.learning_rate
     ]
+    encoders = [e for e in ENCODER_WORDS if any(j.critic_encoder == e and j.sight != "full" for j in radius_jobs)]
+    if not encoders:
+        return
+    fig, axes = plt.subplots(
+        1, len(encoders), figsize=(6.5 * len(encoders), 4), sharey=True, squeeze=False, layout="constrained"
+    )
+    for ax, encoder in zip(axes[0], encoders, strict=True):
+        _radius_panel(ax, [j for j in radius_jobs if j.critic_encoder == encoder], results)
+        ax.set_title(ENCODER_WORDS[encoder], fontsize=9)
+    axes[0][0].set_ylabel("mean gap over the finished placements (%)")
+    fig.suptitle("M1, shared D-PPO trained on n = 2–4: teammates beyond R hidden", fontsize=10)
+    save_figure(fig, RADIUS_FIGURE)
+
+
+def _radius_panel(ax, radius_jobs: list[Job], results: dict[str, dict]) -> None:
+    """Gap against the observation radius at evaluation, at n = 3 and 4, for runs trained with full sight (the
+    longest budget), with that radius, or on a mixture of radii."""
     full_sight = [j for j in radius_jobs if j.sight == "full"]
     kept = _longest(full_sight) if full_sight else []
     radius_jobs = [j for j in radius_jobs if j in kept or j not in full_sight]
-    if len({j.radius for j in radius_jobs}) > 1:
-        fig, ax = plt.subplots(figsize=(6.5, 4))
-        order = sorted({j.radius for j in radius_jobs}, key=lambda r: -1e9 if r is None else -r)
-        zero_shot_failed: set[int] = set()
-        series = (("full", "-", "trained with R = ∞"), ("radius", "--", "trained with R"),
-                  ("mixture", ":", "trained on a mixture of R"))  # fmt: skip
-        for n, colour in ((3, "tab:blue"), (4, "tab:green")):
-            for sight, style, how in series:
-                xs, ys, notes = [], [], []
-                for x, radius in enumerate(order):
-                    members = [
-                        j
-                        for j in radius_jobs
-                        if j.radius == radius and (j.sight == sight or (sight == "radius" and j.sight == "full"))
-                    ]
-                    summaries = [size_summary(results[j.result_key], n) for j in members]
-                    summaries = [s for s in summaries if s is not None and s.get("mean_gap_finished") is not None]
-                    if not summaries:
-                        continue
-                    xs.append(x)
-                    ys.append(100 * np.mean([s["mean_gap_finished"] for s in summaries]))
-                    done = sum(s["finished"] for s in summaries)
-                    total = sum(s["placements"] for s in summaries)
-                    notes.append("" if done == total else f"{done}/{total} finish")
-                if len(xs) < 2:
-                    if sight == "full" and any(j.evaluated_only and j.sight == "full" for j in radius_jobs):
-                        zero_shot_failed.add(n)
+    order = sorted({j.radius for j in radius_jobs}, key=lambda r: -1e9 if r is None else -r)
+    zero_shot_failed: set[int] = set()
+    series = (("full", "-", "trained with R = ∞"), ("radius", "--", "trained with R"),
+              ("mixture", ":", "trained on a mixture of R"))  # fmt: skip
+    for n, colour in ((3, "tab:blue"), (4, "tab:green")):
+        for sight, style, how in series:
+            xs, ys, notes = [], [], []
+            for x, radius in enumerate(order):
+                members = [
+                    j
+                    for j in radius_jobs
+                    if j.radius == radius and (j.sight == sight or (sight == "radius" and j.sight == "full"))
+                ]
+                summaries = [size_summary(results[j.result_key], n) for j in members]
+                summaries = [s for s in summaries if s is not None and s.get("mean_gap_finished") is not None]
+                if not summaries:
                     continue
-                ax.plot(xs, ys, style, marker="o", color=colour, label=f"n = {n}, {how}")
-                for x, y, note in zip(xs, ys, notes, strict=True):
-                    if note:
-                        ax.annotate(note, (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7, color=colour)
-        ax.set_xticks(range(len(order)), ["∞" if r is None else f"{r:g}" for r in order])
-        ax.set_xlabel("observation radius R at evaluation")
-        if zero_shot_failed:
-            ax.text(
-                0.4,
-                0.06,
-                f"trained with R = ∞ and evaluated with a finite R:\nno placement finished "
-                f"(n = {', '.join(map(str, sorted(zero_shot_failed)))})",
-                transform=ax.transAxes,
-                fontsize=7,
-            )
-        ax.set_ylabel("mean gap over the finished placements (%)")
-        ax.set_title("M1, shared D-PPO trained on n = 2–4: teammates beyond R hidden", fontsize=10)
-        ax.legend(fontsize=8)
-        save_figure(fig, RADIUS_FIGURE)
+                xs.append(x)
+                ys.append(100 * np.mean([s["mean_gap_finished"] for s in summaries]))
+                done = sum(s["finished"] for s in summaries)
+                total = sum(s["placements"] for s in summaries)
+                notes.append("" if done == total else f"{done}/{total} finish")
+            if len(xs) < 2:
+                if sight == "full" and any(j.evaluated_only and j.sight == "full" for j in radius_jobs):
+                    zero_shot_failed.add(n)
+                continue
+            ax.plot(xs, ys, style, marker="o", color=colour, label=f"n = {n}, {how}")
+            for x, y, note in zip(xs, ys, notes, strict=True):
+                if note:
+                    ax.annotate(note, (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7, color=colour)
+    ax.set_xticks(range(len(order)), ["∞" if r is None else f"{r:g}" for r in order])
+    ax.set_xlabel("observation radius R at evaluation")
+    if zero_shot_failed:
+        ax.text(
+            0.4,
+            0.06,
+            f"trained with R = ∞ and evaluated with a finite R:\nno placement finished "
+            f"(n = {', '.join(map(str, sorted(zero_shot_failed)))})",
+            transform=ax.transAxes,
+            fontsize=7,
+        )
+    ax.legend(fontsize=8)
 
 
 def main() -> None:
