@@ -174,10 +174,12 @@ def test_co_located_robots_act_as_a_set():
     _, _, speeds_b, guards_b, _ = outputs(agent, robots[:, perm], adversaries)
     for row in range(len(robots)):
         for s in np.unique(robots[row]):
-            here_a = sorted(zip(speeds_a[row][robots[row] == s].round(4), guards_a[row][robots[row] == s], strict=True))
-            mask = robots[row, perm] == s
-            here_b = sorted(zip(speeds_b[row][mask].round(4), guards_b[row][mask], strict=True))
-            assert here_a == here_b
+            # The multisets of (guard, speed), speeds to float tolerance (rounding them could split a tie).
+            mask_b = robots[row, perm] == s
+            here_a = sorted(zip(guards_a[row][robots[row] == s], speeds_a[row][robots[row] == s], strict=True))
+            here_b = sorted(zip(guards_b[row][mask_b], speeds_b[row][mask_b], strict=True))
+            assert [g for g, _ in here_a] == [g for g, _ in here_b]
+            np.testing.assert_allclose([v for _, v in here_a], [v for _, v in here_b], rtol=0, atol=1e-5)
     # And co-located robots are told apart (the symmetry is broken by their index order): their heads differ.
     for r in range(16):
         assert all(not torch.allclose(params[r, i], params[r, k]) for i in range(4) for k in range(i))
