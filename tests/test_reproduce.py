@@ -47,11 +47,12 @@ def tiny(tmp_path: Path) -> str:
 
 
 def protocol(tiny: str, **changes):
-    """A reproduction of the tiny scenario that takes seconds: short training by steps, short solver limits."""
+    """A reproduction of the tiny scenario that takes seconds: short training by steps, short solver limits (SCIP
+    does not prove this one within 20 s, and its row's cost is left out of the comparisons)."""
     settings = dict(
         scenarios=(tiny,), n_robots=2, seeds=2, train_minutes=None, train_steps=32 * 16 * 3,
         train_options={"num_envs": 32, "rollout_steps": 16, "eval_every": 2, "checkpoint_seconds": 1e9},
-        minlp_time_limit=20.0, surrogate_budget=8, surrogate_time_limit=20.0,
+        minlp_time_limit=2.0, surrogate_budget=8, surrogate_time_limit=20.0,
         ablation_scenarios=(tiny,), ablation_seeds=1, shipped_runs=False,
     )  # fmt: skip
     settings.update(changes)

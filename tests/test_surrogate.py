@@ -19,12 +19,14 @@ pytest.importorskip("optuna")
 
 FULL_SPEED_M1 = 192.0  # 3 robots at the reference placement
 EXACT_M1 = 111.92
+BUDGET = 13
+"""The full-speed trial, 10 random ones, then 2 from the Gaussian process (each GP trial takes seconds)."""
 
 
 @pytest.fixture(scope="module")
 def small():
-    """``solve M1 --method surrogate --budget 15`` (3 robots, reference placement)."""
-    return solve("M1", "surrogate", budget=15, seed=3)
+    """``solve M1 --method surrogate --budget 13`` (3 robots, reference placement)."""
+    return solve("M1", "surrogate", budget=BUDGET, seed=3)
 
 
 def test_waypoints_are_the_start_and_the_zone_edges_inside_the_route():
@@ -76,12 +78,12 @@ def test_a_small_budget_gives_a_crossing_between_the_optimum_and_full_speed(smal
     again = replay(small.scenario, small.adversary_positions, small.trajectory.speeds)  # best guards per step
     assert again.cost == pytest.approx(small.cost, abs=1e-9)
     details = small.details
-    assert details["trials"] == 15 and 0 <= details["best_trial"] < 15
+    assert details["trials"] == BUDGET and 0 <= details["best_trial"] < BUDGET
     assert details["bins"] == [[0.0, 13.0, 37.0]] * 3 and details["dimensions"] == 18
 
 
 def test_deterministic_for_a_seed(small):
-    again = solve("M1", "surrogate", budget=15, seed=3)
+    again = solve("M1", "surrogate", budget=BUDGET, seed=3)
     np.testing.assert_array_equal(again.trajectory.speeds, small.trajectory.speeds)
     assert again.details["best_trial"] == small.details["best_trial"]
 
