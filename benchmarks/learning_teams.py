@@ -397,7 +397,7 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
             learner = f"shared {algo} ({ENCODER_WORDS[encoder]})"
             finished = f"{sum(x['finished'] for x in seeds)}/{sum(x['placements'] for x in seeds)}"
             gaps = [x["mean_gap_finished"] for x in seeds if x["mean_gap_finished"] is not None]
-            gap = _mean_pct(gaps) if gaps else "–"
+            gap = _mean_pct(gaps)  # "–" where no seed finished a placement
             cells = [_r(radius), trained_with, str(n), learner, f"{len(seeds)} × {minutes:g}", finished, gap]
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
