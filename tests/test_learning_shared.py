@@ -248,7 +248,8 @@ def _hot(values: np.ndarray, cells: int) -> np.ndarray:
 def test_the_encoder_is_its_dense_definition(radius):
     """The encoder's robot states and robot–adversary features equal the dense layers of its docstring applied to
     weighted-hot vectors built here: own position; each visible teammate's offset (a co-located teammate with a
-    lower index in a cell of its own) and position, averaged; own and visible teammates' offsets to each adversary.
+    lower index in a cell of its own) and position, averaged, and the offsets summed; own and visible teammates'
+    offsets to each adversary.
     ``each``: every state with its own radius (a mixture of radii in training), given to ``observe``."""
     scenario = load_scenario("M3", n_robots=5)
     agent = agent_for(scenario, radius=None if radius == "each" else radius, sharp=False)
@@ -269,7 +270,8 @@ def test_the_encoder_is_its_dense_definition(radius):
     mates = np.concatenate([_hot(offset + span, encoder.offsets), colocated[..., None]], axis=-1)
     mates[colocated] = np.eye(encoder.offsets + 1)[-1]
     own = _hot(robots, encoder.cells)
-    row = np.concatenate([own, np.einsum("bik,bikc->bic", share, mates), np.einsum("bik,bkc->bic", share, own)], -1)
+    averaged = [np.einsum("bik,bikc->bic", share, mates), np.einsum("bik,bkc->bic", share, own)]
+    row = np.concatenate([own, *averaged, np.einsum("bik,bikc->bic", visible, mates)], -1)  # the offsets summed too
     relative = _hot(robots[:, :, None] - adversaries[:, None, :] + span, encoder.offsets)  # (B, i, j, cells)
     pair_row = np.concatenate([relative, np.einsum("bik,bkjc->bijc", share, relative)], axis=-1)
     with torch.no_grad():

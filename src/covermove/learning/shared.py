@@ -4,10 +4,11 @@ Robot ``i`` sees (:class:`RobotEncoder`):
 
 * its own position (weighted-hot over ``[0, L]``) and whether it has finished;
 * its teammates as a set: each visible teammate ``k`` by its offset ``s_k − s_i`` (weighted-hot over ``[−L, L]``)
-  and its position, embedded, then pooled by mean and maximum (:func:`~covermove.learning.networks.pool`), with the
-  count of visible teammates. Teammates farther than ``observe_radius`` are absent from the pool. A teammate at the
-  same position with a lower robot index has a cell of its own: co-located robots are otherwise indistinguishable,
-  and a deterministic shared policy could never send one ahead while another waits and guards;
+  and its position, averaged over the visible teammates (the share of the team at each offset), and the offsets
+  summed as well (how many teammates are at each offset), with the count of visible teammates. Teammates farther
+  than ``observe_radius`` are absent from both. A teammate at the same position with a lower robot index has a cell
+  of its own: co-located robots are otherwise indistinguishable, and a deterministic shared policy could never send
+  one ahead while another waits and guards;
 * the adversaries as a set: for each adversary ``j`` its offset ``s_i − z_j`` (weighted-hot, the relative code) and
   its zone and peak (which tell heterogeneous adversaries apart), embedded and pooled by their mean.
 
@@ -64,8 +65,11 @@ class RobotEncoder(nn.Module):
     ``(B, n, m, H)`` (for the guard pointer).
 
     The weighted-hot codes are read by :class:`~covermove.learning.networks.SparseLinear` layers: a robot's own
-    position and its teammates' codes (offsets and positions, each weighted by ``1/count``: their mean, a Deep Sets
-    sum over a one-hot histogram) form one sparse row, a robot–adversary pair another.
+    position and its teammates' codes form one sparse row, a robot–adversary pair another. The teammates' offsets
+    and positions enter the row weighted by ``1/count`` (their mean, a Deep Sets sum over a one-hot histogram), and
+    their offsets once more weighted by 1 (their sum). Shares alone make a robot of 5 that waits beside 2 teammates
+    while 2 cross see what a robot of 3 sees beside 1 waiting and 1 crossing; the sum tells the two apart, and the
+    policy then carries over to larger teams much better (docs/learning.md, "The teammates summed").
     """
 
     def __init__(self, route_length: float, hidden: int, descriptor_size: int = 3) -> None:
@@ -74,11 +78,12 @@ class RobotEncoder(nn.Module):
         self.span = math.ceil(route_length)  # positions live in [0, span]; offsets in [−span, span]
         self.cells, self.offsets = self.span + 1, 2 * self.span + 1
         # One table for a robot's row: its own position, its teammates' offsets (and one cell for a co-located
-        # teammate with a lower index), its teammates' positions.
+        # teammate with a lower index) and positions, averaged, and their offsets (and that cell) summed.
         self.own_start, self.offset_start = 0, self.cells
         self.colocated = self.cells + self.offsets
         self.position_start = self.colocated + 1
-        self.robot_in = SparseLinear(self.position_start + self.cells, hidden)
+        self.sum_start = self.position_start + self.cells  # the teammates' offsets again, summed (co-located cell too)
+        self.robot_in = SparseLinear(self.sum_start + self.offsets + 1, hidden)
         self.robot_dense = linear(2, hidden)  # finished, log(1 + visible teammates)
         # A robot–adversary pair's table: the robot's own offset s_i − z_j, then its visible teammates' s_k − z_j.
         self.pair_in = SparseLinear(2 * self.offsets, hidden)
@@ -110,8 +115,12 @@ class RobotEncoder(nn.Module):
         pos_index, pos_weight = _cells(s, self.cells, self.position_start)  # (B, n, 2): teammate k's position
         pos_index = pos_index.unsqueeze(-3).expand(off_index.shape)
         pos_weight = pos_weight.unsqueeze(-3).expand(off_weight.shape)
-        row_index = torch.cat([own_index, off_index.flatten(-2), pos_index.flatten(-2)], dim=-1)
-        row_weight = torch.cat([own_weight, (off_weight * share).flatten(-2), (pos_weight * share).flatten(-2)], -1)
+        sum_index = off_index + (self.sum_start - self.offset_start)  # the same cells in the summed block
+        mates = [off_index.flatten(-2), pos_index.flatten(-2), sum_index.flatten(-2)]
+        row_index = torch.cat([own_index, *mates], dim=-1)
+        summed = off_weight * visible.float().unsqueeze(-1)
+        mean_weights = [(off_weight * share).flatten(-2), (pos_weight * share).flatten(-2)]
+        row_weight = torch.cat([own_weight, *mean_weights, summed.flatten(-2)], dim=-1)
         dense = torch.stack([finished, torch.log1p(count.squeeze(-1))], dim=-1)
         relative = s.unsqueeze(-1) - adversaries.float().unsqueeze(-2) + self.span  # s_i − z_j, the relative code
         own_pair_index, own_pair_weight = _cells(relative, self.offsets, 0)  # (B, n, m, 2)
