@@ -153,12 +153,15 @@ def load_weights(agent: TeamAgent, path: Path, state: Any, actor_only: bool = Fa
 
 
 def error_detail(exc: BaseException, skip_header: bool = False) -> str:
-    """The line of an exception's text to show in a one-line error, at most 160 characters; ``skip_header``: the
-    second line where there is one (torch's state-dict errors name only the module on their first)."""
+    """The line of an exception's text to show in a one-line error, at most 200 characters (cut with "…");
+    ``skip_header``: the second line where there is one (torch's state-dict errors name only the module on their
+    first)."""
     lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
     if skip_header and len(lines) > 1:
         lines = lines[1:]
-    return lines[0][:160] if lines else type(exc).__name__
+    if not lines:
+        return type(exc).__name__
+    return lines[0] if len(lines[0]) <= 200 else lines[0][:199] + "…"
 
 
 def write_json(path: Path, data: Any) -> None:
