@@ -11,11 +11,13 @@ worker process), then evaluates every final deterministic policy at every placem
   radii evaluated at each), at n = 3, 4.
 
 Writes ``benchmarks/results/learning_teams.md`` and the figures ``learning_teams.png`` (mean gap against the team
-size) and ``learning_teams_radius.png`` (gap against the observation radius).
+size) and ``learning_teams_radius.png`` (gap against the observation radius); ``--results NAME`` writes ``NAME.md``,
+``NAME.png`` and ``NAME_radius.png`` there instead.
 
     python benchmarks/learning_teams.py                          # the protocol below (hours on 2 cores)
     python benchmarks/learning_teams.py --jobs M1:dppo:shared:2-4:1:5 --sizes 2-8   # a short look
     python benchmarks/learning_teams.py --report-only            # evaluate and write from the existing runs
+    python benchmarks/learning_teams.py --jobs M1:dppo:shared:2-4:3:20:ae --results learning_teams_summed
 
 A job is ``SCENARIO:ALGO:POLICY:SIZES:SEEDS:MINUTES[:RADIUS][:vn][:ae][:lrRATE]``:
 
@@ -44,9 +46,8 @@ import numpy as np
 from covermove.io import write_text_atomic
 
 HERE = Path(__file__).resolve().parent
-RESULTS = HERE / "results" / "learning_teams.md"
-FIGURE = HERE / "results" / "learning_teams.png"
-RADIUS_FIGURE = HERE / "results" / "learning_teams_radius.png"
+RESULTS_NAME = "learning_teams"
+"""The results' file name (``.md``) and figures' stem (``.png``, ``_radius.png``) under ``results/``."""
 PROTOCOL = ",".join(
     [
         "M1:dppo:shared:2-4:3:20",
@@ -345,14 +346,8 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
             )
             mark = "trained" if n in trained else "held out"
             lines.append(f"| {n} | {mark} | {finished} | {mean_gap} | {ref_gap} | {below} | {groups_gap} |")
-    # n = 3, shared against central.
-    lines += [
-        "",
-        "### n = 3: the shared policy beside the centralised learner",
-        "",
-        "| scenario | learner | seeds × minutes | gap at reference | mean gap over D |",
-        "|---|---|---|---|---|",
-    ]
+    # n = 3, shared against central (where the jobs have such runs).
+    single = []
     for head, members in groups.items():
         if head.sizes != (3,) or head.radius is not None or head.mixture:
             continue
@@ -360,7 +355,16 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
         name = f"{head.policy} {head.algo}" + "".join(f" ({v})" for v in _variant(head))
         at_reference = _mean_pct([s.get("gap_at_reference") for s in per_seed])
         mean_gap = _mean_pct([s.get("mean_gap") for s in per_seed])
-        lines.append(f"| {head.scenario} | {name} | {len(members)} × {head.minutes:g} | {at_reference} | {mean_gap} |")
+        single.append(f"| {head.scenario} | {name} | {len(members)} × {head.minutes:g} | {at_reference} | {mean_gap} |")
+    if single:
+        lines += [
+            "",
+            "### n = 3: the shared policy beside the centralised learner",
+            "",
+            "| scenario | learner | seeds × minutes | gap at reference | mean gap over D |",
+            "|---|---|---|---|---|",
+            *single,
+        ]
     # Partial observation: runs trained with a radius, and team runs trained without one evaluated with it; the
     # seeds of one setting in one row.
     radius_rows: dict[tuple, list[dict]] = {}
@@ -379,7 +383,7 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
             if s is not None:
                 setting = (job.algo, job.radius, trained_with, n, job.critic_encoder, job.minutes)
                 radius_rows.setdefault(setting, []).append(s)
-    if radius_rows:
+    if any(setting[1] is not None or setting[2] != "∞" for setting in radius_rows):  # some robot saw within a radius
         lines += [
             "",
             "### Partial observation: each robot sees only the teammates within R",
@@ -429,7 +433,7 @@ def _longest(jobs: list[Job]) -> list[Job]:
     return [j for j in jobs if j.minutes == most]
 
 
-def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None:
+def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int], name: str = RESULTS_NAME) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -529,7 +533,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
         ("o", "grey", "grey", f"gap to the exact optimum (n ≤ {EXACT_UP_TO}), mean over D"),
         ("o", "white", "grey", "gap to the group planner (K = 3), reference placement"),
     )
-    for marker, face, edge, label in legend_only:
+    for marker, face, edge, label in legend_only[0 if alone else 1 :]:  # the star only where a size trained alone
         ax.plot([], [], marker=marker, color="grey", mfc=face, mec=edge, ls="none", label=label)
     if trained_sizes:
         ax.axvspan(min(trained_sizes) - 0.5, max(trained_sizes) + 0.5, color="grey", alpha=0.12, lw=0)
@@ -548,7 +552,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
     ax.set_ylabel("gap (%)")
     ax.set_title("M1: one shared policy, every team size (held-out sizes zero-shot)")
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    save_figure(fig, FIGURE)
+    save_figure(fig, HERE / "results" / f"{name}.png")
 
     # The radius figure: a panel per critic encoder that has runs trained with a radius.
     radius_jobs = [
@@ -571,7 +575,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int]) -> None
         ax.set_title(ENCODER_WORDS[encoder], fontsize=9)
     axes[0][0].set_ylabel("mean gap over the finished placements (%)")
     fig.suptitle("M1, shared D-PPO trained on n = 2–4: teammates beyond R hidden", fontsize=10)
-    save_figure(fig, RADIUS_FIGURE)
+    save_figure(fig, HERE / "results" / f"{name}_radius.png")
 
 
 def _radius_panel(ax, radius_jobs: list[Job], results: dict[str, dict]) -> None:
@@ -630,6 +634,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=HERE / "runs-teams")
     parser.add_argument("--sizes", default="2-16", help="team sizes the team runs are evaluated at")
+    parser.add_argument("--results", default=RESULTS_NAME, help="the results' name under results/ (.md, .png)")
     parser.add_argument("--report-only", action="store_true", help="evaluate and report the runs already trained")
     parser.add_argument(
         "--eval-radii",
@@ -682,13 +687,18 @@ def main() -> None:
             extras.append(extra)
     argv = " ".join(
         f"--{k.replace('_', '-')} {v}"
-        for k, v in (("jobs", args.jobs), ("sizes", args.sizes), ("eval_radii", args.eval_radii))
+        for k, v in (
+            ("jobs", args.jobs),
+            ("sizes", args.sizes),
+            ("eval_radii", args.eval_radii),
+            ("results", args.results),
+        )
         if v != parser.get_default(k)
     )
     text = report(jobs + extras, results, sizes, started, argv)
-    write_text_atomic(RESULTS, text)
+    write_text_atomic(HERE / "results" / f"{args.results}.md", text)
     print(text)
-    figures(jobs + extras, results, sizes)
+    figures(jobs + extras, results, sizes, args.results)
 
 
 if __name__ == "__main__":
