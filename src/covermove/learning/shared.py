@@ -68,8 +68,8 @@ class RobotEncoder(nn.Module):
     position and its teammates' codes form one sparse row, a robot–adversary pair another. The teammates' offsets
     and positions enter the row weighted by ``1/count`` (their mean, a Deep Sets sum over a one-hot histogram), and
     their offsets once more weighted by 1 (their sum). Shares alone make a robot of 5 that waits beside 2 teammates
-    while 2 cross see what a robot of 3 sees beside 1 waiting and 1 crossing; the sum tells the two apart, and the
-    policy then carries over to larger teams much better (docs/learning.md, "The teammates summed").
+    while 2 cross see nearly what a robot of 3 sees beside 1 waiting and 1 crossing; the sum tells the two apart,
+    and the policy then carries over to larger teams much better (docs/learning.md, "The teammates summed").
     """
 
     def __init__(self, route_length: float, hidden: int, descriptor_size: int = 3) -> None:
