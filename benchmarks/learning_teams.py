@@ -48,6 +48,13 @@ from covermove.io import write_text_atomic
 HERE = Path(__file__).resolve().parent
 RESULTS_NAME = "learning_teams"
 """The results' file name (``.md``) and figures' stem (``.png``, ``_radius.png``) under ``results/``."""
+
+
+def results_path(name: str, suffix: str) -> Path:
+    """``results/NAME`` + ``suffix`` (``.md``, ``.png``, ``_radius.png``) beside this script."""
+    return HERE / "results" / f"{name}{suffix}"
+
+
 PROTOCOL = ",".join(
     [
         "M1:dppo:shared:2-4:3:20",
@@ -552,7 +559,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int], name: s
     ax.set_ylabel("gap (%)")
     ax.set_title("M1: one shared policy, every team size (held-out sizes zero-shot)")
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    save_figure(fig, HERE / "results" / f"{name}.png")
+    save_figure(fig, results_path(name, ".png"))
 
     # The radius figure: a panel per critic encoder that has runs trained with a radius.
     radius_jobs = [
@@ -575,7 +582,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int], name: s
         ax.set_title(ENCODER_WORDS[encoder], fontsize=9)
     axes[0][0].set_ylabel("mean gap over the finished placements (%)")
     fig.suptitle("M1, shared D-PPO trained on n = 2–4: teammates beyond R hidden", fontsize=10)
-    save_figure(fig, HERE / "results" / f"{name}_radius.png")
+    save_figure(fig, results_path(name, "_radius.png"))
 
 
 def _radius_panel(ax, radius_jobs: list[Job], results: dict[str, dict]) -> None:
@@ -696,7 +703,7 @@ def main() -> None:
         if v != parser.get_default(k)
     )
     text = report(jobs + extras, results, sizes, started, argv)
-    write_text_atomic(HERE / "results" / f"{args.results}.md", text)
+    write_text_atomic(results_path(args.results, ".md"), text)
     print(text)
     figures(jobs + extras, results, sizes, args.results)
 

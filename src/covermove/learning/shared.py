@@ -105,8 +105,9 @@ class RobotEncoder(nn.Module):
             radius = radius.to(offset.dtype).reshape(-1, 1, 1)
         if radius is not None:
             visible = visible & (offset.abs() <= radius)
-        count = visible.sum(-1, keepdim=True).float()  # (B, n, 1)
-        share = (visible.float() / count.clamp_min(1.0)).unsqueeze(-1)  # each visible teammate's weight in the mean
+        seen = visible.float()  # (B, i, k): each visible teammate's weight in the sum
+        count = seen.sum(-1, keepdim=True)  # (B, n, 1)
+        share = (seen / count.clamp_min(1.0)).unsqueeze(-1)  # each visible teammate's weight in the mean
         own_index, own_weight = _cells(s, self.cells, self.own_start)  # (B, n, 2)
         off_index, off_weight = _cells(offset + self.span, self.offsets, self.offset_start)  # (B, n, n, 2)
         off_index = torch.where(colocated.unsqueeze(-1), torch.full_like(off_index, self.colocated), off_index)
@@ -118,7 +119,7 @@ class RobotEncoder(nn.Module):
         sum_index = off_index + (self.sum_start - self.offset_start)  # the same cells in the summed block
         mates = [off_index.flatten(-2), pos_index.flatten(-2), sum_index.flatten(-2)]
         row_index = torch.cat([own_index, *mates], dim=-1)
-        summed = off_weight * visible.float().unsqueeze(-1)
+        summed = off_weight * seen.unsqueeze(-1)
         mean_weights = [(off_weight * share).flatten(-2), (pos_weight * share).flatten(-2)]
         row_weight = torch.cat([own_weight, *mean_weights, summed.flatten(-2)], dim=-1)
         dense = torch.stack([finished, torch.log1p(count.squeeze(-1))], dim=-1)
