@@ -314,9 +314,16 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
             continue
         metrics = read_metrics(result["run"])
         steps, wall = metrics["env_steps"][-1], metrics["wall_seconds"][-1]
-        trained = [size_summary(result, n) for n in job.sizes]
-        gaps = [s.get("mean_gap") for s in trained if s is not None]
-        lines.append(f"| {job.name} | {job.minutes:g} | {steps:,.0f} | {steps / wall:,.0f} | {_mean_pct(gaps)} |")
+        trained = [s for s in (size_summary(result, n) for n in job.sizes) if s is not None]
+        if all("mean_gap" in s for s in trained):
+            final = _mean_pct([s["mean_gap"] for s in trained])
+        else:  # a size beyond the exact optimum's reach: how many finish, and the group planner at the reference
+            final = "; ".join(
+                f"{s['finished']}/{s['placements']} finish, {_pct(s.get('groups_gap_at_reference'))} to the group "
+                "planner at the reference"
+                for s in trained
+            )
+        lines.append(f"| {job.name} | {job.minutes:g} | {steps:,.0f} | {steps / wall:,.0f} | {final} |")
     # Team runs over sizes.
     groups: dict[Job, list[Job]] = {}  # the seeds of one setting
     for job in jobs:
