@@ -314,14 +314,17 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
             continue
         metrics = read_metrics(result["run"])
         steps, wall = metrics["env_steps"][-1], metrics["wall_seconds"][-1]
-        trained = [s for s in (size_summary(result, n) for n in job.sizes) if s is not None]
-        if all("mean_gap" in s for s in trained):
-            final = _mean_pct([s["mean_gap"] for s in trained])
-        else:  # a size beyond the exact optimum's reach: how many finish, and the group planner at the reference
+        summaries = {n: size_summary(result, n) for n in job.sizes}
+        trained = {n: s for n, s in summaries.items() if s is not None}  # a radius run is evaluated at 3 and 4 only
+        if all("mean_gap" in s for s in trained.values()):
+            final = _mean_pct([s["mean_gap"] for s in trained.values()])
+        else:  # sizes beyond the exact optimum's reach: how many finish, and the group planner at the reference
             final = "; ".join(
-                f"{s['finished']}/{s['placements']} finish, {_pct(s.get('groups_gap_at_reference'))} to the group "
-                "planner at the reference"
-                for s in trained
+                f"n = {n}: {_pct(s['mean_gap'])}"
+                if "mean_gap" in s
+                else f"n = {n}: {s['finished']}/{s['placements']} finish, {_pct(s.get('groups_gap_at_reference'))} "
+                "to the group planner at the reference"
+                for n, s in trained.items()
             )
         lines.append(f"| {job.name} | {job.minutes:g} | {steps:,.0f} | {steps / wall:,.0f} | {final} |")
     # Team runs over sizes.
