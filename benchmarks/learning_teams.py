@@ -19,12 +19,12 @@ size) and ``learning_teams_radius.png`` (gap against the observation radius); ``
     python benchmarks/learning_teams.py --report-only            # evaluate and write from the existing runs
     python benchmarks/learning_teams.py --jobs M1:dppo:shared:2-4:3:20:ae --results learning_teams_summed
 
-A job is ``SCENARIO:ALGO:POLICY:SIZES:SEEDS:MINUTES[:RADIUS][:vn][:ae][:lrRATE]``:
+A job is ``SCENARIO:ALGO:POLICY:SIZES:SEEDS:MINUTES[:RADIUS][:vn][:ae][:mean][:lrRATE]``:
 
 - ``SIZES``: ``3``, ``2-4`` or ``2-4+6+8`` (the sizes 2, 3, 4, 6 and 8);
 - ``RADIUS``: one, or a mixture such as ``20/10/5/inf``, evaluated at each of its radii;
-- ``vn``: with ``--value-norm on``; ``ae``: with ``--critic-encoder actor`` (otherwise ``own``); ``lr1e-3``: with
-  ``--lr 1e-3``.
+- ``vn``: with ``--value-norm on``; ``ae``: with ``--critic-encoder actor`` (otherwise ``own``); ``mean``: with
+  ``--teammates mean`` (otherwise ``mean+sum``); ``lr1e-3``: with ``--lr 1e-3``.
 
 Runs already trained (a finished run folder under ``--out``) are not trained again.
 """
@@ -82,6 +82,11 @@ PROTOCOL = ",".join(
         "M1:hppo:central:3:3:10:lr1e-3",
         "M1:dppo:shared:5:1:20:ae",
         "M1:dppo:shared:8:1:20:ae",
+        "M1:hppo:shared:3:1:10:ae:mean:lr1e-3",
+        "M2:hppo:shared:3:2:30:vn:ae:mean:lr1e-3",
+        "M3:hppo:shared:3:1:30:vn:ae:mean:lr1e-3",
+        "M1:dppo:shared:5:2:20:ae:mean",
+        "M1:dppo:shared:8:1:20:ae:mean",
     ]
 )
 EXACT_UP_TO = 5
@@ -111,6 +116,8 @@ class Job:
     """The radii of a run trained on a mixture of them (``radius`` is then the one it is evaluated with)."""
     learning_rate: str | None = None
     """Adam's step size at the start, as the job spells it (``lr1e-3`` as a last field; ``None``: the default)."""
+    teammates: str = "mean+sum"
+    """How the shared policy reads its teammates (``mean`` as a last field: averaged only)."""
 
     @property
     def name(self) -> str:
@@ -119,6 +126,7 @@ class Job:
         if self.mixture:
             radius = "-Rmix" + "+".join(_radius_text(r) for r in self.mixture)
         norm = ("-vn" if self.value_norm else "") + ("-ae" if self.critic_encoder == "actor" else "")
+        norm += "-mean" if self.teammates == "mean" else ""
         norm += f"-lr{self.learning_rate}" if self.learning_rate else ""
         return f"{self.scenario}-{self.policy}-{self.algo}-n{sizes}{radius}{norm}-seed{self.seed}-{self.minutes:g}min"
 
@@ -159,7 +167,7 @@ def parse_jobs(text: str) -> list[Job]:
     for spec in text.split(","):
         parts = spec.split(":")
         flags, rate = set(), None
-        while parts[-1] in ("vn", "ae") or parts[-1].startswith("lr"):
+        while parts[-1] in ("vn", "ae", "mean") or parts[-1].startswith("lr"):
             flag = parts.pop()
             if flag.startswith("lr"):
                 rate = flag[2:]
@@ -174,7 +182,10 @@ def parse_jobs(text: str) -> list[Job]:
         for seed in range(int(seeds)):
             job = Job(scenario, algo, policy, sizes_tuple, seed, float(minutes), radii[0], value_norm=norm)
             encoder = "actor" if "ae" in flags else "own"
-            jobs.append(dataclasses.replace(job, mixture=mixture, critic_encoder=encoder, learning_rate=rate))
+            pool = "mean" if "mean" in flags else "mean+sum"
+            jobs.append(
+                dataclasses.replace(job, mixture=mixture, critic_encoder=encoder, learning_rate=rate, teammates=pool)
+            )
     return list(dict.fromkeys(jobs))  # a run listed twice (2 seeds, then 1 of them again) is one run
 
 
@@ -197,6 +208,7 @@ def train_job(job: Job, out: str) -> str:
         observe_radius=job.mixture or job.radius,
         value_norm=job.value_norm,
         critic_encoder=job.critic_encoder,
+        teammates=job.teammates if job.policy == "shared" else None,
         torch_threads=1,
         **({"learning_rate": float(job.learning_rate)} if job.learning_rate else {}),
     )
@@ -430,6 +442,7 @@ def _variant(job: Job) -> list[str]:
     words = ["value normalisation"] if job.value_norm else []
     if job.policy == "shared":
         words.append("the " + ENCODER_WORDS[job.critic_encoder])
+        words += ["teammates averaged only"] if job.teammates == "mean" else []
     return words + ([f"lr {job.learning_rate}"] if job.learning_rate else [])
 
 
@@ -472,6 +485,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int], name: s
         and not j.value_norm
         and not j.mixture
         and not j.learning_rate
+        and j.teammates == "mean+sum"
     ]
     mixtures = sorted({j.sizes for j in team_runs}, key=lambda t: (len(t), t))
     series = [(a, e, t) for t in mixtures for e in ("own", "actor") for a in styles]
@@ -542,15 +556,21 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int], name: s
                 colour = styles.get(job.algo, ("black", ""))[0]
                 if job.critic_encoder == "actor":  # the colour of the mixture's series with the same encoder
                     colour = ACTOR_COLOURS.get(colour, colour)
-                ax.plot(job.sizes[0], 100 * value, marker="*", color=colour, mec="black", ms=12, ls="none")
+                star = "*" if job.teammates == "mean+sum" else "D"  # a diamond: teammates averaged only
+                ax.plot(job.sizes[0], 100 * value, marker=star, color=colour, mec="black", ms=12 if star == "*" else 7,
+                        ls="none")  # fmt: skip
             else:
                 unfinished.append(f"{job.sizes[0]} ({job.algo.upper()[:1]}-PPO trained at that size alone)")
     legend_only = (  # marker, face, edge, label
         ("*", "grey", "black", "shared policy trained at that size alone (one star a seed)"),
+        ("D", "grey", "black", "… with its teammates averaged only (--teammates mean)"),
         ("o", "grey", "grey", f"gap to the exact optimum (n ≤ {EXACT_UP_TO}), mean over D"),
         ("o", "white", "grey", "gap to the group planner (K = 3), reference placement"),
     )
-    for marker, face, edge, label in legend_only[0 if alone else 1 :]:  # the star only where a size trained alone
+    for marker, face, edge, label in legend_only:
+        averaged = any(j.teammates == "mean" for j in alone)
+        if (marker == "*" and not alone) or (marker == "D" and not averaged):
+            continue  # the star and the diamond only where a size trained alone (with that encoder)
         ax.plot([], [], marker=marker, color="grey", mfc=face, mec=edge, ls="none", label=label)
     if trained_sizes:
         ax.axvspan(min(trained_sizes) - 0.5, max(trained_sizes) + 0.5, color="grey", alpha=0.12, lw=0)
@@ -580,6 +600,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int], name: s
         and j.algo == "dppo"
         and not j.value_norm
         and not j.learning_rate
+        and j.teammates == "mean+sum"
     ]
     encoders = [e for e in ENCODER_WORDS if any(j.critic_encoder == e and j.sight != "full" for j in radius_jobs)]
     if not encoders:

@@ -26,11 +26,11 @@ from covermove.solvers import solve  # noqa: E402
 
 
 def agent_for(scenario, algo: str = "hppo", critic: str = "central", radius: float | None = None, seed: int = 0,
-              sharp: bool = True, critic_encoder: str = "own") -> SharedAgent:  # fmt: skip
+              sharp: bool = True, critic_encoder: str = "own", teammates: str = "mean+sum") -> SharedAgent:  # fmt: skip
     """A randomly initialised shared agent; ``sharp`` scales its output layers so that argmax ties are rare."""
     torch.manual_seed(seed)
     head = speed_head(algo, scenario.max_speed, 0.3, True)
-    agent = SharedAgent(scenario, head, 16, critic, radius, critic_encoder).eval()
+    agent = SharedAgent(scenario, head, 16, critic, radius, critic_encoder, teammates).eval()
     if sharp:
         with torch.no_grad():
             for layer in (agent.speed_out, agent.guard_query):
@@ -58,13 +58,15 @@ def outputs(agent: SharedAgent, robots: np.ndarray, adversaries: np.ndarray):
     return speed, guard, speeds, guards, value
 
 
-@pytest.mark.parametrize(("algo", "critic", "encoder"), [("hppo", "central", "own"), ("dppo", "robot", "own"),
-                                                     ("hppo", "central", "actor")])  # fmt: skip
-def test_permuting_the_robots_permutes_the_actions(algo, critic, encoder):
+@pytest.mark.parametrize(("algo", "critic", "encoder", "teammates"), [
+    ("hppo", "central", "own", "mean+sum"), ("dppo", "robot", "own", "mean+sum"),
+    ("hppo", "central", "actor", "mean+sum"), ("dppo", "central", "actor", "mean"),
+])  # fmt: skip
+def test_permuting_the_robots_permutes_the_actions(algo, critic, encoder, teammates):
     """At robot positions that are all distinct, permuting the robots permutes every per-robot output (heads,
     deterministic speeds and guards, per-robot values) and leaves a team value unchanged."""
     scenario = load_scenario("M3", n_robots=5)
-    agent = agent_for(scenario, algo, critic, critic_encoder=encoder)
+    agent = agent_for(scenario, algo, critic, critic_encoder=encoder, teammates=teammates)
     robots, adversaries = states(scenario, 64, seed=1)
     perm = np.random.default_rng(2).permutation(5)
     a = outputs(agent, robots, adversaries)
@@ -145,7 +147,7 @@ def test_the_shared_policy_reads_the_actors_encoder_by_default():
     assert shared.critic_encoder == "actor" and shared.to_json()["critic_encoder"] == "actor"
     agent = build(shared, load_scenario("M1"))
     assert agent.critic_encoder is None  # None: the actor's
-    own = build(TrainConfig(scenario="M1", policy="shared", critic_encoder="own"), load_scenario("M1"))
+    own = build(TrainConfig(scenario="M1", policy="shared", n_robots=(2, 3), critic_encoder="own"), load_scenario("M1"))
     assert isinstance(own.critic_encoder, torch.nn.Module)
     assert TrainConfig(scenario="M1").critic_encoder is None
     assert TrainConfig(scenario="M1", critic_encoder="own").critic_encoder == "own"
@@ -160,6 +162,36 @@ def test_the_shared_policy_reads_the_actors_encoder_by_default():
         load_weights(agent, Path("model.pt"), own.state_dict())
     with pytest.raises(CovermoveError, match=r"does not fit the run's config \(Missing key"):
         load_weights(own, Path("model.pt"), agent.state_dict())
+
+
+def test_the_teammates_are_summed_on_a_mixture_of_sizes_and_averaged_at_one(tmp_path):
+    """A shared run on several team sizes reads its teammates averaged and summed, one of one size averaged only,
+    either choosable and written into config.json; a run folder's config.json from before the setting existed reads
+    as ``mean+sum`` (what those runs were built with); the central policy has no such setting; weights of the other
+    kind are a one-line error."""
+    from covermove.errors import CovermoveError
+    from covermove.learning.runs import build, load_weights
+
+    both = TrainConfig(scenario="M1", policy="shared", n_robots=(2, 3))
+    assert both.teammates == "mean+sum" and both.to_json()["teammates"] == "mean+sum"
+    for one in (TrainConfig(scenario="M1", policy="shared", n_robots=5), TrainConfig(scenario="M1", policy="shared")):
+        assert one.teammates == "mean" and one.to_json()["teammates"] == "mean"
+        older = {k: v for k, v in one.to_json().items() if k != "teammates"}
+        (tmp_path / "config.json").write_text(json.dumps(older))
+        assert TrainConfig.load(tmp_path / "config.json").teammates == "mean+sum"
+        assert TrainConfig.from_json(older).teammates == "mean"  # a new run's settings, not a run folder's
+    assert TrainConfig(scenario="M1", policy="shared", n_robots=3, teammates="mean+sum").teammates == "mean+sum"
+    mean = TrainConfig(scenario="M1", policy="shared", n_robots=(2, 3), teammates="mean")
+    assert TrainConfig.from_json(mean.to_json()) == mean
+    agents = [build(c, load_scenario("M1")) for c in (both, mean)]
+    assert [a.actor_encoder.summed for a in agents] == [True, False]
+    assert TrainConfig(scenario="M1").teammates is None
+    with pytest.raises(CovermoveError, match="teammates belongs to the shared policy"):
+        TrainConfig(scenario="M1", teammates="mean")
+    with pytest.raises(CovermoveError, match="teammates must be one of mean, mean\\+sum, got 'max'"):
+        TrainConfig.from_json({**mean.to_json(), "teammates": "max"})
+    with pytest.raises(CovermoveError, match="does not fit the run's config"):
+        load_weights(agents[1], Path("model.pt"), agents[0].state_dict())
 
 
 def test_co_located_robots_act_as_a_set():
@@ -186,12 +218,16 @@ def test_co_located_robots_act_as_a_set():
 
 
 def test_parameters_do_not_depend_on_the_team_size_or_the_adversaries():
-    """The same parameter shapes for 2 or 16 robots and for one or three adversaries (same route length)."""
-    shapes = []
-    for name, n in (("M1", 2), ("M1", 16), ("M3", 3)):
-        agent = agent_for(load_scenario(name, n_robots=n))
-        shapes.append({k: tuple(v.shape) for k, v in agent.state_dict().items()})
-    assert shapes[0] == shapes[1] == shapes[2]
+    """The same parameter shapes for 2 or 16 robots and for one or three adversaries (same route length), with the
+    teammates averaged and summed or averaged only; the summed block is one table row per offset cell more."""
+    for teammates in ("mean+sum", "mean"):
+        shapes = []
+        for name, n in (("M1", 2), ("M1", 16), ("M3", 3)):
+            agent = agent_for(load_scenario(name, n_robots=n), teammates=teammates)
+            shapes.append({k: tuple(v.shape) for k, v in agent.state_dict().items()})
+        assert shapes[0] == shapes[1] == shapes[2]
+    one, both = (agent_for(load_scenario("M1"), teammates=t).actor_encoder for t in ("mean", "mean+sum"))
+    assert both.robot_in.weight.shape[1] - one.robot_in.weight.shape[1] == one.offsets + 1
     big = load_scenario("M1", n_robots=16)
     agent = agent_for(load_scenario("M1", n_robots=2))
     assert agent.accepts(big) is None  # a shared policy acts for any team size
@@ -244,15 +280,16 @@ def _hot(values: np.ndarray, cells: int) -> np.ndarray:
     return code
 
 
-@pytest.mark.parametrize("radius", [None, 6.0, "each"])
-def test_the_encoder_is_its_dense_definition(radius):
+@pytest.mark.parametrize(("radius", "teammates"), [(None, "mean+sum"), (6.0, "mean+sum"), ("each", "mean+sum"),
+                                                   (6.0, "mean")])  # fmt: skip
+def test_the_encoder_is_its_dense_definition(radius, teammates):
     """The encoder's robot states and robot–adversary features equal the dense layers of its docstring applied to
     weighted-hot vectors built here: own position; each visible teammate's offset (a co-located teammate with a
     lower index in a cell of its own) and position, averaged, and the offsets summed; own and visible teammates'
-    offsets to each adversary.
+    offsets to each adversary (``teammates="mean"``: without the sum).
     ``each``: every state with its own radius (a mixture of radii in training), given to ``observe``."""
     scenario = load_scenario("M3", n_robots=5)
-    agent = agent_for(scenario, radius=None if radius == "each" else radius, sharp=False)
+    agent = agent_for(scenario, radius=None if radius == "each" else radius, sharp=False, teammates=teammates)
     encoder, span = agent.actor_encoder, agent.actor_encoder.span
     robots, adversaries = states(scenario, 40, seed=11, distinct=False)
     robots[:5, 1] = robots[:5, 3]  # co-located pairs
@@ -271,7 +308,8 @@ def test_the_encoder_is_its_dense_definition(radius):
     mates[colocated] = np.eye(encoder.offsets + 1)[-1]
     own = _hot(robots, encoder.cells)
     averaged = [np.einsum("bik,bikc->bic", share, mates), np.einsum("bik,bkc->bic", share, own)]
-    row = np.concatenate([own, *averaged, np.einsum("bik,bikc->bic", visible, mates)], -1)  # the offsets summed too
+    summed = [np.einsum("bik,bikc->bic", visible, mates)] if teammates == "mean+sum" else []  # the offsets summed
+    row = np.concatenate([own, *averaged, *summed], -1)
     relative = _hot(robots[:, :, None] - adversaries[:, None, :] + span, encoder.offsets)  # (B, i, j, cells)
     pair_row = np.concatenate([relative, np.einsum("bik,bkjc->bijc", share, relative)], axis=-1)
     with torch.no_grad():

@@ -313,6 +313,7 @@ def test_a_scenario_edited_after_training_is_refused(run, capsys):
         (["train", "M1", "--policy", "shared", "--observe-radius", "-1"], ["positive distance"]),
         (["train", "M1", "--observe-radius", "5"], ["belong to the shared policy"]),
         (["train", "M1", "--critic-encoder", "actor"], ["belong to the shared policy"]),
+        (["train", "M1", "--teammates", "mean"], ["teammates belongs to the shared policy"]),
         (["train", "M1", "--policy", "shared", "--observe-radius", "5,inf,5"], ["listed twice"]),
         (["train", "M1", "--policy", "shared", "--observe-radius", "5,,inf"], ["positive distance or inf"]),
         (

@@ -23,6 +23,7 @@ ALGOS = ("hppo", "dppo")
 POLICIES = ("central", "shared")
 CRITICS = ("central", "robot")
 CRITIC_ENCODERS = ("own", "actor")
+TEAMMATE_POOLS = ("mean", "mean+sum")
 ENCODINGS = ("relative", "weighted_hot", "scalar")
 DEVICES = ("cpu", "cuda")
 MAX_SEED = 2**32 - 1
@@ -147,6 +148,11 @@ class TrainConfig:
         "losses: less work per update); own: the critic has an encoder of its own", "--critic-encoder",
         CRITIC_ENCODERS,
     )  # fmt: skip
+    teammates: str | None = setting(
+        None, "shared policy: how a robot reads its teammates — mean+sum (the default on a mixture of team sizes): "
+        "their offsets averaged and summed, which carries over to sizes never trained on; mean (the default for one "
+        "team size): averaged only, which learns one size better", "--teammates", TEAMMATE_POOLS,
+    )  # fmt: skip
     observe_radius: float | tuple[float | None, ...] | None = setting(
         None, "shared policy: each robot sees only the teammates within this distance (default inf: all); several, "
         "e.g. 20,10,5,inf, train on a mixture (the worlds split evenly over them; the run evaluates and exports at "
@@ -214,6 +220,9 @@ class TrainConfig:
                 object.__setattr__(self, name, tuple(getattr(self, name)))
         if self.critic_encoder is None and self.policy == "shared":  # the shared policy's default, written down
             object.__setattr__(self, "critic_encoder", "actor")
+        if self.teammates is None and self.policy == "shared":  # written down too
+            sizes = self.n_robots if isinstance(self.n_robots, tuple) else (self.n_robots,)
+            object.__setattr__(self, "teammates", "mean+sum" if len(sizes) > 1 else "mean")
         problems = _problems(self)
         if problems:
             raise CovermoveError(f"training config: {problems[0]}")
@@ -269,7 +278,10 @@ class TrainConfig:
     def load(cls, path: Path) -> TrainConfig:
         from covermove.learning.runs import read_json
 
-        return cls.from_json(read_json(Path(path)), str(path))
+        data = read_json(Path(path))
+        if isinstance(data, dict) and data.get("policy") == "shared" and "teammates" not in data:
+            data = {**data, "teammates": "mean+sum"}  # a run from before the setting: built with both
+        return cls.from_json(data, str(path))
 
 
 def cli_settings() -> list[dataclasses.Field]:
@@ -324,9 +336,14 @@ def _problems(c: TrainConfig) -> list[str]:
         out.append(f"observe_radius lists a radius twice: {list(radii)}")
     if c.critic_encoder is not None and c.critic_encoder not in CRITIC_ENCODERS:
         out.append(f"critic_encoder must be one of {', '.join(CRITIC_ENCODERS)}, got {c.critic_encoder!r}")
-    if c.policy == "central" and (c.observe_radius is not None or c.critic != "central" or c.critic_encoder == "actor"):
+    if c.teammates is not None and c.teammates not in TEAMMATE_POOLS:
+        out.append(f"teammates must be one of {', '.join(TEAMMATE_POOLS)}, got {c.teammates!r}")
+    central = c.policy == "central"
+    if central and (c.observe_radius is not None or c.critic != "central" or c.critic_encoder == "actor"):
         out.append("observe_radius, critic = robot and critic_encoder = actor belong to the shared policy "
                    "(--policy shared)")  # fmt: skip
+    elif central and c.teammates is not None:
+        out.append("teammates belongs to the shared policy (--policy shared)")
     for name in ("learning_rate", "clip_coef", "max_grad_norm", "reward_scale", "checkpoint_seconds"):
         if not (number(getattr(c, name)) and getattr(c, name) > 0):
             out.append(f"{name} must be a positive number, got {getattr(c, name)!r}")

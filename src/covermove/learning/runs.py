@@ -62,7 +62,9 @@ def build(config: TrainConfig, scenario: Scenario) -> TeamAgent:
     head = speed_head(config.algo, scenario.max_speed, config.speed_margin, config.speed_atoms)
     if config.policy == "central":
         return CentralAgent(scenario, head, config.encoding, config.sort_robots, config.width, config.layers)
-    return SharedAgent(scenario, head, config.width, config.critic, config.radii[0], config.critic_encoder)
+    return SharedAgent(
+        scenario, head, config.width, config.critic, config.radii[0], config.critic_encoder, config.teammates
+    )
 
 
 def check_size(config: TrainConfig, scenario: Scenario, sizes: tuple[int, ...], source: Path | None = None) -> None:

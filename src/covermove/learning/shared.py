@@ -4,11 +4,11 @@ Robot ``i`` sees (:class:`RobotEncoder`):
 
 * its own position (weighted-hot over ``[0, L]``) and whether it has finished;
 * its teammates as a set: each visible teammate ``k`` by its offset ``s_k − s_i`` (weighted-hot over ``[−L, L]``)
-  and its position, averaged over the visible teammates (the share of the team at each offset), and the offsets
-  summed as well (how many teammates are at each offset), with the count of visible teammates. Teammates farther
-  than ``observe_radius`` are absent from both. A teammate at the same position with a lower robot index has a cell
-  of its own: co-located robots are otherwise indistinguishable, and a deterministic shared policy could never send
-  one ahead while another waits and guards;
+  and its position, averaged over the visible teammates (the share of the team at each offset), and by default
+  (``teammates="mean+sum"``) the offsets summed as well (how many teammates are at each offset), with the count of
+  visible teammates. Teammates farther than ``observe_radius`` are absent from both. A teammate at the same position
+  with a lower robot index has a cell of its own: co-located robots are otherwise indistinguishable, and a
+  deterministic shared policy could never send one ahead while another waits and guards;
 * the adversaries as a set: for each adversary ``j`` its offset ``s_i − z_j`` (weighted-hot, the relative code) and
   its zone and peak (which tell heterogeneous adversaries apart), embedded and pooled by their mean.
 
@@ -38,7 +38,7 @@ import torch
 from torch import nn
 
 from covermove.learning.agent import Context, TeamAgent
-from covermove.learning.config import CRITIC_ENCODERS, CRITICS
+from covermove.learning.config import CRITIC_ENCODERS, CRITICS, TEAMMATE_POOLS
 from covermove.learning.distributions import ActionDistribution, SpeedHead
 from covermove.learning.networks import Activation, SparseLinear, SparseObs, activate, linear, pool, weighted_hot_cells
 from covermove.scenario import Scenario
@@ -67,13 +67,16 @@ class RobotEncoder(nn.Module):
     The weighted-hot codes are read by :class:`~covermove.learning.networks.SparseLinear` layers: a robot's own
     position and its teammates' codes form one sparse row, a robot–adversary pair another. The teammates' offsets
     and positions enter the row weighted by ``1/count`` (their mean, a Deep Sets sum over a one-hot histogram), and
-    their offsets once more weighted by 1 (their sum). Shares alone make a robot of 5 that waits beside 2 teammates
-    while 2 cross see nearly what a robot of 3 sees beside 1 waiting and 1 crossing; the sum tells the two apart,
-    and the policy then carries over to larger teams much better (docs/learning.md, "The teammates summed").
+    with ``summed`` their offsets once more weighted by 1 (their sum). Shares alone make a robot of 5 that waits
+    beside 2 teammates while 2 cross see nearly what a robot of 3 sees beside 1 waiting and 1 crossing; the sum tells
+    the two apart, and the policy then carries over to larger teams much better; at one team size the sum adds
+    nothing the mean does not say, and the mean alone learns better there (docs/learning.md, "The teammates
+    summed").
     """
 
-    def __init__(self, route_length: float, hidden: int, descriptor_size: int = 3) -> None:
+    def __init__(self, route_length: float, hidden: int, descriptor_size: int = 3, summed: bool = True) -> None:
         super().__init__()
+        self.summed = summed
         self.route_length = float(route_length)
         self.span = math.ceil(route_length)  # positions live in [0, span]; offsets in [−span, span]
         self.cells, self.offsets = self.span + 1, 2 * self.span + 1
@@ -83,7 +86,7 @@ class RobotEncoder(nn.Module):
         self.colocated = self.cells + self.offsets
         self.position_start = self.colocated + 1
         self.sum_start = self.position_start + self.cells  # the teammates' offsets again, summed (co-located cell too)
-        self.robot_in = SparseLinear(self.sum_start + self.offsets + 1, hidden)
+        self.robot_in = SparseLinear(self.sum_start + (self.offsets + 1 if summed else 0), hidden)
         self.robot_dense = linear(2, hidden)  # finished, log(1 + visible teammates)
         # A robot–adversary pair's table: the robot's own offset s_i − z_j, then its visible teammates' s_k − z_j.
         self.pair_in = SparseLinear(2 * self.offsets, hidden)
@@ -116,12 +119,12 @@ class RobotEncoder(nn.Module):
         pos_index, pos_weight = _cells(s, self.cells, self.position_start)  # (B, n, 2): teammate k's position
         pos_index = pos_index.unsqueeze(-3).expand(off_index.shape)
         pos_weight = pos_weight.unsqueeze(-3).expand(off_weight.shape)
-        sum_index = off_index + (self.sum_start - self.offset_start)  # the same cells in the summed block
-        mates = [off_index.flatten(-2), pos_index.flatten(-2), sum_index.flatten(-2)]
-        row_index = torch.cat([own_index, *mates], dim=-1)
-        summed = off_weight * seen.unsqueeze(-1)
-        mean_weights = [(off_weight * share).flatten(-2), (pos_weight * share).flatten(-2)]
-        row_weight = torch.cat([own_weight, *mean_weights, summed.flatten(-2)], dim=-1)
+        indices = [own_index, off_index.flatten(-2), pos_index.flatten(-2)]
+        weights = [own_weight, (off_weight * share).flatten(-2), (pos_weight * share).flatten(-2)]
+        if self.summed:  # the same offset cells again, in the summed block, each visible teammate weighted by 1
+            indices.append((off_index + (self.sum_start - self.offset_start)).flatten(-2))
+            weights.append((off_weight * seen.unsqueeze(-1)).flatten(-2))
+        row_index, row_weight = torch.cat(indices, dim=-1), torch.cat(weights, dim=-1)
         dense = torch.stack([finished, torch.log1p(count.squeeze(-1))], dim=-1)
         relative = s.unsqueeze(-1) - adversaries.float().unsqueeze(-2) + self.span  # s_i − z_j, the relative code
         own_pair_index, own_pair_weight = _cells(relative, self.offsets, 0)  # (B, n, m, 2)
@@ -202,20 +205,24 @@ class SharedAgent(TeamAgent):
         critic: str = "central",
         observe_radius: float | None = None,
         critic_encoder: str = "actor",
+        teammates: str = "mean+sum",
     ) -> None:
         super().__init__(scenario, head)
-        if critic not in CRITICS or critic_encoder not in CRITIC_ENCODERS:
-            raise ValueError(f"critic must be one of {', '.join(CRITICS)}; critic_encoder {', '.join(CRITIC_ENCODERS)}")
+        if critic not in CRITICS or critic_encoder not in CRITIC_ENCODERS or teammates not in TEAMMATE_POOLS:
+            raise ValueError(f"critic must be one of {', '.join(CRITICS)}; critic_encoder "
+                             f"{', '.join(CRITIC_ENCODERS)}; teammates {', '.join(TEAMMATE_POOLS)}")  # fmt: skip
         self.critic_kind, self.observe_radius = critic, observe_radius
         self.value_per_robot = critic == "robot"
         self.register_buffer("descriptors", adversary_descriptors(scenario), persistent=False)
         length = scenario.route_length
-        self.actor_encoder = RobotEncoder(length, hidden)
+        summed = teammates == "mean+sum"
+        self.actor_encoder = RobotEncoder(length, hidden, summed=summed)
         self.speed_out = linear(hidden, head.params, 0.01)
         with torch.no_grad():
             self.speed_out.bias += head.init_bias()
         self.guard_query = linear(hidden, hidden, 0.01 / math.sqrt(hidden))
-        self.critic_encoder = RobotEncoder(length, hidden) if critic_encoder == "own" else None  # None: the actor's
+        own = critic_encoder == "own"
+        self.critic_encoder = RobotEncoder(length, hidden, summed=summed) if own else None  # None: the actor's
         team = 2 * hidden + 1 if critic == "central" else hidden
         self.value_out = nn.Sequential(linear(team, hidden), Activation(), linear(hidden, 1, 1.0))
 
