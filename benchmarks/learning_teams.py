@@ -438,11 +438,12 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
 
 def _variant(job: Job) -> list[str]:
     """What sets a run apart from the learner's defaults, in words: value normalisation, the shared critic's encoder
-    (named either way: the default changed), a learning rate."""
+    and how the shared policy reads its teammates (each named either way: their defaults changed), a learning
+    rate."""
     words = ["value normalisation"] if job.value_norm else []
     if job.policy == "shared":
         words.append("the " + ENCODER_WORDS[job.critic_encoder])
-        words += ["teammates averaged only"] if job.teammates == "mean" else []
+        words.append("teammates averaged only" if job.teammates == "mean" else "teammates averaged and summed")
     return words + ([f"lr {job.learning_rate}"] if job.learning_rate else [])
 
 
