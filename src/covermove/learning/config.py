@@ -151,7 +151,8 @@ class TrainConfig:
     teammates: str | None = setting(
         None, "shared policy: how a robot reads its teammates — mean+sum (the default on a mixture of team sizes): "
         "their offsets averaged and summed, which carries over to sizes never trained on; mean (the default for one "
-        "team size): averaged only, which learns one size better", "--teammates", TEAMMATE_POOLS,
+        "team size): averaged only, which learned teams of 3 and 5 trained alone better (not 8)", "--teammates",
+        TEAMMATE_POOLS,
     )  # fmt: skip
     observe_radius: float | tuple[float | None, ...] | None = setting(
         None, "shared policy: each robot sees only the teammates within this distance (default inf: all); several, "

@@ -4,11 +4,12 @@ Robot ``i`` sees (:class:`RobotEncoder`):
 
 * its own position (weighted-hot over ``[0, L]``) and whether it has finished;
 * its teammates as a set: each visible teammate ``k`` by its offset ``s_k − s_i`` (weighted-hot over ``[−L, L]``)
-  and its position, averaged over the visible teammates (the share of the team at each offset), and by default
-  (``teammates="mean+sum"``) the offsets summed as well (how many teammates are at each offset), with the count of
-  visible teammates. Teammates farther than ``observe_radius`` are absent from both. A teammate at the same position
-  with a lower robot index has a cell of its own: co-located robots are otherwise indistinguishable, and a
-  deterministic shared policy could never send one ahead while another waits and guards;
+  and its position, averaged over the visible teammates (the share of the team at each offset), and with
+  ``teammates="mean+sum"`` (a run on several team sizes, by default) the offsets summed as well (how many teammates
+  are at each offset), with the count of visible teammates. Teammates farther than ``observe_radius`` are absent
+  from both. A teammate at the same position with a lower robot index has a cell of its own: co-located robots are
+  otherwise indistinguishable, and a deterministic shared policy could never send one ahead while another waits and
+  guards;
 * the adversaries as a set: for each adversary ``j`` its offset ``s_i − z_j`` (weighted-hot, the relative code) and
   its zone and peak (which tell heterogeneous adversaries apart), embedded and pooled by their mean.
 
@@ -69,8 +70,8 @@ class RobotEncoder(nn.Module):
     and positions enter the row weighted by ``1/count`` (their mean, a Deep Sets sum over a one-hot histogram), and
     with ``summed`` their offsets once more weighted by 1 (their sum). Shares alone make a robot of 5 that waits
     beside 2 teammates while 2 cross see nearly what a robot of 3 sees beside 1 waiting and 1 crossing; the sum tells
-    the two apart, and the policy then carries over to larger teams much better; at one team size the sum adds
-    nothing the mean does not say, and the mean alone learns better there (docs/learning.md, "The teammates
+    the two apart, and the policy then carries over to larger teams much better. At one team size the sum says
+    nothing the mean does not, and a run of one size leaves it out by default (docs/learning.md, "The teammates
     summed").
     """
 
