@@ -568,8 +568,8 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int], name: s
         ("o", "grey", "grey", f"gap to the exact optimum (n ≤ {EXACT_UP_TO}), mean over D"),
         ("o", "white", "grey", "gap to the group planner (K = 3), reference placement"),
     )
+    averaged = any(j.teammates == "mean" for j in alone)
     for marker, face, edge, label in legend_only:
-        averaged = any(j.teammates == "mean" for j in alone)
         if (marker == "*" and not alone) or (marker == "D" and not averaged):
             continue  # the star and the diamond only where a size trained alone (with that encoder)
         ax.plot([], [], marker=marker, color="grey", mfc=face, mec=edge, ls="none", label=label)

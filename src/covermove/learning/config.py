@@ -222,8 +222,8 @@ class TrainConfig:
         if self.critic_encoder is None and self.policy == "shared":  # the shared policy's default, written down
             object.__setattr__(self, "critic_encoder", "actor")
         if self.teammates is None and self.policy == "shared":  # written down too
-            sizes = self.n_robots if isinstance(self.n_robots, tuple) else (self.n_robots,)
-            object.__setattr__(self, "teammates", "mean+sum" if len(sizes) > 1 else "mean")
+            several = len(self.team_sizes or ()) > 1
+            object.__setattr__(self, "teammates", "mean+sum" if several else "mean")
         problems = _problems(self)
         if problems:
             raise CovermoveError(f"training config: {problems[0]}")
