@@ -87,6 +87,9 @@ PROTOCOL = ",".join(
         "M3:hppo:shared:3:1:30:vn:ae:mean:lr1e-3",
         "M1:dppo:shared:5:2:20:ae:mean",
         "M1:dppo:shared:8:1:20:ae:mean",
+        "M1:dppo:shared:2-8:3:20:ae",
+        "M1:hppo:shared:2-8:1:20:ae",
+        "M1:dppo:shared:2-4+8:2:20:ae",
     ]
 )
 EXACT_UP_TO = 5
@@ -95,6 +98,9 @@ ENCODER_WORDS = {"own": "critic's own encoder", "actor": "critic on the actor's 
 """The shared critic's encoder in a table's learner column."""
 ACTOR_COLOURS = {"tab:blue": "tab:cyan", "tab:red": "tab:orange"}
 """The headline figure's colour of a D-PPO (blue) or H-PPO (red) run whose critic reads the actor's encoder."""
+WIDER_COLOURS = {"dppo": ("tab:purple", "tab:green", "tab:pink"), "hppo": ("tab:brown", "tab:olive", "tab:gray")}
+"""The headline figure's colours of the runs on the second, third, … mixture of team sizes (the line style tells
+the critic's encoders apart)."""
 
 
 @dataclass(frozen=True)
@@ -397,8 +403,11 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
     # Partial observation: runs trained with a radius, and team runs trained without one evaluated with it; the
     # seeds of one setting in one row.
     radius_rows: dict[tuple, list[dict]] = {}
+    limited = {j.sizes for j in jobs if j.sight != "full" or j.evaluated_only}  # full sight: only beside these
     for job in jobs:
         if len(job.sizes) < 2 or job.scenario != "M1" or job.value_norm or job.learning_rate:
+            continue
+        if job.sight == "full" and not job.evaluated_only and job.sizes not in limited:
             continue
         key = job.result_key
         if key not in results:
@@ -410,7 +419,7 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
         for n in (3, 4):
             s = size_summary(results[key], n)
             if s is not None:
-                setting = (job.algo, job.radius, trained_with, n, job.critic_encoder, job.minutes)
+                setting = (job.algo, job.radius, trained_with, n, job.critic_encoder, job.minutes, job.sizes)
                 radius_rows.setdefault(setting, []).append(s)
     if any(setting[1] is not None or setting[2] != "∞" for setting in radius_rows):  # some robot saw within a radius
         lines += [
@@ -422,12 +431,12 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
             "|---|---|---|---|---|---|---|",
         ]
 
-        def order(row: tuple) -> tuple:  # by learner, radius (largest first), how it was trained, n, encoder
-            algo, radius, trained_with, n, encoder, minutes = row[0]
-            return algo, -(radius or 1e9), _trained_order(trained_with), n, ENCODER_WORDS[encoder], minutes
+        def order(row: tuple) -> tuple:  # by learner, radius (largest first), how it was trained, n, encoder, sizes
+            algo, radius, trained_with, n, encoder, minutes, sizes = row[0]
+            return algo, -(radius or 1e9), _trained_order(trained_with), n, ENCODER_WORDS[encoder], minutes, sizes
 
-        for (algo, radius, trained_with, n, encoder, minutes), seeds in sorted(radius_rows.items(), key=order):
-            learner = f"shared {algo} ({ENCODER_WORDS[encoder]})"
+        for (algo, radius, trained_with, n, encoder, minutes, sizes), seeds in sorted(radius_rows.items(), key=order):
+            learner = f"shared {algo} on {_sizes_text(sizes).replace('-', '–')} ({ENCODER_WORDS[encoder]})"
             finished = f"{sum(x['finished'] for x in seeds)}/{sum(x['placements'] for x in seeds)}"
             gaps = [x["mean_gap_finished"] for x in seeds if x["mean_gap_finished"] is not None]
             gap = _mean_pct(gaps)  # "–" where no seed finished a placement
@@ -494,9 +503,9 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int], name: s
         colour, marker = styles[algo]
         if encoder == "actor":
             colour = ACTOR_COLOURS[colour]
-        if mixture != mixtures[0]:  # a wider mixture of team sizes than the first
-            wider = {"tab:blue": "tab:purple", "tab:red": "tab:brown", "tab:cyan": "tab:olive"}
-            colour = wider.get(colour, "tab:green")
+        if mixture != mixtures[0]:  # a wider mixture of team sizes than the first: a colour of its own
+            palette = WIDER_COLOURS[algo]
+            colour = palette[(mixtures.index(mixture) - 1) % len(palette)]
         members = [j for j in team_runs if j.algo == algo and j.critic_encoder == encoder and j.sizes == mixture]
         if not members:
             continue
@@ -620,9 +629,10 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int], name: s
 def _radius_panel(ax, radius_jobs: list[Job], results: dict[str, dict]) -> None:
     """Gap against the observation radius at evaluation, at n = 3 and 4, for runs trained with full sight (the
     longest budget), with that radius, or on a mixture of radii."""
-    full_sight = [j for j in radius_jobs if j.sight == "full"]
+    limited = {j.sizes for j in radius_jobs if j.sight != "full" or j.evaluated_only}  # full sight: those sizes only
+    full_sight = [j for j in radius_jobs if j.sight == "full" and j.sizes in limited]
     kept = _longest(full_sight) if full_sight else []
-    radius_jobs = [j for j in radius_jobs if j in kept or j not in full_sight]
+    radius_jobs = [j for j in radius_jobs if j in kept or (j.sight != "full")]
     order = sorted({j.radius for j in radius_jobs}, key=lambda r: -1e9 if r is None else -r)
     zero_shot_failed: set[int] = set()
     series = (("full", "-", "trained with R = ∞"), ("radius", "--", "trained with R"),
