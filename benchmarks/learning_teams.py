@@ -403,7 +403,7 @@ def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started:
     # Partial observation: runs trained with a radius, and team runs trained without one evaluated with it; the
     # seeds of one setting in one row.
     radius_rows: dict[tuple, list[dict]] = {}
-    limited = {j.sizes for j in jobs if j.sight != "full" or j.evaluated_only}  # full sight: only beside these
+    limited = _radius_sizes(jobs)
     for job in jobs:
         if len(job.sizes) < 2 or job.scenario != "M1" or job.value_norm or job.learning_rate:
             continue
@@ -454,6 +454,12 @@ def _variant(job: Job) -> list[str]:
         words.append("the " + ENCODER_WORDS[job.critic_encoder])
         words.append("teammates averaged only" if job.teammates == "mean" else "teammates averaged and summed")
     return words + ([f"lr {job.learning_rate}"] if job.learning_rate else [])
+
+
+def _radius_sizes(jobs: list[Job]) -> set[tuple[int, ...]]:
+    """The team sizes of the runs that saw within a radius (trained or only evaluated so): the partial-observation
+    table and figure set full-sight runs beside them on those sizes only."""
+    return {j.sizes for j in jobs if j.sight != "full" or j.evaluated_only}
 
 
 def _r(value: float | None) -> str:
@@ -629,10 +635,10 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int], name: s
 def _radius_panel(ax, radius_jobs: list[Job], results: dict[str, dict]) -> None:
     """Gap against the observation radius at evaluation, at n = 3 and 4, for runs trained with full sight (the
     longest budget), with that radius, or on a mixture of radii."""
-    limited = {j.sizes for j in radius_jobs if j.sight != "full" or j.evaluated_only}  # full sight: those sizes only
+    limited = _radius_sizes(radius_jobs)
     full_sight = [j for j in radius_jobs if j.sight == "full" and j.sizes in limited]
     kept = _longest(full_sight) if full_sight else []
-    radius_jobs = [j for j in radius_jobs if j in kept or (j.sight != "full")]
+    radius_jobs = [j for j in radius_jobs if j in kept or j.sight != "full"]
     order = sorted({j.radius for j in radius_jobs}, key=lambda r: -1e9 if r is None else -r)
     zero_shot_failed: set[int] = set()
     series = (("full", "-", "trained with R = ∞"), ("radius", "--", "trained with R"),
