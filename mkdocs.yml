@@ -34,14 +34,14 @@ nav:
   - Development: development.md
   - API reference:
       - covermove: reference/covermove.md
-      - covermove.scenario: reference/scenario.md
-      - covermove.cost: reference/cost.md
-      - covermove.trajectory: reference/trajectory.md
+      - covermove.route.scenario: reference/scenario.md
+      - covermove.route.cost: reference/cost.md
+      - covermove.route.trajectory: reference/trajectory.md
       - covermove.solvers: reference/solvers.md
       - covermove.methods: reference/methods.md
       - covermove.envs: reference/envs.md
-      - covermove.plots: reference/plots.md
-      - covermove.animation: reference/animation.md
+      - covermove.drawing.plots: reference/plots.md
+      - covermove.drawing.animation: reference/animation.md
       - covermove.learning.config: reference/learning-config.md
       - covermove.reproduction: reference/reproduction.md
 

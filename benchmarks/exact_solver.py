@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from covermove.io import write_text_atomic
+from covermove.files import write_text_atomic
 
 RESULTS = Path(__file__).parent / "results" / "exact_solver.md"
 LIMIT_SECONDS = 600.0

@@ -53,7 +53,7 @@ def run_job(job: dict) -> dict:
 
 
 def _reference_row(scenario: str, rows: list[dict]) -> dict:
-    from covermove.scenario import load_scenario
+    from covermove.route.scenario import load_scenario
 
     ref = [float(z) for z in load_scenario(scenario).reference_positions]
     return next(r for r in rows if r["adversary_positions"] == ref)
@@ -144,13 +144,13 @@ def main() -> None:
         reward = "reshaped" if shaping else "plain"
         lines.append(f"| {scenario} | {algo} | {encoding} | {reward} | {len(rs)} | {ref_text} | {mean_text} |")
     text = "\n".join(lines) + "\n"
-    from covermove.io import write_text_atomic
+    from covermove.files import write_text_atomic
 
     write_text_atomic(results_file, text)
     print(text)
     try:
-        from covermove.learning.figures import plot_ablation, plot_training_curves, run_label
-        from covermove.plots import save_figure
+        from covermove.drawing.curves import plot_ablation, plot_training_curves, run_label
+        from covermove.drawing.plots import save_figure
 
         by_group: dict[str, list[str]] = {}
         for r in results:

@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from covermove.io import write_text_atomic
+from covermove.files import write_text_atomic
 
 HERE = Path(__file__).resolve().parent
 RESULTS_NAME = "learning_teams"
@@ -232,7 +232,8 @@ def evaluate_run(run_dir: Path, sizes: list[int], radius: float | None = None) -
     beyond, the group planner; ``radius``: the observation radius (``inf``: every teammate; ``None``: the run's)."""
     import torch
 
-    from covermove.learning import evaluation, references
+    from covermove import ruler as references
+    from covermove.learning import evaluation
     from covermove.learning.runs import load_agent
     from covermove.methods import METHODS
 
@@ -307,7 +308,7 @@ def _mean_pct(values: list[float | None]) -> str:
 
 
 def report(jobs: list[Job], results: dict[str, dict], sizes: list[int], started: str, argv: str) -> str:
-    from covermove.learning.figures import read_metrics
+    from covermove.drawing.curves import read_metrics
 
     lines = [
         "## One shared policy for any team size",
@@ -485,7 +486,7 @@ def figures(jobs: list[Job], results: dict[str, dict], sizes: list[int], name: s
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from covermove.plots import save_figure
+    from covermove.drawing.plots import save_figure
 
     fig, ax = plt.subplots(figsize=(10, 4.5), layout="constrained")
     styles = {"dppo": ("tab:blue", "o"), "hppo": ("tab:red", "s")}

@@ -232,7 +232,7 @@ def main() -> None:
         "depends on what else runs on the machine, the wall-clock rates do.",
     ]
     text = "\n".join(lines) + "\n"
-    from covermove.io import write_text_atomic
+    from covermove.files import write_text_atomic
 
     write_text_atomic(args.out, text)
     print(text)

@@ -95,7 +95,7 @@ def main() -> None:
                 f"{'' if bound is None else f'{bound:.2f}'} | {gap} | {row['status']} | {row['nodes']:,} | "
                 f"{row['wall']:.1f} | {row['wall'] / exact['wall']:,.0f} | {reached} | {row['plan_from']} |"
             )
-    from covermove.io import write_text_atomic
+    from covermove.files import write_text_atomic
 
     write_text_atomic(RESULTS, "\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -21,10 +21,10 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from covermove import cost
 from covermove.envs.route import RouteEnv, RouteVectorEnv
-from covermove.io import write_text_atomic
-from covermove.scenario import load_scenario
+from covermove.files import write_text_atomic
+from covermove.route import cost
+from covermove.route.scenario import load_scenario
 
 SCENARIOS = ("M1", "M2", "M3")
 RESULTS = Path(__file__).resolve().parent / "results" / "vector_env.md"

@@ -3,7 +3,7 @@
 * A deterministic, fast hypothesis profile.
 * ``make_scenario``: builds a scenario from TOML text rendered from plain Python values (docs/model.md §5 format).
 * ``spec_step``: docs/model.md §1 written out once more in plain Python loops, as an independent oracle for the one
-  batched cost model in ``covermove.cost``. It reads the scenario parameters from the same plain dictionary
+  batched cost model in ``covermove.route.cost``. It reads the scenario parameters from the same plain dictionary
   the TOML was rendered from, never from the parsed ``Scenario``.
 * ``TINY`` and the ``tiny`` fixture (its TOML file): a short route, two robots and one adversary, where the optimum
   waits and guards and full speed does not — the learners' quick end-to-end scenario.
@@ -22,7 +22,7 @@ import pytest
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
-from covermove.scenario import Scenario, loads
+from covermove.route.scenario import Scenario, loads
 
 settings.register_profile(
     "covermove",

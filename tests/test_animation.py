@@ -1,4 +1,5 @@
-"""Animated crossings (covermove.animation, ``--animate``): frames, what they show, file formats and atomic writes.
+"""Animated crossings (covermove.drawing.animation, ``--animate``): frames, what they show, file formats and atomic
+writes.
 
 The plan used throughout is M1 with two robots (zone [13, 37] around z = 25, tent f(s) = 12 − |s − 25|, β = 0.6,
 vmax = 3): four steps at full speed to s = 12, then robot 1 slows into the zone's edge and waits there guarding
@@ -14,11 +15,11 @@ from __future__ import annotations
 import pytest
 from PIL import Image  # Pillow ships with matplotlib
 
-from covermove import animation
 from covermove.cli import main
+from covermove.drawing import animation
 from covermove.errors import CovermoveError
-from covermove.scenario import load_scenario
-from covermove.trajectory import replay
+from covermove.route.scenario import load_scenario
+from covermove.route.trajectory import replay
 
 SPEEDS = [[3, 3]] * 4 + [[1, 3], [0, 3], [0, 0]]
 GUARDS = [[-1, -1]] * 4 + [[0, 0], [0, 0], [0, 0]]
@@ -61,7 +62,7 @@ def test_only_guards_that_lower_g_count(plan):
 
 def _frame(plan, t: int):
     scenario, trajectory = plan
-    drawing = animation._Drawing(animation._matplotlib(), scenario, animation._frames(scenario, trajectory), "title")
+    drawing = animation._Drawing(animation.matplotlib(), scenario, animation._frames(scenario, trajectory), "title")
     drawing.frame(t)
     return drawing
 

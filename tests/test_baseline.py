@@ -2,7 +2,7 @@
 
 Independent references: hand arithmetic, and a brute force over every common-speed sequence written here in
 plain Python, with the greedy guard rule re-implemented from docs/model.md §6 on the plain parameter dictionary and the
-step cost from ``conftest.spec_step`` (the docs/model.md §1 formula, independent of ``covermove.cost``).
+step cost from ``conftest.spec_step`` (the docs/model.md §1 formula, independent of ``covermove.route.cost``).
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from covermove import cost
-from covermove.scenario import load_scenario
+from covermove.route import cost
+from covermove.route.scenario import load_scenario
 from covermove.solvers import solve
 from covermove.solvers.baseline import greedy_guards
 

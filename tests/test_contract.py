@@ -704,7 +704,7 @@ def test_best_guard_search_with_many_robots_is_quick(case, tmp_path):
 
 
 def _m1():
-    from covermove.scenario import load_scenario
+    from covermove.route.scenario import load_scenario
 
     return load_scenario("M1")
 
@@ -724,19 +724,19 @@ def _api_solve(method: str) -> Callable[[Any], np.ndarray]:
 
 
 def _api_replay(z: Any) -> np.ndarray:
-    from covermove.trajectory import replay
+    from covermove.route.trajectory import replay
 
     return replay(_m1(), z, [[3, 3, 3], [3, 3, 3]]).adversary_positions
 
 
 def _api_replay_with_guards(z: Any) -> np.ndarray:
-    from covermove.trajectory import replay
+    from covermove.route.trajectory import replay
 
     return replay(_m1(), z, [[3, 3, 3], [3, 3, 3]], [[0, 0, 0], [0, 0, 0]]).adversary_positions
 
 
 def _api_simulate(z: Any) -> np.ndarray:
-    from covermove.trajectory import simulate
+    from covermove.route.trajectory import simulate
 
     return simulate(_m1(), _full_speed, adversary_positions=z).adversary_positions
 
@@ -965,7 +965,7 @@ def test_solve_refuses_bad_options(case):
 @pytest.mark.parametrize("max_steps", [-5, 2.5, NAN, "10"], ids=repr)
 def test_simulate_refuses_bad_max_steps(max_steps):
     """simulate(..., max_steps=…) with a negative, fractional, NaN or string horizon raises CovermoveError."""
-    from covermove.trajectory import simulate
+    from covermove.route.trajectory import simulate
 
     expect_refusal(lambda: simulate(_m1(), _full_speed, max_steps=max_steps), f"simulate(max_steps={max_steps!r})")
 
@@ -995,7 +995,7 @@ BAD_REPLAYS: dict[str, tuple[Any, Any]] = {
 @pytest.mark.parametrize("case", list(BAD_REPLAYS))
 def test_replay_refuses_bad_plans(case):
     """replay() raises CovermoveError for non-finite, ragged, misshapen or non-numeric speeds and guards."""
-    from covermove.trajectory import replay
+    from covermove.route.trajectory import replay
 
     speeds, guards = BAD_REPLAYS[case]
     expect_refusal(lambda: replay(_m1(), None, speeds, guards), f"replay(M1, None, {speeds!r}, {guards!r})")
@@ -1021,7 +1021,7 @@ BAD_OVERRIDES: dict[str, dict[str, Any]] = {
 @pytest.mark.parametrize("case", list(BAD_OVERRIDES))
 def test_load_scenario_refuses_bad_overrides(case):
     """load_scenario('M1', **overrides) raises CovermoveError for huge, non-integer or non-finite overrides."""
-    from covermove.scenario import load_scenario
+    from covermove.route.scenario import load_scenario
 
     expect_refusal(lambda: load_scenario("M1", **BAD_OVERRIDES[case]), f"load_scenario('M1', {case})")
 

@@ -12,9 +12,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from covermove import cost
 from covermove.errors import PlanError
-from covermove.scenario import load_scenario
+from covermove.route import cost
+from covermove.route.scenario import load_scenario
 
 RED = {"position": 25, "left": 12, "right": 12, "peak": 12}
 # Table adversary at 45: zone [35, 50] ending at L = 50 with f(50) = 4 > 0; f(45) = 10, f(40) = 5.

@@ -41,7 +41,7 @@ def test_the_documentation_builds_strictly(tmp_path):
     assert "WARNING" not in out.stderr
     # the pages, the generated API reference and the benchmark results served beside them
     assert 'id="8-json-output"' in (site / "model" / "index.html").read_text(encoding="utf-8")
-    assert 'id="covermove.cost.step"' in (site / "reference" / "cost" / "index.html").read_text(encoding="utf-8")
+    assert 'id="covermove.route.cost.step"' in (site / "reference" / "cost" / "index.html").read_text(encoding="utf-8")
     assert (site / "results" / "learning_s3" / "index.html").is_file()
     assert (site / "m1_crossing.gif").is_file()
     benchmarks = (site / "benchmarks" / "index.html").read_text(encoding="utf-8")

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from covermove.encoding import multi_weighted_hot, scalar, weighted_hot
+from covermove.route.encoding import multi_weighted_hot, scalar, weighted_hot
 
 
 @pytest.mark.parametrize(

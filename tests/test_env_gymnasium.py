@@ -14,7 +14,7 @@ from gymnasium.vector import AutoresetMode
 import covermove  # noqa: F401  (registers covermove/Route-v0)
 from covermove.envs.route import RouteEnv, RouteVectorEnv
 from covermove.errors import CovermoveError, PlanError, ScenarioError
-from covermove.scenario import load_scenario
+from covermove.route.scenario import load_scenario
 
 ENV_ID = "covermove/Route-v0"
 # Gymnasium recommends a [0, 1] or [-1, 1] Box; the speed Box is [0, vmax] by design (the model's units).
@@ -94,7 +94,7 @@ def test_discrete_needs_integer_max_speed():
 
 
 def test_scenario_from_toml_path(tmp_path):
-    from covermove.scenario import save_scenario
+    from covermove.route.scenario import save_scenario
 
     path = tmp_path / "mine.toml"
     save_scenario(load_scenario("M1").with_overrides(route_length=60), path)
@@ -152,7 +152,7 @@ def test_hand_computed_rewards_m1():
 
 
 def test_reward_is_minus_the_spec_cost(spec):
-    """A random rollout against the docs/model.md §1 oracle of the test suite (independent of covermove.cost)."""
+    """A random rollout against the docs/model.md §1 oracle of the test suite (independent of covermove.route.cost)."""
     params = {
         "route_length": 70,
         "max_speed": 3.0,
@@ -170,7 +170,7 @@ def test_reward_is_minus_the_spec_cost(spec):
         guards = rng.integers(0, 2, 3)
         _, reward, terminated, _, info = env.step(hybrid(speeds, guards))
         s, risk, time_penalty = spec.step(params, s, [float(v) for v in speeds], z, list(guards))
-        # covermove.cost rounds positions to 9 decimals after each move (floating-point noise only).
+        # covermove.route.cost rounds positions to 9 decimals after each move (floating-point noise only).
         np.testing.assert_allclose(info["robot_positions"], s, rtol=0, atol=1e-9)
         s = [round(x, 9) for x in s]
         assert reward == pytest.approx(-(risk + time_penalty), rel=1e-9, abs=1e-9)

@@ -21,8 +21,8 @@ from torchrl.envs.utils import check_env_specs
 
 from covermove.envs.parallel import parallel_env
 from covermove.envs.route import RouteEnv
-from covermove.scenario import load_scenario
-from covermove.trajectory import replay
+from covermove.route.scenario import load_scenario
+from covermove.route.trajectory import replay
 
 Z = [22.0, 47.0]  # M2's adversaries, fixed so that the episode is known in advance
 SPEEDS = [3, 2, 1]  # robot i drives at SPEEDS[i]: the robots arrive at steps 24, 35 and 70 of M2 (L = 70)

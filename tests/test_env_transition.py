@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 import covermove
-from covermove import cost
 from covermove.envs.route import RouteEnv, RouteVectorEnv
-from covermove.scenario import load_scenario
+from covermove.route import cost
+from covermove.route.scenario import load_scenario
 
 
 def _random_actions(rng: np.random.Generator, n: int, m: int, steps: int, mode: str) -> list:

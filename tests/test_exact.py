@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 
 from covermove.errors import CovermoveError, ProblemTooLarge
-from covermove.scenario import load_scenario
+from covermove.route.scenario import load_scenario
+from covermove.route.trajectory import replay, simulate
 from covermove.solvers import exact, solve
 from covermove.solvers.exact import ExactPolicy, problem_size, solve_lattice
-from covermove.trajectory import replay, simulate
 
 # --------------------------------------------------------------------------- independent brute force
 

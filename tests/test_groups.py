@@ -18,16 +18,16 @@ from typing import Any
 import numpy as np
 import pytest
 
-from covermove import cost
 from covermove.adaptation import run
 from covermove.cli import main
+from covermove.compare import compare
 from covermove.errors import CovermoveError, ProblemTooLarge
 from covermove.methods import get_method
-from covermove.report import compare
-from covermove.scenario import load_scenario
+from covermove.route import cost
+from covermove.route.scenario import load_scenario
+from covermove.route.trajectory import replay
 from covermove.solvers import groups, solve
 from covermove.solvers.groups import best_group_guards, solve_split, splits
-from covermove.trajectory import replay
 
 BASE = {"route_length": 50, "n_robots": 1, "max_speed": 3.0, "time_penalty": 1.0, "guard_strength": 0.6}
 

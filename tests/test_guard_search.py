@@ -9,8 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from covermove import guard_search
 from covermove.errors import ProblemTooLarge
+from covermove.route import guard_search
 
 DYADIC_FACTORS = np.array([0.25, 0.5, 0.75, 1.0])  # products and sums of these stay exact in floating point
 

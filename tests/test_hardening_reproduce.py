@@ -22,7 +22,7 @@ from covermove.locks import FolderLock
 from covermove.reproduction import QUICK, reproduce
 from covermove.reproduction.protocol import PROTOCOL_FILE, build_jobs
 from covermove.reproduction.rows import FIGURE_ROWS, PAPER_TABLE, ROWS, TABLE_I
-from covermove.scenario import load_scenario
+from covermove.route.scenario import load_scenario
 
 TINY = """
 name = "tiny"

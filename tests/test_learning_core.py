@@ -13,7 +13,6 @@ torch = pytest.importorskip("torch")
 
 from torch.distributions import AffineTransform, Beta, Categorical, TransformedDistribution  # noqa: E402
 
-from covermove import cost  # noqa: E402
 from covermove.learning import networks  # noqa: E402
 from covermove.learning.advantages import compute_gae  # noqa: E402
 from covermove.learning.agent import Context, zone_edge_speeds  # noqa: E402
@@ -31,7 +30,8 @@ from covermove.learning.distributions import (  # noqa: E402
 from covermove.learning.networks import SparseLinear, SparseObs  # noqa: E402
 from covermove.learning.shaping import shaped_reward  # noqa: E402
 from covermove.learning.team import TeamInterface  # noqa: E402
-from covermove.scenario import load_scenario  # noqa: E402
+from covermove.route import cost  # noqa: E402
+from covermove.route.scenario import load_scenario  # noqa: E402
 
 # --------------------------------------------------------------------------- GAE
 

@@ -12,11 +12,12 @@ import pytest
 from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 
+from covermove.drawing import curves as figures
+from covermove.drawing.plots import save_figure
 from covermove.errors import CovermoveError
-from covermove.learning import figures, runs
+from covermove.learning import runs
 from covermove.learning.config import TrainConfig
 from covermove.learning.trainer import METRIC_FIELDS
-from covermove.plots import save_figure
 
 NAN = float("nan")
 
@@ -111,7 +112,7 @@ def test_run_label_and_group_runs(tmp_path, groups):
 
 
 def test_runs_of_different_scenarios_team_sizes_or_settings_are_different_curves(tmp_path, groups):
-    from covermove.scenario import load_scenario, save_scenario
+    from covermove.route.scenario import load_scenario, save_scenario
 
     m2 = write_run(tmp_path / "m2", [0.1], [1, 2], scenario="M2")
     four = write_run(tmp_path / "four", [0.1], [1, 2], n_robots=4)
@@ -273,7 +274,7 @@ def test_save_figure_writes_a_complete_png(tmp_path, groups):
 
 
 def test_figures_module_needs_no_torch():
-    code = "import sys, covermove.learning.figures; print('torch' in sys.modules, 'matplotlib' in sys.modules)"
+    code = "import sys, covermove.drawing.curves; print('torch' in sys.modules, 'matplotlib' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]
 

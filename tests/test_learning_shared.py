@@ -21,7 +21,7 @@ from covermove.learning.config import TrainConfig  # noqa: E402
 from covermove.learning.distributions import speed_head  # noqa: E402
 from covermove.learning.shared import SharedAgent  # noqa: E402
 from covermove.learning.trainer import Trainer  # noqa: E402
-from covermove.scenario import load_scenario  # noqa: E402
+from covermove.route.scenario import load_scenario  # noqa: E402
 from covermove.solvers import solve  # noqa: E402
 
 
@@ -347,7 +347,7 @@ def exported(tmp_path_factory):
 @pytest.mark.parametrize("n", [2, 3, 5, 16])
 def test_onnxruntime_gives_the_same_guards_and_speeds_as_torch(exported, n):
     """10,000 random states per team size: onnxruntime and torch give the same guards and speeds within 1e-5."""
-    from covermove.deploy import OnnxPolicy
+    from covermove.learning.deploy import OnnxPolicy
     from covermove.learning.runs import load_agent
 
     run, path = exported
@@ -367,14 +367,14 @@ def test_onnxruntime_gives_the_same_guards_and_speeds_as_torch(exported, n):
 
 
 def test_an_exported_policy_runs_without_torch(exported, tmp_path):
-    """In a process where torch cannot be imported, covermove.deploy runs the .onnx file on 8 robots and
+    """In a process where torch cannot be imported, covermove.learning.deploy runs the .onnx file on 8 robots and
     covermove.simulate replays its closed-loop episode."""
     _, path = exported
     code = textwrap.dedent(f"""
         import sys
         sys.modules["torch"] = None  # any import of torch fails
         import covermove
-        from covermove.deploy import OnnxPolicy
+        from covermove.learning.deploy import OnnxPolicy
         scenario = covermove.load_scenario("M3", n_robots=8)
         traj = covermove.simulate(scenario, OnnxPolicy({str(path)!r}).closed_loop(scenario))
         print(traj.steps, traj.robot_positions.shape[1], "torch" in sys.modules and sys.modules["torch"] is not None)
@@ -389,7 +389,7 @@ def test_export_builds_in_the_radius_it_is_given(exported, tmp_path):
     """``export_onnx(..., observe_radius=3)`` writes the actor that hides teammates beyond 3: onnxruntime matches
     torch at that radius, and robot 0 with every teammate beyond 3 acts as it does alone; in the run's own file
     (full sight) it does not."""
-    from covermove.deploy import OnnxPolicy
+    from covermove.learning.deploy import OnnxPolicy
     from covermove.learning.export import export_onnx
     from covermove.learning.runs import load_agent
 

@@ -20,9 +20,9 @@ import pytest
 pytest.importorskip("pyscipopt")
 
 from covermove.errors import CovermoveError
-from covermove.scenario import load_scenario
+from covermove.route.scenario import load_scenario
+from covermove.route.trajectory import replay
 from covermove.solvers import minlp, solve
-from covermove.trajectory import replay
 
 COVERMOVE = Path(sys.executable).with_name("covermove")
 M1_OPTIMUM = 111.92  # docs/model.md §2.7: M1, 3 robots, integer speeds

@@ -10,10 +10,10 @@ import pytest
 from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 
-from covermove import plots
+from covermove.drawing import plots
 from covermove.errors import CovermoveError
-from covermove.scenario import load_scenario
-from covermove.trajectory import replay
+from covermove.route.scenario import load_scenario
+from covermove.route.trajectory import replay
 
 # Bounding overwatch on M1 (zone [13, 37]): both to the near edge, robot 1 crosses while robot 2 guards,
 # then robot 2 crosses while robot 1 guards from the far edge, then both finish.
@@ -207,7 +207,7 @@ def test_missing_matplotlib_is_one_clear_error(m1, monkeypatch):
 
 def test_no_pyplot_needed():
     code = (
-        "import sys; from covermove import plots; from covermove.scenario import load_scenario; "
+        "import sys; from covermove.drawing import plots; from covermove.route.scenario import load_scenario; "
         "plots.plot_environment(load_scenario('M1')); assert 'matplotlib.pyplot' not in sys.modules"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)

@@ -60,7 +60,7 @@ def run(capsys, *argv: str) -> tuple[int, str, str]:
 
 def test_no_method_name_in_the_cli_report_or_adaptation():
     """The CLI, the report and the adaptation experiment name no method: they ask the registry."""
-    for name in ("cli.py", "report.py", "adaptation.py"):
+    for name in ("cli.py", "compare.py", "adaptation.py"):
         text = (SRC / name).read_text()
         for method in ("exact", "baseline", "full-speed", "full_speed"):
             assert not re.search(rf"\b{method}\b", text), (name, method)

@@ -11,10 +11,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from covermove import cost
 from covermove.errors import CovermoveError, PlanError
-from covermove.scenario import load_scenario
-from covermove.trajectory import replay, simulate
+from covermove.route import cost
+from covermove.route.scenario import load_scenario
+from covermove.route.trajectory import replay, simulate
 
 # The docs/model.md §1 worked check: an optimal bounding overwatch for M1 with 2 robots, found by an exact dynamic
 # programme over integer positions and speeds written independently of covermove. Rows: (speeds, guards).

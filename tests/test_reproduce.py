@@ -17,7 +17,7 @@ from covermove.errors import CovermoveError
 from covermove.reproduction import QUICK, reproduce
 from covermove.reproduction import executors as executors_module
 from covermove.reproduction.protocol import build_jobs
-from covermove.scenario import load_scenario
+from covermove.route.scenario import load_scenario
 from covermove.solvers import solve
 
 TINY = """

@@ -19,12 +19,12 @@ torch = pytest.importorskip("torch")
 
 from conftest import TINY, scenario_toml  # noqa: E402
 
+from covermove import ruler as references  # noqa: E402
 from covermove.cli import main  # noqa: E402
 from covermove.errors import CovermoveError  # noqa: E402
-from covermove.learning import references  # noqa: E402
 from covermove.learning.config import TrainConfig  # noqa: E402
 from covermove.learning.trainer import Trainer, train  # noqa: E402
-from covermove.scenario import load_scenario  # noqa: E402
+from covermove.route.scenario import load_scenario  # noqa: E402
 
 
 def small(tiny: Path, **overrides) -> TrainConfig:

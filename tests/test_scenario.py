@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from covermove.errors import ScenarioError
-from covermove.scenario import PRESETS, RiskProfile, dumps, load_scenario, loads, save_scenario
+from covermove.route.scenario import PRESETS, RiskProfile, dumps, load_scenario, loads, save_scenario
 
 COMMON = {
     "dt": 1.0,

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from covermove.errors import CovermoveError
-from covermove.scenario import load_scenario
+from covermove.route.scenario import load_scenario
+from covermove.route.trajectory import replay
 from covermove.solvers import solve
 from covermove.solvers.surrogate import Waypoints, decode, horizon_steps, waypoints
-from covermove.trajectory import replay
 
 pytest.importorskip("optuna")
 

@@ -10,14 +10,14 @@ from typing import Any
 __version__ = "0.1.0"
 
 _LAZY = {
-    "Scenario": "covermove.scenario",
-    "Adversary": "covermove.scenario",
-    "RiskProfile": "covermove.scenario",
-    "load_scenario": "covermove.scenario",
-    "save_scenario": "covermove.scenario",
-    "Trajectory": "covermove.trajectory",
-    "replay": "covermove.trajectory",
-    "simulate": "covermove.trajectory",
+    "Scenario": "covermove.route.scenario",
+    "Adversary": "covermove.route.scenario",
+    "RiskProfile": "covermove.route.scenario",
+    "load_scenario": "covermove.route.scenario",
+    "save_scenario": "covermove.route.scenario",
+    "Trajectory": "covermove.route.trajectory",
+    "replay": "covermove.route.trajectory",
+    "simulate": "covermove.route.trajectory",
     "solve": "covermove.solvers",
     "SolveResult": "covermove.solvers",
     "parallel_env": "covermove.envs.parallel",

@@ -13,9 +13,9 @@ from typing import Any
 import numpy as np
 
 from covermove.errors import CovermoveError
-from covermove.scenario import Scenario
+from covermove.route.scenario import Scenario
+from covermove.route.trajectory import replay, simulate
 from covermove.solvers import SolveResult, check_crossable, get_method, solve
-from covermove.trajectory import replay, simulate
 
 
 def schedule(scenario: Scenario, moves: Sequence[tuple[int, Sequence[float]]]) -> np.ndarray:

@@ -55,7 +55,7 @@ def _rows(text: str, what: str) -> list[list[float]]:
 
 
 def _scenario(args: argparse.Namespace):
-    from covermove.scenario import load_scenario
+    from covermove.route.scenario import load_scenario
 
     overrides: dict[str, Any] = {"n_robots": getattr(args, "robots", None)}
     if getattr(args, "positions", None) is not None:
@@ -64,7 +64,7 @@ def _scenario(args: argparse.Namespace):
 
 
 def _save_plot(fig: Any, path: str) -> None:
-    from covermove.plots import save_figure
+    from covermove.drawing.plots import save_figure
 
     save_figure(fig, path)
     print(f"wrote {path}", file=sys.stderr)
@@ -74,7 +74,7 @@ def _save_plot(fig: Any, path: str) -> None:
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
-    from covermove.scenario import PRESETS, load_scenario
+    from covermove.route.scenario import PRESETS, load_scenario
 
     if args.scenario is None:
         print(f"{'preset':<8}{'route':>7}{'robots':>8}  adversaries (z-set, zone at reference)")
@@ -141,12 +141,12 @@ def _report(result: Any, args: argparse.Namespace) -> None:
         if result.lower_bound is not None and result.finished:
             print(f"  lower bound {result.lower_bound:.4f}, gap {result.gap:.2e}")
     if args.plot:
-        from covermove.plots import plot_trajectory
+        from covermove.drawing.plots import plot_trajectory
 
         label = result.method + (f" ({result.details['mode']})" if "mode" in result.details else "")
         _save_plot(plot_trajectory(result.scenario, result.trajectory, method=label), args.plot)
     if getattr(args, "animate", None):
-        from covermove.animation import save_animation
+        from covermove.drawing.animation import save_animation
 
         save_animation(result.scenario, result.trajectory, args.animate, method=result.method)
         print(f"wrote {args.animate}", file=sys.stderr)
@@ -159,7 +159,7 @@ def _check_plot_path(args: argparse.Namespace) -> None:
     if getattr(args, "plot", None):
         _check_figure_path(args.plot, "--plot")
     if getattr(args, "animate", None):
-        from covermove.animation import check_animation_path
+        from covermove.drawing.animation import check_animation_path
 
         try:
             check_animation_path(args.animate)
@@ -169,8 +169,8 @@ def _check_plot_path(args: argparse.Namespace) -> None:
 
 def _check_figure_path(path: str, flag: str) -> None:
     """A figure file's name must end in a format matplotlib writes; the error names the flag that gave it."""
+    from covermove.drawing.plots import SAVE_FORMATS
     from covermove.errors import CovermoveError
-    from covermove.plots import SAVE_FORMATS
 
     if Path(path).suffix.lower() not in SAVE_FORMATS:
         raise CovermoveError(f"{flag}: {path}: unsupported figure format (use {', '.join(SAVE_FORMATS)})")
@@ -201,7 +201,7 @@ def _parse_move(text: str) -> tuple[int, list[float]]:
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
-    from covermove.report import notice
+    from covermove.compare import notice
     from covermove.solvers import solve
 
     _check_plot_path(args)
@@ -248,7 +248,7 @@ def _is_number_row(row: Any) -> bool:
 def _plan_trajectory(args: argparse.Namespace, plan: dict[str, Any]):
     """Replay a plan on the scenario of ``args``; the plan's own adversary positions unless ``--positions``."""
     from covermove.errors import CovermoveError
-    from covermove.trajectory import replay
+    from covermove.route.trajectory import replay
 
     scenario = _scenario(args)
     n = scenario.n_robots
@@ -285,7 +285,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from covermove import plots
+    from covermove.drawing import plots
 
     if args.plan:
         scenario, trajectory = _plan_trajectory(args, _load_plan(args.plan))
@@ -417,7 +417,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _evaluation_line(summary: dict[str, Any]) -> str:
-    from covermove.learning.references import describe
+    from covermove.ruler import describe
 
     head = f"evaluation at {summary['placements']} placement(s): {summary['finished']} finished"
     if summary.get("mean_gap") is not None:
@@ -432,8 +432,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     require_torch()
     import numpy as np
 
+    from covermove import ruler as references
     from covermove.errors import CovermoveError
-    from covermove.learning import evaluation, references
+    from covermove.learning import evaluation
     from covermove.learning.runs import check_device, load_agent
 
     check_device(args.device)
@@ -498,7 +499,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_curves(args: argparse.Namespace) -> int:
-    from covermove.learning.figures import group_runs, plot_ablation, plot_training_curves
+    from covermove.drawing.curves import group_runs, plot_ablation, plot_training_curves
 
     _check_figure_path(args.out, "--out/-o")
     groups = group_runs(args.run_dirs)
@@ -511,8 +512,8 @@ def cmd_curves(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    from covermove.compare import compare
     from covermove.methods import all_options
-    from covermove.report import compare
 
     methods = [m for m in args.methods.split(",") if m]
     options = {name: getattr(args, name) for name in all_options() if getattr(args, name, None) is not None}

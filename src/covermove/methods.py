@@ -81,7 +81,7 @@ class Method:
         return importlib.import_module(self.module)
 
     def policy(self, scenario: Any, **options: Any) -> Any:
-        """The closed-loop policy (a :data:`covermove.trajectory.Policy`) of a closed-loop method."""
+        """The closed-loop policy (a :data:`covermove.route.trajectory.Policy`) of a closed-loop method."""
         if not self.closed_loop:
             raise CovermoveError(f"method {self.name!r} is open-loop: it has no feedback policy")
         return self.load().policy(scenario, **self.check_options(options))

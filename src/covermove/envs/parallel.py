@@ -11,9 +11,9 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from covermove import cost
 from covermove.envs.route import RENDER_FPS, RENDER_MODES, RouteCore, ScenarioLike, check_options
 from covermove.errors import CovermoveError
+from covermove.route import cost
 
 
 class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
@@ -27,7 +27,7 @@ class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
     - A robot that reaches ``L`` is terminated on that step and leaves ``agents`` afterwards. It still sits at ``L``
       and may still guard (if ``L`` lies in a zone): as in every environment (docs/model.md §2), a finished robot
       stands at speed 0 (the strongest guard) with the guard that minimises the step cost given the live robots'
-      guards — the rule of :func:`covermove.cost.transition`, which the Gymnasium environments share.
+      guards — the rule of :func:`covermove.route.cost.transition`, which the Gymnasium environments share.
     - Every live agent is truncated when ``max_steps`` steps have been taken.
     - Actions of agents that are no longer live are ignored; a live agent without an action is an error.
 

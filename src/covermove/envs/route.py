@@ -1,6 +1,6 @@
 """Gymnasium environments of the route: ``RouteEnv`` (one team) and ``RouteVectorEnv`` (many teams, batched).
 
-Both step through :func:`covermove.cost.transition`, the one cost model (docs/model.md §1) with the rule for
+Both step through :func:`covermove.route.cost.transition`, the one cost model (docs/model.md §1) with the rule for
 finished robots (§2) that the PettingZoo environment shares; the reward is ``−cost``.
 """
 
@@ -16,10 +16,10 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from covermove import cost, encoding
 from covermove.errors import CovermoveError
 from covermove.methods import positive_int
-from covermove.scenario import Scenario, is_schedule, load_scenario
+from covermove.route import cost, encoding
+from covermove.route.scenario import Scenario, is_schedule, load_scenario
 
 ACTION_MODES = ("hybrid", "discrete")
 ENCODINGS = ("weighted_hot", "scalar")
@@ -170,7 +170,7 @@ class RouteCore:
     def transition(
         self, positions: np.ndarray, speeds: np.ndarray, guards: np.ndarray, adversaries: np.ndarray
     ) -> cost.StepResult:
-        """One batched step of every environment (:func:`covermove.cost.transition`: finished robots' actions
+        """One batched step of every environment (:func:`covermove.route.cost.transition`: finished robots' actions
         are ignored)."""
         return cost.transition(self.scenario, positions, speeds, adversaries, guards)
 
@@ -181,7 +181,7 @@ class RouteCore:
         return self._set_table[self._set_rows, rng.integers(0, self._set_sizes, size=(rows, self.m))]
 
     def make_renderer(self) -> Any:
-        from covermove.envs.render import RouteRenderer
+        from covermove.drawing.render import RouteRenderer
 
         return RouteRenderer(self.scenario)
 
@@ -195,7 +195,7 @@ class RouteEnv(gym.Env[np.ndarray, Any]):
     ``clip(s + v·dt, 0, L)``; a robot inside an adversary's impact zone that guards it multiplies that
     adversary's risk to every robot by ``α = 1 − β·(vmax − |v|)/vmax`` (guards stack multiplicatively). The team
     pays a time penalty per unfinished robot and the guarded risk of every robot; the step cost is computed by
-    :func:`covermove.cost.step`, the project's one cost model, after the move.
+    :func:`covermove.route.cost.step`, the project's one cost model, after the move.
 
     ## Action Space
 

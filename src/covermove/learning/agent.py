@@ -22,7 +22,7 @@ import torch
 from torch import nn
 
 from covermove.learning.distributions import Action, ActionDistribution, SpeedHead
-from covermove.scenario import Scenario
+from covermove.route.scenario import Scenario
 
 
 @dataclass

@@ -18,7 +18,7 @@ from covermove.learning.agent import Context, TeamAgent
 from covermove.learning.distributions import ActionDistribution, SpeedHead
 from covermove.learning.networks import SparseLinear, mlp
 from covermove.learning.team import TeamInterface
-from covermove.scenario import Scenario
+from covermove.route.scenario import Scenario
 
 
 class CentralAgent(TeamAgent):

@@ -271,7 +271,7 @@ class TrainConfig:
             raise CovermoveError(f"{source}: {str(exc).removeprefix('training config: ')}") from None
 
     def save(self, path: Path) -> None:
-        from covermove.io import write_text_atomic
+        from covermove.files import write_text_atomic
 
         write_text_atomic(path, json.dumps(self.to_json(), indent=1) + "\n")
 

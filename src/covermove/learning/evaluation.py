@@ -2,7 +2,7 @@
 
 All placements are rolled out at once in one native vector environment (one row per placement). An episode in
 which some robot does not reach ``L`` is reported as unfinished, never by its cost (docs/model.md §2.7). The
-reference of each placement is the certified optimum where it can be computed (:mod:`~covermove.learning.references`
+reference of each placement is the certified optimum where it can be computed (:mod:`~covermove.ruler`
 says what it is otherwise), and every row names it.
 """
 
@@ -18,7 +18,7 @@ import torch
 
 from covermove.envs.route import RouteVectorEnv
 from covermove.learning.agent import TeamAgent
-from covermove.scenario import Scenario
+from covermove.route.scenario import Scenario
 
 
 def placements(scenario: Scenario, limit: int, seed: int = 0) -> np.ndarray:

@@ -5,7 +5,7 @@ The graph takes ``robots`` ``(B, n)`` and ``adversaries`` ``(B, m)`` (float64; `
 or the Beta's mode; a categorical's argmax for D-PPO) and the guard of the highest score. Only that path is
 exported — sampling and the log-gamma of the densities are training-time operations. Each robot's outputs depend on
 its own observation only, so a robot can run the file on its own view. onnxruntime alone runs it
-(:class:`covermove.deploy.OnnxPolicy`), without torch.
+(:class:`covermove.learning.deploy.OnnxPolicy`), without torch.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ class DeterministicActor(nn.Module):
 def export_onnx(run_dir: str | Path, path: str | Path, observe_radius: float | None = None) -> Path:
     """Write the run's deterministic per-robot actor to ``path`` (atomically); a centralised run is refused.
     ``observe_radius`` is built into the file: ``None`` the run's own, ``math.inf`` every teammate."""
-    from covermove.io import write_bytes_atomic
+    from covermove.files import write_bytes_atomic
     from covermove.learning.runs import load_agent
 
     path = Path(path)

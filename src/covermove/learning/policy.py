@@ -1,7 +1,7 @@
 """A trained team as a closed-loop policy and as the registry's method ``policy:RUN_DIR``.
 
 The policy acts deterministically (Beta mode or atom, categorical argmax). It follows the environments' rule for
-finished robots (docs/model.md §2.4) — its speeds and guards are those :func:`covermove.cost.transition` applies —
+finished robots (docs/model.md §2.4) — its speeds and guards are those :func:`covermove.route.cost.transition` applies —
 so a replay of its plan costs exactly what the environment charged. A shared policy acts for a team of any size; a
 centralised one only for the size it was trained on.
 """
@@ -13,11 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
-from covermove import cost
 from covermove.errors import CovermoveError
 from covermove.learning.runs import load_agent
-from covermove.scenario import Scenario
-from covermove.trajectory import simulate
+from covermove.route import cost
+from covermove.route.scenario import Scenario
+from covermove.route.trajectory import simulate
 
 
 class LearnedPolicy:

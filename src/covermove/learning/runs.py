@@ -32,11 +32,11 @@ from typing import Any
 import torch
 
 from covermove.errors import CovermoveError
-from covermove.io import write_bytes_atomic, write_text_atomic
+from covermove.files import write_bytes_atomic, write_text_atomic
 from covermove.learning.agent import TeamAgent
 from covermove.learning.config import TrainConfig
 from covermove.learning.distributions import speed_head
-from covermove.scenario import Scenario, load_scenario
+from covermove.route.scenario import Scenario, load_scenario
 
 CONFIG, SCENARIO, REFERENCES = "config.json", "scenario.toml", "references.json"
 METRICS, EVALUATION, CHECKPOINT, MODEL = "metrics.csv", "evaluation.json", "checkpoint.pt", "model.pt"

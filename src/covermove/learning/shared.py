@@ -42,7 +42,7 @@ from covermove.learning.agent import Context, TeamAgent
 from covermove.learning.config import CRITIC_ENCODERS, CRITICS, TEAMMATE_POOLS
 from covermove.learning.distributions import ActionDistribution, SpeedHead
 from covermove.learning.networks import Activation, SparseLinear, SparseObs, activate, linear, pool, weighted_hot_cells
-from covermove.scenario import Scenario
+from covermove.route.scenario import Scenario
 
 
 def adversary_descriptors(scenario: Scenario) -> torch.Tensor:

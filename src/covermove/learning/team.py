@@ -2,8 +2,8 @@
 built from positions, with the robots optionally presented sorted by position.
 
 Robots are interchangeable, so with ``sort_robots`` the network sees them sorted by position and its slot ``k``
-acts for the robot at rank ``k``. Observations use the project's encodings (:mod:`covermove.encoding`), the same the
-environments use.
+acts for the robot at rank ``k``. Observations use the project's encodings (:mod:`covermove.route.encoding`), the
+same the environments use.
 
 The weighted-hot codes (``weighted_hot`` and ``relative``) are mostly zeros: every block of cells holds at most
 two non-zero weights, those of the two cells around the value. The network therefore receives them compactly, as a
@@ -17,9 +17,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from covermove import encoding
 from covermove.learning.networks import SparseObs
-from covermove.scenario import Scenario
+from covermove.route import encoding
+from covermove.route.scenario import Scenario
 
 ENCODINGS = ("relative", "weighted_hot", "scalar")
 """The centralised learner's observation codes (docs/model.md §6.1): the environments' ``weighted_hot`` and
@@ -131,7 +131,7 @@ class TeamInterface:
 
 def _cells(x: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
     """The lower cell ``⌊x⌋`` (int64) and ``frac(x)`` (float32) of every value, exactly as
-    :func:`covermove.encoding.weighted_hot` computes them for a code of ``size`` cells."""
+    :func:`covermove.route.encoding.weighted_hot` computes them for a code of ``size`` cells."""
     x = np.clip(x, 0.0, size - 1)
     low = np.minimum(np.floor(x).astype(np.int64), size - 2) if size > 1 else np.zeros(x.shape, np.int64)
     return low, (x - low).astype(np.float32)

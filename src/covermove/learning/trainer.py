@@ -30,9 +30,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from covermove import ruler as references
 from covermove.envs.route import RouteVectorEnv
 from covermove.errors import CovermoveError, TrainingInterrupted
-from covermove.learning import evaluation, references, runs
+from covermove.learning import evaluation, runs
 from covermove.learning.advantages import compute_gae
 from covermove.learning.agent import TeamAgent
 from covermove.learning.config import TrainConfig
@@ -41,7 +42,7 @@ from covermove.learning.ppo import GroupBatch, update
 from covermove.learning.shaping import plain_reward, shaped_reward
 from covermove.learning.value_norm import ValueNorm
 from covermove.locks import LOCK_NAME, FolderLock
-from covermove.scenario import Scenario, load_scenario, save_scenario
+from covermove.route.scenario import Scenario, load_scenario, save_scenario
 
 METRIC_FIELDS = (
     "update", "env_steps", "wall_seconds", "steps_per_second", "learning_rate", "entropy_coef",
@@ -257,7 +258,7 @@ class Trainer:
             "references": table,
         }
         runs.write_json(self.run_dir / runs.REFERENCES, self.references)
-        from covermove.io import write_text_atomic
+        from covermove.files import write_text_atomic
 
         write_text_atomic(self.run_dir / runs.METRICS, ",".join(METRIC_FIELDS) + "\n")
         self.save_checkpoint()
@@ -624,7 +625,7 @@ def _slot_acting(robots: np.ndarray, order: np.ndarray | None, scenario: Scenari
 def _trim_metrics(path: Path, update: int) -> None:
     """Keep the metric rows up to the checkpoint's update (the later ones will be written again). A partial last
     row (a run killed while appending) is dropped; any other malformed row is refused."""
-    from covermove.io import write_text_atomic
+    from covermove.files import write_text_atomic
 
     if not path.exists():
         raise CovermoveError(f"{path}: missing")

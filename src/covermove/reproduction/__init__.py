@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from covermove.errors import CovermoveError
-from covermove.io import write_text_atomic
+from covermove.files import write_text_atomic
 from covermove.locks import LOCK_NAME, FolderLock
 from covermove.reproduction.executors import executor
 from covermove.reproduction.jobs import discard_run, run_job
@@ -78,8 +78,8 @@ def reproduce(
     (:class:`Stopped` for a signal); the jobs that finished are kept, and a rerun resumes the others. ``log``
     receives one line once everything is validated, before the work starts, and one per job that runs again
     because its files are gone."""
-    from covermove.report import _file_stems
-    from covermove.scenario import load_scenario
+    from covermove.compare import _file_stems
+    from covermove.route.scenario import load_scenario
 
     protocol = check(_protocol(protocol))
     if isinstance(out, str) and not out.strip():

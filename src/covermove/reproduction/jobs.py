@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from covermove.errors import CovermoveError
-from covermove.io import write_text_atomic
+from covermove.files import write_text_atomic
 from covermove.reproduction.protocol import Job
 
 SOLUTIONS, FIGURES, RUNS = "solutions", "figures", "runs"
@@ -49,7 +49,7 @@ def run_job(job_data: dict[str, Any], out: str) -> dict[str, Any]:
 
 
 def _solve(job: Job, out: Path) -> dict[str, Any]:
-    from covermove.scenario import load_scenario
+    from covermove.route.scenario import load_scenario
     from covermove.solvers import solve
 
     scenario = load_scenario(job.scenario, n_robots=job.n_robots)
@@ -64,7 +64,7 @@ def _train(job: Job, out: Path) -> dict[str, Any]:
 
     from covermove.learning.config import TrainConfig
     from covermove.learning.trainer import Trainer
-    from covermove.scenario import load_scenario
+    from covermove.route.scenario import load_scenario
     from covermove.solvers import solve
 
     torch.set_num_threads(1)  # one job per core
@@ -115,7 +115,7 @@ def _shipped(job: Job, out: Path) -> dict[str, Any]:
 
     from covermove.learning import evaluation
     from covermove.learning.runs import load_agent, read_json
-    from covermove.scenario import load_scenario
+    from covermove.route.scenario import load_scenario
     from covermove.solvers import solve
 
     assert job.shipped is not None
@@ -160,7 +160,7 @@ def _result_fields(result: Any) -> dict[str, Any]:
 
 
 def _write_solution(out: Path, job: Job, scenario: Any, result: Any) -> None:
-    from covermove.plots import plot_trajectory, save_figure
+    from covermove.drawing.plots import plot_trajectory, save_figure
 
     write_text_atomic(out / SOLUTIONS / f"{job.id}.json", json.dumps(result.to_json()) + "\n")
     title = f"{scenario.name}, {job.row}" + (f" (seed {job.train['seed']})" if job.train else "")

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from covermove.io import write_text_atomic
+from covermove.files import write_text_atomic
 from covermove.reproduction.jobs import FIGURES, RUNS
 from covermove.reproduction.protocol import Protocol
 from covermove.reproduction.rows import ABLATIONS, BASE_LEARNER, FIGURE_ROWS, LEARNERS, PAPER_TABLE
@@ -17,7 +17,7 @@ from covermove.reproduction.table import Cell, scenario_table, summary_table
 
 def draw_figures(out: Path, records: Sequence[dict[str, Any]], scenarios: dict[str, Any]) -> dict[str, list[str]]:
     """Environment, training-curve and ablation figures per scenario; returns their paths by kind."""
-    from covermove.plots import plot_environment, save_figure
+    from covermove.drawing.plots import plot_environment, save_figure
 
     drawn: dict[str, list[str]] = {"environment": [], "training": [], "ablation": []}
     for key, scenario in scenarios.items():
@@ -48,8 +48,8 @@ def _runs(out: Path, records: Sequence[dict[str, Any]], key: str, row: str, tabl
 
 
 def _curves(out: Path, key: str, groups: dict[str, list[Path]], name: str) -> str:
-    from covermove.learning.figures import plot_training_curves, reference_cost
-    from covermove.plots import save_figure
+    from covermove.drawing.curves import plot_training_curves, reference_cost
+    from covermove.drawing.plots import save_figure
 
     first = next(iter(groups.values()))[0]
     fig = plot_training_curves(
@@ -61,8 +61,8 @@ def _curves(out: Path, key: str, groups: dict[str, list[Path]], name: str) -> st
 
 
 def _ablation(out: Path, key: str, groups: dict[str, list[Path]], name: str) -> str:
-    from covermove.learning.figures import plot_ablation
-    from covermove.plots import save_figure
+    from covermove.drawing.curves import plot_ablation
+    from covermove.drawing.plots import save_figure
 
     fig = plot_ablation(groups, x="wall_seconds", targets=(5.0,), title=f"{name}: ablation (the paper's Fig. 6)")
     path = Path(FIGURES) / f"{key}_ablation.png"

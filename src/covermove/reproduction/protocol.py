@@ -14,7 +14,7 @@ from typing import Any
 
 from covermove.errors import CovermoveError
 from covermove.reproduction.rows import ABLATIONS, BASE_LEARNER, LEARNERS, SOLVERS
-from covermove.scenario import Scenario
+from covermove.route.scenario import Scenario
 
 PROTOCOL_FILE = "protocol.json"
 

@@ -139,7 +139,7 @@ def missing_output(out: Path, job: Job, record: dict[str, Any]) -> str | None:
         run = out / record["run_dir"]
         if not run.is_dir():
             return f"its run folder {run} is missing"
-        from covermove.learning.figures import check_run
+        from covermove.drawing.curves import check_run
 
         try:
             check_run(run)

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from covermove.reproduction.protocol import Protocol
-    from covermove.scenario import Scenario
+    from covermove.route.scenario import Scenario
 
 Paper = Mapping[str, tuple[float, float | None] | None]
 """The paper's Table I entries of a row per preset: mean reward −J/20 and its ± over seeds (``None``: N/A)."""

@@ -17,9 +17,9 @@ import numpy as np
 
 from covermove.errors import CovermoveError, ProblemTooLarge
 from covermove.methods import METHODS, Method, Option, get_method, register
-from covermove.scenario import Scenario, load_scenario
+from covermove.route.scenario import Scenario, load_scenario
+from covermove.route.trajectory import replay
 from covermove.solvers.result import SolveResult
-from covermove.trajectory import replay
 
 __all__ = ["METHODS", "Method", "Option", "Plan", "SolveResult", "check_crossable", "get_method", "register", "solve"]
 

@@ -12,7 +12,7 @@ For each state the kernel enumerates joint speeds depth first, slot ``S−1`` fi
 * co-located slots of one class are interchangeable: they take non-decreasing speed levels (multisets, §3.2);
 * a slot whose higher levels all land on ``L`` takes only the lowest of them, and a slot at ``L`` only level 0
   (§3.2: the same next state with a guard factor at least as strong);
-* the cost model's ingredients are tables built once by the caller from :mod:`covermove.cost`: the unguarded
+* the cost model's ingredients are tables built once by the caller from :mod:`covermove.route.cost`: the unguarded
   risk per cell (``raw_t``) and the guard factor per (cell, level) (``factor_t``, here as target lists);
 * the guard search keeps, per depth, the set of guard-product vectors ``G`` that the chosen slots' assignments can
   produce (duplicates removed); a slot with one target is folded into a product; slot 0, innermost, is solved

@@ -12,9 +12,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from covermove import cost
 from covermove.errors import CovermoveError, ProblemTooLarge
-from covermove.scenario import Scenario
+from covermove.route import cost
+from covermove.route.scenario import Scenario
 from covermove.solvers import Plan
 from covermove.solvers.lattice import check_levels
 

@@ -11,7 +11,7 @@ Two kernels run the sweep (``kernel=``):
 * ``"numba"`` (the default): the compiled kernel of :mod:`covermove.solvers._kernels`, on every core; co-located
   robots take multisets of speeds and dominated speeds are skipped (§3.2); the guard search is exact (§3.3);
 * ``"numpy"``: the reference — vectorised over all states and joint speed *tuples* of a stage, with the guard
-  search of :func:`covermove.cost.best_guard_risk_rm`. The tests check the kernel against it.
+  search of :func:`covermove.route.cost.best_guard_risk_rm`. The tests check the kernel against it.
 
 Both read the cost model's ingredients (:class:`~covermove.solvers.lattice.CostTables`); ties between joint speeds
 go to the lexicographically smallest speed vector over the robots in sorted order, within a relative tolerance of
@@ -32,9 +32,9 @@ from math import comb
 
 import numpy as np
 
-from covermove import cost
 from covermove.errors import CovermoveError, ProblemTooLarge
-from covermove.scenario import Scenario
+from covermove.route import cost
+from covermove.route.scenario import Scenario
 from covermove.solvers import Plan
 from covermove.solvers.lattice import (
     TIE_TOLERANCE,
@@ -642,7 +642,7 @@ class ExactPolicy:
     It is the stationary optimum (the shortest path to ``L``, without a horizon): where ``max_steps`` binds, use
     the open-loop :func:`plan`, which then solves over time layers.
 
-    Call it as a :data:`covermove.trajectory.Policy`: ``policy(robot_positions, adversary_positions, t)``.
+    Call it as a :data:`covermove.route.trajectory.Policy`: ``policy(robot_positions, adversary_positions, t)``.
     """
 
     def __init__(

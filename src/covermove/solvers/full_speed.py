@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from covermove.scenario import Scenario
+from covermove.route.scenario import Scenario
 from covermove.solvers import Plan, crossing_steps
 
 

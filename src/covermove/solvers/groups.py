@@ -23,9 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from covermove import cost
 from covermove.errors import CovermoveError, ProblemTooLarge
-from covermove.scenario import Scenario
+from covermove.route import cost
+from covermove.route.scenario import Scenario
 from covermove.solvers import Plan
 from covermove.solvers.exact import (
     MEMORY_LIMIT_BYTES,
@@ -263,8 +263,8 @@ def best_group_guards(
     Robots with equal guard factors are interchangeable: only how many of each kind guard each adversary matters.
     The kinds with one useful target take it; the compositions of every contested kind but the largest are
     enumerated, and the largest is placed by the greedy rule (exact for interchangeable robots). The factors and
-    risks are the cost model's (:func:`covermove.cost.risk_and_zones`, :func:`~covermove.cost.guard_alpha`,
-    :func:`~covermove.cost.guard_factors`); ``-1`` marks a robot whose guard cannot lower the risk.
+    risks are the cost model's (:func:`covermove.route.cost.risk_and_zones`, :func:`~covermove.route.cost.guard_alpha`,
+    :func:`~covermove.route.cost.guard_factors`); ``-1`` marks a robot whose guard cannot lower the risk.
     """
     z = np.asarray(adversary_positions, dtype=np.float64)
     raw, in_zone = cost.risk_and_zones(scenario, np.asarray(next_positions, dtype=np.float64)[None], z[None])
@@ -323,7 +323,7 @@ def _compositions(total: int, parts: int) -> list[tuple[int, ...]]:
 
 
 def _guards_for(scenario: Scenario, z: Sequence[float], speeds: np.ndarray) -> np.ndarray:
-    """The best guards of every step of a plan (positions followed through :func:`covermove.cost.move`)."""
+    """The best guards of every step of a plan (positions followed through :func:`covermove.route.cost.move`)."""
     positions = scenario.start_positions.copy()
     rows = []
     for v in speeds:
@@ -464,7 +464,7 @@ class GroupPolicy:
     every step looks their optimal speeds up in that split's value function for the current placement, re-planning
     when an adversary moves. Guards are the exact best of each step.
 
-    Call it as a :data:`covermove.trajectory.Policy`: ``policy(robot_positions, adversary_positions, t)``.
+    Call it as a :data:`covermove.route.trajectory.Policy`: ``policy(robot_positions, adversary_positions, t)``.
     """
 
     def __init__(

@@ -7,9 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from covermove import cost
 from covermove.errors import CovermoveError, ProblemTooLarge
-from covermove.scenario import Scenario
+from covermove.route import cost
+from covermove.route.scenario import Scenario
 
 
 def default_levels(scenario: Scenario) -> int:
@@ -173,8 +173,8 @@ class SlotLayout:
 @dataclass(frozen=True)
 class CostTables:
     """The cost model's ingredients per grid cell and speed level, for one adversary placement (never a second
-    formula: :func:`covermove.cost.risk_and_zones`, :func:`~covermove.cost.guard_alpha` and
-    :func:`~covermove.cost.guard_factors` build them)."""
+    formula: :func:`covermove.route.cost.risk_and_zones`, :func:`~covermove.route.cost.guard_alpha` and
+    :func:`~covermove.route.cost.guard_factors` build them)."""
 
     raw_t: np.ndarray  # (m, G) unguarded risk η·f_j at each cell
     factor_t: np.ndarray  # (m, G·(K+1)) guard factor at (cell, level): α inside the zone, 1 outside

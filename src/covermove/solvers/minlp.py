@@ -41,11 +41,11 @@ import numpy as np
 import pyscipopt
 from pyscipopt import quicksum
 
-from covermove import cost
 from covermove.errors import CovermoveError
-from covermove.scenario import Scenario
+from covermove.route import cost
+from covermove.route.scenario import Scenario
+from covermove.route.trajectory import replay
 from covermove.solvers import Plan, crossing_steps
-from covermove.trajectory import replay
 
 SEED = 12345
 """SCIP's random seed shift: fixed, so that a run (single-threaded) is repeatable."""

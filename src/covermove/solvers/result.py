@@ -7,8 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from covermove.scenario import Scenario
-from covermove.trajectory import Trajectory
+from covermove.route.scenario import Scenario
+from covermove.route.trajectory import Trajectory
 
 
 @dataclass(frozen=True)

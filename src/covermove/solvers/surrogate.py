@@ -19,7 +19,7 @@ for a Gaussian process in a few hundred evaluations, so the plan is parametrised
   (docs/model.md §2.4).
 
 Guards are the best of each step (``Plan.guards = None``), so each trial is scored by replaying the decoded
-speeds through the cost model (:func:`covermove.trajectory.replay`, docs/model.md §1.5–§1.6). The first trial is
+speeds through the cost model (:func:`covermove.route.trajectory.replay`, docs/model.md §1.5–§1.6). The first trial is
 the full-speed plan (every wait 0, every speed ``vmax``), so the result is never worse than full speed. The study
 stops after ``budget`` trials or ``time_limit`` seconds, whichever comes first; with a fixed seed and a budget that
 the time limit does not cut, the result is deterministic.
@@ -35,11 +35,11 @@ from typing import Any
 
 import numpy as np
 
-from covermove import cost
 from covermove.errors import CovermoveError
-from covermove.scenario import Scenario
+from covermove.route import cost
+from covermove.route.scenario import Scenario
+from covermove.route.trajectory import replay
 from covermove.solvers import Plan, crossing_steps
-from covermove.trajectory import replay
 
 PARAMETRISATION = "waypoint waits and segment speeds"
 N_STARTUP_TRIALS = 10

@@ -3,10 +3,10 @@
 One frame per step (and one for the start). The upper panel draws each adversary's risk profile ``η·f_j`` at
 its current position (dashed) and, filled, the discounted risk ``G_j·η·f_j`` of that step, with ``G_j`` written
 beside it. The lower panel gives every robot its own lane across the route, over the zones shaded by their risk
-(as in :func:`covermove.plots.plot_trajectory`): a robot that guards is drawn filled in the colour of the adversary
-it guards, with an arrow to that adversary; a robot that does not guard is hollow. Every number comes from the
-:class:`~covermove.trajectory.Trajectory` (positions, speeds, guards, risk, time penalty); ``G_j`` is computed by
-the functions of :mod:`covermove.cost` (docs/model.md §1.5).
+(as in :func:`covermove.drawing.plots.plot_trajectory`): a robot that guards is drawn filled in the colour of the
+adversary it guards, with an arrow to that adversary; a robot that does not guard is hollow. Every number comes from the
+:class:`~covermove.route.trajectory.Trajectory` (positions, speeds, guards, risk, time penalty); ``G_j`` is computed by
+the functions of :mod:`covermove.route.cost` (docs/model.md §1.5).
 
 GIF needs only matplotlib (Pillow ships with it); MP4 needs ``ffmpeg`` on the ``PATH``. Files are written
 atomically: to a temporary file in the same folder, then renamed.
@@ -23,12 +23,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from covermove import cost
+from covermove.drawing.style import STYLE, adversary_colours, matplotlib, peak_risk, route_grid, text_label, zone_image
 from covermove.errors import CovermoveError
-from covermove.io import write_atomic
-from covermove.plots import _STYLE, _label, _matplotlib, _peak_risk, _route_grid, _zone_image, adversary_colours
-from covermove.scenario import Scenario
-from covermove.trajectory import Trajectory
+from covermove.files import write_atomic
+from covermove.route import cost
+from covermove.route.scenario import Scenario
+from covermove.route.trajectory import Trajectory
 
 if TYPE_CHECKING:
     from matplotlib.animation import FuncAnimation
@@ -47,8 +47,8 @@ BOTTOM_INCHES = 0.68  # axis label and caption below them
 def guard_discounts(scenario: Scenario, trajectory: Trajectory) -> np.ndarray:
     """``G_j`` of every step, ``(T, m)``: the product of the guard factors on adversary ``j`` (docs/model.md §1.5).
 
-    Computed from the trajectory's positions after each move, speeds and guards by :mod:`covermove.cost`
-    (:func:`~covermove.cost.guard_factors`, :func:`~covermove.cost.guard_products_rm`); 1 means unguarded.
+    Computed from the trajectory's positions after each move, speeds and guards by :mod:`covermove.route.cost`
+    (:func:`~covermove.route.cost.guard_factors`, :func:`~covermove.route.cost.guard_products_rm`); 1 means unguarded.
     """
     speeds = np.asarray(trajectory.speeds, dtype=np.float64)
     guards = np.asarray(trajectory.guards, dtype=np.int64)
@@ -85,7 +85,7 @@ def check_animation_path(path: str | os.PathLike[str]) -> Path:
 
 
 def _ffmpeg_available() -> bool:
-    _matplotlib()
+    matplotlib()
     from matplotlib import animation
 
     return bool(animation.writers.is_available("ffmpeg"))
@@ -148,17 +148,17 @@ def animate_trajectory(
     Its frames are ``0..T`` (the start, then each step), followed by the last one repeated for ``hold_seconds``.
     Save it with :func:`save_animation`, or show it in a notebook with ``.to_jshtml()``.
     """
-    mpl = _matplotlib()
+    mpl = matplotlib()
     from matplotlib.animation import FuncAnimation
 
     data = _frames(scenario, trajectory)
-    with mpl.rc_context(_STYLE):
+    with mpl.rc_context(STYLE):
         drawing = _Drawing(mpl, scenario, data, _title(scenario, trajectory, method))
     steps = data.speeds.shape[0]
     order = [*range(steps + 1), *([steps] * round(hold_seconds * fps))]
 
     def draw(frame: int) -> list[Any]:
-        with mpl.rc_context(_STYLE):
+        with mpl.rc_context(STYLE):
             drawing.frame(frame)
         return []
 
@@ -248,7 +248,11 @@ def _gif_writer(fps: float, hold_seconds: float, key_colours: list[Any]) -> Any:
 
 def _title(scenario: Scenario, trajectory: Trajectory, method: str | None) -> str:
     n = trajectory.robot_positions.shape[1]
-    head = _label(scenario.name) + (f" — {_label(method)}" if method else "") + f", {n} robot{'s' if n != 1 else ''}"
+    head = (
+        text_label(scenario.name)
+        + (f" — {text_label(method)}" if method else "")
+        + f", {n} robot{'s' if n != 1 else ''}"
+    )
     if trajectory.finished:
         return f"{head}: team cost J = {trajectory.cost:.2f} in {trajectory.steps} steps"
     return f"{head}: unfinished after {trajectory.steps} steps (not a crossing, docs/model.md §2.7)"
@@ -285,7 +289,7 @@ class _Drawing:
         self.views: dict[tuple[float, ...], Any] = {}
         self.moving: list[Any] = []  # the artists of the current frame
         n, m = scenario.n_robots, scenario.n_adversaries
-        self.top = max((_peak_risk(scenario, j) for j in range(m)), default=1.0) or 1.0
+        self.top = max((peak_risk(scenario, j) for j in range(m)), default=1.0) or 1.0
         lanes_height = 0.42 * n + 0.55
         height = TOP_INCHES + 1.45 + lanes_height + BOTTOM_INCHES
         height = (2 * round(height * DPI / 2) + 1e-3) / DPI  # an even number of pixels, as H.264 needs
@@ -360,7 +364,7 @@ class _Drawing:
             fill.set_alpha(FILL_ALPHA)
             keep(fill)
             by = [i + 1 for i in range(n) if targets[i] == j]
-            name = _label(adversary.name, 16)
+            name = text_label(adversary.name, 16)
             label = (
                 f"{name}: G = {discounts[j]:.3g}  (robot{'s' if len(by) > 1 else ''} {_ranges(by)})"
                 if by
@@ -455,7 +459,7 @@ class _Drawing:
             )
             if step >= 1:
                 notes += [
-                    f"{_label(a.name, 16)} moved {data.placement[step - 1, j]:g} → {z[j]:g}"
+                    f"{text_label(a.name, 16)} moved {data.placement[step - 1, j]:g} → {z[j]:g}"
                     for j, a in enumerate(scenario.adversaries)
                     if data.placement[step - 1, j] != z[j]
                 ]
@@ -474,8 +478,8 @@ class _Drawing:
         key = tuple(float(v) for v in z)
         if key not in self.views:
             scenario = self.scenario
-            grid = _route_grid(scenario, z[None])
+            grid = route_grid(scenario, z[None])
             raw, in_zone = cost.risk_and_zones(scenario, grid[None], z[None])
-            band = _zone_image(scenario, z[None], self.colours, 400).transpose(1, 0, 2)  # (1, 400, 4) along the route
+            band = zone_image(scenario, z[None], self.colours, 400).transpose(1, 0, 2)  # (1, 400, 4) along the route
             self.views[key] = (grid, raw[0], in_zone[0], band)
         return self.views[key]

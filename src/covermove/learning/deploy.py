@@ -12,9 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from covermove import cost
 from covermove.errors import CovermoveError
-from covermove.scenario import Scenario
+from covermove.route import cost
+from covermove.route.scenario import Scenario
 
 INPUTS, OUTPUTS = ("robots", "adversaries"), ("speeds", "guards")
 
@@ -51,8 +51,8 @@ class OnnxPolicy:
         return speeds, guards
 
     def closed_loop(self, scenario: Scenario) -> Any:
-        """A :data:`covermove.trajectory.Policy` on ``scenario``: its speeds, and the guards that
-        :func:`covermove.cost.transition` applies (a finished robot's action is ignored)."""
+        """A :data:`covermove.route.trajectory.Policy` on ``scenario``: its speeds, and the guards that
+        :func:`covermove.route.cost.transition` applies (a finished robot's action is ignored)."""
 
         def act(robot_positions: np.ndarray, adversary_positions: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
             robots, adversaries = robot_positions[None], adversary_positions[None]

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from covermove.errors import PlanError
-from covermove.guard_search import best_guard_risk_rm
-from covermove.scenario import Scenario
+from covermove.route.guard_search import best_guard_risk_rm
+from covermove.route.scenario import Scenario
 
 NO_GUARD = -1
 

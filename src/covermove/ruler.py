@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from covermove.errors import CovermoveError
-from covermove.scenario import Scenario, dumps
+from covermove.route.scenario import Scenario, dumps
 
 PREFERENCE = ("exact", "groups", "baseline")
 """Reference methods, best first: the certified optimum, the group planner (an upper bound, exact when the optimum
@@ -170,7 +170,7 @@ def _cache_get(scenario: Scenario, method: str, placement: Sequence[float]) -> d
 
 
 def _cache_put(scenario: Scenario, method: str, placement: Sequence[float], entry: dict[str, Any]) -> None:
-    from covermove.io import write_text_atomic
+    from covermove.files import write_text_atomic
 
     try:
         write_text_atomic(cache_dir() / f"{_key(scenario, method, placement)}.json", json.dumps(entry) + "\n")

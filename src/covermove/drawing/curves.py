@@ -21,9 +21,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from covermove.drawing.style import STYLE, matplotlib, text_label
 from covermove.errors import CovermoveError
 from covermove.learning.config import TrainConfig
-from covermove.plots import _STYLE, _label, _matplotlib
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -164,7 +164,7 @@ def _setting(run_dir: Path) -> _Setting:
     data = config.to_json()
     saved = run_dir / SCENARIO_FILE
     if saved.is_file():
-        from covermove.scenario import loads
+        from covermove.route.scenario import loads
 
         try:
             text = saved.read_text(encoding="utf-8")
@@ -287,7 +287,7 @@ def _load_groups(groups: Mapping[str, Sequence[RunDir]], x: str) -> list[tuple[s
             run_dirs = [run_dirs]  # one run folder, not a sequence of characters
         run_dirs = list(run_dirs)
         if not run_dirs:
-            raise CovermoveError(f"group {_label(name)!r}: no run folders")
+            raise CovermoveError(f"group {text_label(name)!r}: no run folders")
         runs = []
         for run_dir in run_dirs:
             path = Path(run_dir)
@@ -502,7 +502,7 @@ def _targets(ax: Axes, targets: Sequence[float]) -> list[float]:
 
 
 def _x_axis(ax: Axes, x: str) -> None:
-    mpl = _matplotlib()
+    mpl = matplotlib()
     ax.set_xlabel(X_AXES[x][0])
     ax.set_xlim(left=0)
     if x == "env_steps":
@@ -518,14 +518,14 @@ def _legend(
     extra: list[tuple[object, str]],
 ) -> None:
     """One legend under the panels: each group with its number of seeds, then the markers and reference lines."""
-    mpl = _matplotlib()
+    mpl = matplotlib()
     handles: list[object] = []
     labels: list[str] = []
     for k, ((name, runs), colour) in enumerate(zip(loaded, colours, strict=True)):
         line = mpl.lines.Line2D([], [], color=colour, lw=1.6, ls=GROUP_LINESTYLES[k % len(GROUP_LINESTYLES)])
         patch = mpl.patches.Patch(facecolor=colour, alpha=0.2, edgecolor="none")
         handles.append((patch, line) if len(runs) > 1 else line)
-        labels.append(f"{_label(name)} ({len(runs)} seed{'s' if len(runs) != 1 else ''})")
+        labels.append(f"{text_label(name)} ({len(runs)} seed{'s' if len(runs) != 1 else ''})")
     ncol = len(handles) + len(extra)
     if ncol > 4:  # groups first, row by row, then the markers and lines from a fresh row
         ncol = min(max(len(handles), 2), 4)
@@ -550,7 +550,7 @@ def _legend(
 
 
 def _marker_handle() -> object:
-    mpl = _matplotlib()
+    mpl = matplotlib()
     return mpl.lines.Line2D(
         [], [], ls="", marker="o", markersize=4.5, markerfacecolor="white", markeredgecolor="0.3", markeredgewidth=1.1
     )
@@ -604,8 +604,8 @@ def plot_training_curves(
     loaded = _load_groups(groups, x)
     palette = _colours([name for name, _ in loaded], colours)
     scale = X_AXES[x][1]
-    mpl = _matplotlib()
-    with mpl.rc_context(_STYLE):
+    mpl = matplotlib()
+    with mpl.rc_context(STYLE):
         fig = mpl.figure.Figure(figsize=CURVES_SIZE, layout="constrained")
         gap_ax, cost_ax = fig.subplots(1, 2)
         unfinished = _gap_panel(gap_ax, loaded, palette, scale, band, targets)
@@ -627,7 +627,7 @@ def plot_training_curves(
             extra.append((mpl.lines.Line2D([], [], color="0.35", lw=0.9, ls=(0, (4, 3))), "target gap"))
         _legend(fig, loaded, palette, extra)
         if title:
-            fig.suptitle(_label(title, 100))
+            fig.suptitle(text_label(title, 100))
     return fig
 
 
@@ -649,8 +649,8 @@ def plot_ablation(
     loaded = _load_groups(groups, x)
     palette = _colours([name for name, _ in loaded], colours)
     scale = X_AXES[x][1]
-    mpl = _matplotlib()
-    with mpl.rc_context(_STYLE):
+    mpl = matplotlib()
+    with mpl.rc_context(STYLE):
         fig = mpl.figure.Figure(figsize=CURVES_SIZE, layout="constrained")
         gap_ax, done_ax = fig.subplots(1, 2)
         unfinished = _gap_panel(gap_ax, loaded, palette, scale, band, targets)
@@ -666,7 +666,7 @@ def plot_ablation(
             extra.append((mpl.lines.Line2D([], [], color="0.35", lw=0.9, ls=(0, (4, 3))), "target gap"))
         _legend(fig, loaded, palette, extra)
         if title:
-            fig.suptitle(_label(title, 100))
+            fig.suptitle(text_label(title, 100))
     return fig
 
 

@@ -1,7 +1,7 @@
 """``rgb_array`` rendering of a route with matplotlib (Agg canvas, no pyplot; imported on first use).
 
 The route is the horizontal axis ``0..L``; each adversary's zone is shaded in its own colour with an opacity that
-follows its risk profile (evaluated by :func:`covermove.cost.risk_and_zones`); robots are discs at their
+follows its risk profile (evaluated by :func:`covermove.route.cost.risk_and_zones`); robots are discs at their
 positions, stacked when they coincide, filled with the colour of the adversary they guarded at the last step
 (white when they guarded nothing).
 """
@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from covermove import cost
-from covermove.scenario import Scenario
+from covermove.route import cost
+from covermove.route.scenario import Scenario
 
 _GRID = 600  # samples of the route for the zone shading
 _MAX_ALPHA = 0.8
@@ -40,7 +40,7 @@ class RouteRenderer:
         colors, figure_cls, canvas_cls = _matplotlib()
         self.scenario = scenario
         n, m, length = scenario.n_robots, scenario.n_adversaries, scenario.route_length
-        from covermove.plots import adversary_colours
+        from covermove.drawing.plots import adversary_colours
 
         self.colours = [colors.to_rgb(c) for c in adversary_colours(scenario)]  # the same colours as the figures
         self._grid = np.linspace(0.0, length, _GRID)

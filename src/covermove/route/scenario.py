@@ -490,7 +490,7 @@ def dumps(scenario: Scenario) -> str:
 
 def save_scenario(scenario: Scenario, path: str | Path) -> None:
     """Write the scenario to a TOML file (atomically)."""
-    from covermove.io import write_text_atomic
+    from covermove.files import write_text_atomic
 
     write_text_atomic(path, dumps(scenario))
 
@@ -532,7 +532,7 @@ def load_scenario(name_or_path: str | Path | Scenario, **overrides: Any) -> Scen
         raise ScenarioError("<scenario>", "<scenario>", f"expected a preset name, a TOML path or a Scenario, got "
                             f"{type(name_or_path).__name__}")  # fmt: skip
     elif str(name_or_path) in PRESETS:
-        text = resources.files("covermove.presets").joinpath(f"{name_or_path}.toml").read_text()
+        text = resources.files("covermove.route.presets").joinpath(f"{name_or_path}.toml").read_text()
         scenario = loads(text, source=str(name_or_path))
     else:
         path = Path(name_or_path)

@@ -12,15 +12,29 @@ import os
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from covermove import cost
+from covermove.drawing.style import (
+    POSITION_COLOUR,
+    ROBOT_GREYS,
+    ROBOT_LINESTYLES,
+    ROBOT_MARKERS,
+    STYLE,
+    adversary_colours,
+    matplotlib,
+    new_axes,
+    peak_risk,
+    route_grid,
+    text_label,
+    zone_image,
+)
 from covermove.errors import CovermoveError
-from covermove.io import write_bytes_atomic
-from covermove.scenario import Adversary, Scenario, load_scenario
-from covermove.trajectory import Trajectory
+from covermove.files import write_bytes_atomic
+from covermove.route import cost
+from covermove.route.scenario import Adversary, Scenario, load_scenario
+from covermove.route.trajectory import Trajectory
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -29,87 +43,6 @@ if TYPE_CHECKING:
 TRAJECTORY_SIZE = (7.0, 4.0)
 ENVIRONMENT_SIZE = (5.0, 3.0)
 SAVE_FORMATS = (".png", ".pdf", ".svg")
-
-POSITION_COLOUR = "tab:purple"  # the paper's purple dash for an adversary that moves
-ZONE_ALPHA = 0.55  # opacity of a zone band where its risk peaks
-_TAB_NAMES = ("red", "blue", "green", "orange", "brown", "pink", "olive", "cyan", "gray", "grey")
-_PALETTE = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
-_ROBOT_LINESTYLES = ("-", "--", "-.", ":")
-_ROBOT_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "h")
-_ROBOT_GREYS = ("0.10", "0.40", "0.25", "0.55")
-_STYLE = {
-    "font.size": 10,
-    "axes.titlesize": 10.5,
-    "axes.labelsize": 10,
-    "legend.fontsize": 9,
-    "xtick.labelsize": 9,
-    "ytick.labelsize": 9,
-    "axes.spines.top": False,
-    "axes.spines.right": False,
-    "axes.linewidth": 0.8,
-    "grid.color": "0.85",
-    "grid.linewidth": 0.5,
-    "legend.frameon": False,
-}
-
-
-def _matplotlib() -> Any:
-    """The matplotlib module, or one clear error when it is not installed."""
-    try:
-        # matplotlib and the submodules used below as its attributes
-        import matplotlib
-        import matplotlib.figure
-        import matplotlib.legend_handler
-        import matplotlib.lines
-        import matplotlib.patches
-        import matplotlib.ticker
-    except ImportError:
-        raise CovermoveError("plotting needs matplotlib: pip install matplotlib") from None
-    return matplotlib
-
-
-def _label(name: str, limit: int = 40) -> str:
-    """A name for a figure: one line, at most ``limit`` characters, no mathtext (``$`` is drawn as is)."""
-    text = " ".join(str(name).split()).replace("$", r"\$")
-    return text if len(text) <= limit else text[: limit - 1] + "…"
-
-
-def _new_axes(ax: Axes | None, figsize: tuple[float, float]) -> tuple[Figure, Axes]:
-    """The figure and axes to draw on: ``ax`` itself, or a fresh constrained-layout figure."""
-    mpl = _matplotlib()
-    if ax is not None:
-        return ax.figure, ax
-    with mpl.rc_context(_STYLE):
-        fig = mpl.figure.Figure(figsize=figsize, layout="constrained")
-        return fig, fig.add_subplot()
-
-
-def adversary_colours(scenario: Scenario) -> list[str]:
-    """One colour per adversary: its name when that is a colour (``red`` → ``tab:red``), else a free palette entry."""
-    from matplotlib.colors import is_color_like
-
-    colours: list[str | None] = []
-    for adversary in scenario.adversaries:
-        name = adversary.name.lower()
-        if name in _TAB_NAMES:
-            colours.append("tab:gray" if name == "grey" else f"tab:{name}")
-        elif is_color_like(name) and name != POSITION_COLOUR:
-            colours.append(name)
-        else:
-            colours.append(None)
-    free = [c for c in _PALETTE if c not in colours]
-    spare = iter(free * (len(colours) // max(len(free), 1) + 1))
-    return [c if c is not None else next(spare) for c in colours]
-
-
-def _peak_risk(scenario: Scenario, j: int) -> float:
-    return scenario.risk_scale * scenario.adversaries[j].profile.max_value()
-
-
-def _rgba(colour: str) -> np.ndarray:
-    from matplotlib.colors import to_rgba
-
-    return np.array(to_rgba(colour))
 
 
 # --------------------------------------------------------------------------- trajectory (paper Fig. 4)
@@ -141,7 +74,7 @@ def plot_trajectory(
     ``show_profiles`` adds a narrow side panel with each risk profile ``η·f_j`` over the route at the last
     placement, which keeps overlapping zones readable.
     """
-    mpl = _matplotlib()
+    mpl = matplotlib()
     positions = np.asarray(trajectory.robot_positions, dtype=np.float64)
     speeds = np.asarray(trajectory.speeds, dtype=np.float64)
     guards = np.asarray(trajectory.guards, dtype=np.int64)
@@ -155,13 +88,13 @@ def plot_trajectory(
         )
     length = scenario.route_length
     colours = adversary_colours(scenario)
-    fig, ax = _new_axes(ax, TRAJECTORY_SIZE)
+    fig, ax = new_axes(ax, TRAJECTORY_SIZE)
     time = np.arange(steps + 1)
 
-    with mpl.rc_context(_STYLE):
+    with mpl.rc_context(STYLE):
         if steps:
             ax.imshow(
-                _zone_image(scenario, placement, colours, resolution),
+                zone_image(scenario, placement, colours, resolution),
                 extent=(0, steps, 0, length),
                 origin="lower",
                 aspect="auto",
@@ -195,7 +128,7 @@ def plot_trajectory(
                     lw=1.4,
                     ls=(0, (5, 3)),
                     zorder=1.5,
-                    label=f"{_label(adversary.name)} position",
+                    label=f"{text_label(adversary.name)} position",
                 )
                 handles_extra.append(line)
 
@@ -207,9 +140,9 @@ def plot_trajectory(
         robot_handles = []
         marker_size = 30 if steps <= 40 else 18
         for i in range(n):
-            grey = _ROBOT_GREYS[i % len(_ROBOT_GREYS)]
-            style = _ROBOT_LINESTYLES[i % len(_ROBOT_LINESTYLES)]
-            marker = _ROBOT_MARKERS[i % len(_ROBOT_MARKERS)]
+            grey = ROBOT_GREYS[i % len(ROBOT_GREYS)]
+            style = ROBOT_LINESTYLES[i % len(ROBOT_LINESTYLES)]
+            marker = ROBOT_MARKERS[i % len(ROBOT_MARKERS)]
             (line,) = ax.plot(
                 time,
                 positions[:, i],
@@ -288,7 +221,7 @@ def plot_trajectory(
             )
             handles = [*robot_handles, *guard_handles, no_guard, *handles_extra]
             labels = [h.get_label() for h in robot_handles]
-            labels += [f"{_label(a.name)}: zone, guarded" for a in scenario.adversaries]
+            labels += [f"{text_label(a.name)}: zone, guarded" for a in scenario.adversaries]
             labels += ["no guard", *(h.get_label() for h in handles_extra)]
             ax.legend(
                 handles,
@@ -305,14 +238,14 @@ def plot_trajectory(
 def _profile_panel(ax: Axes, scenario: Scenario, z: np.ndarray, colours: Sequence[str]) -> None:
     """A narrow panel right of ``ax`` with each adversary's risk over the route (position up, risk across)."""
     side = ax.inset_axes((1.03, 0.0, 0.11, 1.0), sharey=ax)
-    grid = _route_grid(scenario, z[None])
+    grid = route_grid(scenario, z[None])
     raw, in_zone = cost.risk_and_zones(scenario, grid[None], z[None])
     for j in range(scenario.n_adversaries):
         inside = in_zone[0, :, j]
         curve = np.where(inside, raw[0, :, j], np.nan)
         side.fill_betweenx(grid, curve, where=inside, color=colours[j], alpha=0.25, lw=0)
         side.plot(curve, grid, color=colours[j], lw=1.1)
-    top = max((_peak_risk(scenario, j) for j in range(scenario.n_adversaries)), default=1.0) or 1.0
+    top = max((peak_risk(scenario, j) for j in range(scenario.n_adversaries)), default=1.0) or 1.0
     side.set_xlim(0, 1.05 * top)
     side.set_xticks([0, top])
     side.set_xlabel("risk", labelpad=1)
@@ -322,29 +255,8 @@ def _profile_panel(ax: Axes, scenario: Scenario, z: np.ndarray, colours: Sequenc
     side.grid(False)
 
 
-def _zone_image(scenario: Scenario, placement: np.ndarray, colours: Sequence[str], resolution: int) -> np.ndarray:
-    """RGBA image ``(resolution, T, 4)`` of all zones: row = height on the route, column = time step.
-
-    Each adversary's opacity is ``ZONE_ALPHA·f_j / max_k f_k`` (one scale for all, so darker means riskier);
-    overlapping zones combine order-independently: opacity ``1 − Π(1 − a_j)``, colour the ``a``-weighted mean.
-    """
-    steps = len(placement)
-    heights = (np.arange(resolution) + 0.5) * scenario.route_length / resolution
-    raw, _ = cost.risk_and_zones(scenario, np.broadcast_to(heights, (steps, resolution)), placement)
-    top = max((_peak_risk(scenario, j) for j in range(scenario.n_adversaries)), default=0.0)
-    image = np.zeros((resolution, steps, 4))
-    if top <= 0:
-        return image
-    opacity = ZONE_ALPHA * np.clip(raw.transpose(1, 0, 2) / top, 0.0, 1.0)  # (H, T, m)
-    rgb = np.array([_rgba(c)[:3] for c in colours])  # (m, 3)
-    weight = opacity.sum(axis=-1, keepdims=True)
-    image[..., :3] = np.divide(opacity @ rgb, weight, out=np.ones((resolution, steps, 3)), where=weight > 0)
-    image[..., 3] = 1.0 - np.prod(1.0 - opacity, axis=-1)
-    return image
-
-
 def _trajectory_title(scenario: Scenario, trajectory: Trajectory, method: str | None, n: int) -> str:
-    head = f"{_label(scenario.name)}" + (f" — {_label(method)}" if method else "")
+    head = f"{text_label(scenario.name)}" + (f" — {text_label(method)}" if method else "")
     head += f", {n} robot{'s' if n != 1 else ''}"
     status = "" if trajectory.finished else ", unfinished"
     return (
@@ -355,22 +267,6 @@ def _trajectory_title(scenario: Scenario, trajectory: Trajectory, method: str | 
 
 
 # --------------------------------------------------------------------------- environment (paper Fig. 3)
-
-
-def _route_grid(scenario: Scenario, placements: np.ndarray) -> np.ndarray:
-    """Route points for drawing profiles: a fine grid plus every zone edge and peak (with points just outside)."""
-    length = scenario.route_length
-    points = [np.linspace(0.0, length, 1001)]
-    eps = 1e-6 * max(length, 1.0)
-    for j, adversary in enumerate(scenario.adversaries):
-        lo, hi = adversary.profile.zone_offsets
-        inner = [p[0] for p in adversary.profile.points] if adversary.profile.kind == "table" else [0.0]
-        for z in np.unique(placements[:, j]):
-            for offset in (lo, hi, *inner):
-                points.append(np.array([z + offset]))
-            points.append(np.array([z + lo - eps, z + hi + eps]))
-    grid = np.unique(np.concatenate(points))
-    return grid[(grid >= 0) & (grid <= length)]
 
 
 def plot_environment(
@@ -388,7 +284,7 @@ def plot_environment(
     positions of each set ``D_j`` are drawn as light lines (the envelope of possible zones), and ``D_j`` is
     marked on the route axis.
     """
-    mpl = _matplotlib()
+    mpl = matplotlib()
     placement = scenario.reference_positions if adversary_positions is None else adversary_positions
     z = np.array(scenario.check_adversary_positions(placement))
     colours = adversary_colours(scenario)
@@ -399,12 +295,12 @@ def plot_environment(
         others = np.repeat(z[None], len(candidates[j]), axis=0)
         others[:, j] = candidates[j]
         rows.append(others)
-    grid = _route_grid(scenario, np.concatenate(rows))
-    fig, ax = _new_axes(ax, ENVIRONMENT_SIZE)
+    grid = route_grid(scenario, np.concatenate(rows))
+    fig, ax = new_axes(ax, ENVIRONMENT_SIZE)
     length = scenario.route_length
-    top = max((_peak_risk(scenario, j) for j in range(m)), default=1.0) or 1.0
+    top = max((peak_risk(scenario, j) for j in range(m)), default=1.0) or 1.0
 
-    with mpl.rc_context(_STYLE):
+    with mpl.rc_context(STYLE):
         raw, in_zone = cost.risk_and_zones(scenario, grid[None], z[None])
         for j, adversary in enumerate(scenario.adversaries):
             if show_candidates and len(candidates[j]) > 1:
@@ -440,7 +336,7 @@ def plot_environment(
         ax.set_axisbelow(True)
         placement_text = ", ".join(f"{v:g}" for v in z)
         ax.set_title(
-            title if title is not None else f"{_label(scenario.name)}: risk profiles at z = ({placement_text})",
+            title if title is not None else f"{text_label(scenario.name)}: risk profiles at z = ({placement_text})",
             loc="left",
         )
         if legend and m:
@@ -451,9 +347,9 @@ def plot_environment(
 def _adversary_label(adversary: Adversary, z: float) -> str:
     values = sorted(set(adversary.positions))
     if len(values) == 1:
-        return f"{_label(adversary.name)}, z = {z:g}"
+        return f"{text_label(adversary.name)}, z = {z:g}"
     spread = f"{values[0]:g},…,{values[-1]:g}" if len(values) > 3 else ",".join(f"{v:g}" for v in values)
-    return f"{_label(adversary.name)}, z = {z:g} ∈ {{{spread}}}"
+    return f"{text_label(adversary.name)}, z = {z:g} ∈ {{{spread}}}"
 
 
 def plot_environments(
@@ -464,7 +360,7 @@ def plot_environments(
     show_candidates: bool = True,
 ) -> Figure:
     """A grid of :func:`plot_environment` panels, one per scenario (presets may be given by name)."""
-    mpl = _matplotlib()
+    mpl = matplotlib()
     loaded = [load_scenario(s) for s in scenarios]
     if not loaded:
         raise CovermoveError("plot_environments needs at least one scenario")
@@ -472,12 +368,14 @@ def plot_environments(
         raise CovermoveError(f"got {len(adversary_positions)} placements for {len(loaded)} scenarios")
     ncols = ncols or min(3, len(loaded))
     nrows = math.ceil(len(loaded) / ncols)
-    with mpl.rc_context(_STYLE):
+    with mpl.rc_context(STYLE):
         fig = mpl.figure.Figure(figsize=(3.4 * ncols, 2.8 * nrows), layout="constrained")
         axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
         for k, (scenario, ax) in enumerate(zip(loaded, axes, strict=False)):
             placement = None if adversary_positions is None else adversary_positions[k]
-            plot_environment(scenario, placement, ax=ax, show_candidates=show_candidates, title=_label(scenario.name))
+            plot_environment(
+                scenario, placement, ax=ax, show_candidates=show_candidates, title=text_label(scenario.name)
+            )
             ax.legend(loc="upper left", fontsize=8, handlelength=1.2, borderaxespad=0.3)
             if k % ncols:
                 ax.set_ylabel("")
@@ -491,7 +389,7 @@ def plot_environments(
 
 def save_figure(fig: Figure, path: str | os.PathLike[str]) -> Path:
     """Write ``fig`` as PNG, PDF or SVG (by suffix) at 150 dpi with a tight box, atomically (temp file + rename)."""
-    _matplotlib()
+    matplotlib()
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in SAVE_FORMATS:

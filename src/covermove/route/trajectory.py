@@ -9,9 +9,9 @@ from typing import Any
 
 import numpy as np
 
-from covermove import cost
 from covermove.errors import PlanError
-from covermove.scenario import Scenario
+from covermove.route import cost
+from covermove.route.scenario import Scenario
 
 
 @dataclass(frozen=True)

@@ -10,8 +10,8 @@ from pathlib import Path
 from typing import Any
 
 from covermove.errors import CovermoveError
-from covermove.io import write_text_atomic
-from covermove.scenario import load_scenario
+from covermove.files import write_text_atomic
+from covermove.route.scenario import load_scenario
 
 
 def notice(line: str) -> None:
@@ -54,7 +54,7 @@ def compare(
     rows: list[dict[str, Any]] = []
     for scenario, stem in zip(loaded, stems, strict=True):
         if figures:
-            from covermove.plots import plot_environment, save_figure
+            from covermove.drawing.plots import plot_environment, save_figure
 
             save_figure(plot_environment(scenario), out / f"{stem}_environment.png")
         for spec in methods:
@@ -73,7 +73,7 @@ def compare(
             outcome = f"cost {result.cost:.4f}" if result.finished else "unfinished"
             print(f"{scenario.name} {spec}: {outcome} in {result.solve_seconds:.2f} s", file=sys.stderr)
             if figures:
-                from covermove.plots import plot_trajectory, save_figure
+                from covermove.drawing.plots import plot_trajectory, save_figure
 
                 fig = plot_trajectory(scenario, result.trajectory, method=spec)
                 save_figure(fig, out / f"{stem}_{label}.png")
