@@ -123,9 +123,9 @@ def claimed(out: Path, p) -> None:
 
 PROTOCOL_DAMAGE = [
     ("[1, 2]", "protocol.json: expected a JSON object"),
-    ('{"name": "quick"', "protocol.json: unreadable (JSONDecodeError)"),
+    ('{"name": "quick"', "protocol.json: malformed JSON"),
     ({"seeds": "2"}, "protocol.json: seeds: must be an integer"),
-    ({"train_minutes": float("nan")}, "protocol.json: train_minutes: must be null or a number"),
+    ({"train_minutes": float("nan")}, "protocol.json: malformed JSON (NaN is not JSON)"),
     ({"scenarios": ["M1", "M1"]}, "protocol.json: scenarios: 'M1' is given twice"),
     ({"colour": "red"}, "protocol.json: colour: unknown setting"),
     ({"train_options": {"hidden": 0}}, "protocol.json: train options: training config: hidden must be"),
@@ -155,13 +155,13 @@ def test_another_protocol_is_refused_naming_the_setting(tmp_path, tiny):
 
 
 RECORD_DAMAGE = [
-    ("{", "unreadable (JSONDecodeError)"),
+    ("{", "malformed JSON"),
     ([], "expected a JSON object"),
     ({"row": "MINLP"}, 'row: must be "baseline"'),
-    ({"cost": "12"}, "cost: must be null or a finite number"),
+    ({"cost": "12"}, "cost: must be a finite number or null"),
     ({"cost": None}, "cost: a number exactly when finished is true"),
     ({"steps": -1}, "steps: must be a non-negative integer"),
-    ({"wall_seconds": float("inf")}, "wall_seconds: must be a non-negative number"),
+    ({"wall_seconds": float("inf")}, "malformed JSON (Infinity is not JSON)"),
     ({"surprise": 1}, "surprise: not a key of this job's record"),
     ({"refused": "x", "failed": "y"}, "refused or failed, not both"),
 ]

@@ -15,7 +15,7 @@ from torch.distributions import AffineTransform, Beta, Categorical, TransformedD
 
 from covermove.learning import networks  # noqa: E402
 from covermove.learning.advantages import compute_gae  # noqa: E402
-from covermove.learning.agent import Context, zone_edge_speeds  # noqa: E402
+from covermove.learning.agent import zone_edge_speeds  # noqa: E402
 from covermove.learning.central import CentralAgent  # noqa: E402
 from covermove.learning.distributions import (  # noqa: E402
     BETA,
@@ -217,24 +217,22 @@ def test_shaping_is_potential_based():
         assert difference == pytest.approx(expected, rel=1e-10, abs=1e-10)
 
 
-# --------------------------------------------------------------------------- the slot mapping
+# --------------------------------------------------------------------------- the relative code
 
 
-def test_sorted_slots_map_back_to_their_robots():
-    """With sort_robots the network's slot k acts for the robot at rank k; the environment gets robot order."""
+def test_the_relative_code_adds_each_robots_offset_from_each_adversary():
+    """relative = the paper's code, then weighted-hot of s_i − z_j + ⌈L⌉ in blocks of 2⌈L⌉ + 1 cells (robot-major)."""
     scenario = load_scenario("M1")
-    agent = CentralAgent(scenario, LevelSpeeds(3.0, 4), "weighted_hot", True, hidden=8, layers=1)
-    robots = np.array([[30.0, 3.0, 12.5], [0.0, 0.0, 7.0]])
-    order = agent.team.order(robots)
-    assert order.tolist() == [[1, 2, 0], [0, 1, 2]]
-    obs = agent.team.observe(robots, np.array([[25.0], [25.0]]), order)
-    blocks = obs.reshape(2, 4, 51)
-    assert blocks[0, 0, 3] == 1 and blocks[0, 1, 12] == pytest.approx(0.5) and blocks[0, 2, 30] == 1
-    action = Action(torch.tensor([[1, 2, 3], [0, 1, 2]]), torch.tensor([[0, 0, 0], [0, 0, 0]]))
-    speeds, guards = agent.robot_actions(action, Context(order))
-    # Row 0: slot 0 (robot 1) speed 1, slot 1 (robot 2) speed 2, slot 2 (robot 0) speed 3.
-    assert speeds.tolist() == [[3.0, 1.0, 2.0], [0.0, 1.0, 2.0]] and guards.tolist() == [[0, 0, 0], [0, 0, 0]]
-    assert agent.team.obs_dim == 4 * 51
+    team = TeamInterface(scenario, "relative")
+    robots, adversaries = np.array([[30.0, 3.0, 12.5]]), np.array([[25.0]])
+    obs = team.observe(robots, adversaries)
+    assert obs.shape == (1, 4 * 51 + 3 * 101) == (1, team.obs_dim)
+    absolute, offsets = obs[0, : 4 * 51].reshape(4, 51), obs[0, 4 * 51 :].reshape(3, 101)
+    assert absolute[0, 30] == 1 and absolute[1, 3] == 1 and absolute[2, 12] == absolute[2, 13] == 0.5
+    assert absolute[3, 25] == 1 and absolute.sum() == 4
+    # offsets 30 − 25 + 50 = 55, 3 − 25 + 50 = 28, 12.5 − 25 + 50 = 37.5
+    assert offsets[0, 55] == 1 and offsets[1, 28] == 1 and offsets[2, 37] == offsets[2, 38] == 0.5
+    assert offsets.sum() == 3
 
 
 # --------------------------------------------------------------------------- the compact weighted-hot input
@@ -251,17 +249,16 @@ def _positions(rows: int, scenario, seed: int = 0) -> tuple[np.ndarray, np.ndarr
     return robots, adversaries
 
 
-@pytest.mark.parametrize(("encoding", "sort_robots"), [("relative", False), ("weighted_hot", True)])
-def test_the_compact_observation_scatters_into_the_dense_one(encoding, sort_robots):
+@pytest.mark.parametrize("encoding", ["relative", "weighted_hot"])
+def test_the_compact_observation_scatters_into_the_dense_one(encoding):
     """SparseObs: two cells per block whose scatter is exactly TeamInterface.observe (same cells, same float32)."""
     scenario = load_scenario("M2")
-    team = TeamInterface(scenario, encoding, sort_robots)
+    team = TeamInterface(scenario, encoding)
     robots, adversaries = _positions(40, scenario)
-    order = team.order(robots)
-    dense = team.observe(robots, adversaries, order)
-    index, weight = team.observe_sparse(robots, adversaries, order)
+    dense = team.observe(robots, adversaries)
+    index, weight = team.observe_sparse(robots, adversaries)
     assert index.shape == weight.shape == (40, team.sparse_width) and weight.dtype == np.float32
-    obs, _ = team.state(robots, adversaries, torch.device("cpu"))
+    obs = team.state(robots, adversaries, torch.device("cpu"))
     assert isinstance(obs, SparseObs)
     np.testing.assert_array_equal(SparseObs(torch.from_numpy(index), torch.from_numpy(weight)).dense(team.obs_dim),
                                   dense)  # fmt: skip
@@ -307,12 +304,12 @@ def test_the_central_agent_reads_the_sparse_observation_as_the_dense_one(algo):
     scenario = load_scenario("M2")
     head = BetaSpeeds(3.0, 0.3, True) if algo == "hppo" else LevelSpeeds(3.0, 4)
     torch.manual_seed(0)
-    agent = CentralAgent(scenario, head, "relative", False, hidden=32, layers=2)
+    agent = CentralAgent(scenario, head, "relative", hidden=32, layers=2)
     robots, adversaries = _positions(64, scenario, seed=1)
     if algo == "dppo":
         robots = np.round(robots)
     sparse, _ = agent.observe(robots, adversaries)
-    dense = torch.from_numpy(agent.team.observe(robots, adversaries, None))
+    dense = torch.from_numpy(agent.team.observe(robots, adversaries))
     action = _fixed_action(algo, head)
     grads = []
     for obs in (sparse, dense):

@@ -15,6 +15,7 @@ from matplotlib.figure import Figure
 from covermove.drawing import curves as figures
 from covermove.drawing.plots import save_figure
 from covermove.errors import CovermoveError
+from covermove.files import write_json
 from covermove.learning import runs
 from covermove.learning.config import TrainConfig
 from covermove.learning.trainer import METRIC_FIELDS
@@ -148,7 +149,7 @@ def test_a_run_given_twice_counts_once_and_a_copy_is_refused(tmp_path, groups):
 
 def test_reference_cost_is_the_mean_optimum(tmp_path):
     run = write_run(tmp_path / "r", [0.1], [1, 2])
-    runs.write_json(
+    write_json(
         run / runs.REFERENCES,
         {
             "placements": [[20], [25]],
@@ -320,7 +321,7 @@ def break_run(run: Path, how: str) -> tuple[object, str]:
         return lambda: figures.run_label(run), f"{run / runs.CONFIG}: algo must be one of"
     if how == "binary metrics":
         metrics.write_bytes(bytes(range(256)) * 8)
-        return lambda: figures.read_metrics(run), f"{metrics}: unreadable (UnicodeDecodeError)"
+        return lambda: figures.read_metrics(run), f"{metrics}: not UTF-8 text"
     if how == "garbage metrics":
         metrics.write_bytes(b'\x00update,"env_steps\n\x00\x00,,\r\r\n' * 50)
         return lambda: figures.read_metrics(run), f"{metrics}: "

@@ -150,10 +150,11 @@ def test_the_shared_policy_reads_the_actors_encoder_by_default():
     own = build(TrainConfig(scenario="M1", policy="shared", n_robots=(2, 3), critic_encoder="own"), load_scenario("M1"))
     assert isinstance(own.critic_encoder, torch.nn.Module)
     assert TrainConfig(scenario="M1").critic_encoder is None
-    assert TrainConfig(scenario="M1", critic_encoder="own").critic_encoder == "own"
-    with pytest.raises(CovermoveError, match="belong to the shared policy"):
+    with pytest.raises(CovermoveError, match="critic_encoder belongs to the shared policy"):
+        TrainConfig(scenario="M1", critic_encoder="own")
+    with pytest.raises(CovermoveError, match="critic_encoder belongs to the shared policy"):
         TrainConfig(scenario="M1", critic_encoder="actor")
-    with pytest.raises(CovermoveError, match="critic_encoder must be one of own, actor"):
+    with pytest.raises(CovermoveError, match="critic_encoder must be one of actor, own"):
         TrainConfig(scenario="M1", policy="shared", critic_encoder="both")
     # Weights with a critic encoder of their own, loaded into the default: the error says what to write.
     from covermove.learning.runs import load_weights
@@ -188,7 +189,7 @@ def test_the_teammates_are_summed_on_a_mixture_of_sizes_and_averaged_at_one(tmp_
     assert TrainConfig(scenario="M1").teammates is None
     with pytest.raises(CovermoveError, match="teammates belongs to the shared policy"):
         TrainConfig(scenario="M1", teammates="mean")
-    with pytest.raises(CovermoveError, match="teammates must be one of mean, mean\\+sum, got 'max'"):
+    with pytest.raises(CovermoveError, match="teammates must be one of mean, mean\\+sum or null, got 'max'"):
         TrainConfig.from_json({**mean.to_json(), "teammates": "max"})
     with pytest.raises(CovermoveError, match="does not fit the run's config"):
         load_weights(agents[1], Path("model.pt"), agents[0].state_dict())
@@ -479,7 +480,8 @@ def test_a_mixture_of_radii_gives_each_world_its_own(tmp_path):
     assert loaded.radii == (2.0, None) and agent.observe_radius == 2.0
     from covermove.errors import CovermoveError
 
-    for bad, words in (([2.0, -1.0], "a positive number"), ([2.0, 2.0], "lists a radius twice"), ([], "a list")):
+    refusals = (([2.0, -1.0], "a positive distance"), ([2.0, 2.0], "a radius is listed twice"), ([], r"got \[\]"))
+    for bad, words in refusals:
         with pytest.raises(CovermoveError, match=words):
             TrainConfig.from_json({**loaded.to_json(), "observe_radius": bad})
 

@@ -199,7 +199,7 @@ def test_cli_train_evaluate_and_solve_with_the_policy(tiny, tmp_path, capsys, mo
     [
         (["evaluate", "no-such-run"], "no such run folder"),
         (["train", "M1", "--steps", "0"], "positive integer"),
-        (["train", "M1", "--minutes", "nan"], "positive number"),
+        (["train", "M1", "--minutes", "nan"], "positive finite number"),
         (["train", "M1", "--random-starts", "1.5"], "in [0, 1]"),
         (["train", "M1", "--robots", "2,3"], "several team sizes need the shared policy"),
         (["train", "M1", "--policy", "shared", "--robots", "2,2"], "listed twice"),
@@ -241,9 +241,9 @@ def test_a_model_that_does_not_fit_the_run_is_one_line(tiny, tmp_path, capsys):
 @pytest.mark.parametrize(
     ("setting", "message"),
     [
-        ({"random_starts": -0.1}, "random_starts must lie in [0, 1]"),
-        ({"random_starts": 1.5}, "random_starts must lie in [0, 1]"),
-        ({"gamma": 0.0}, "gamma must lie in (0, 1]"),
+        ({"random_starts": -0.1}, "random_starts must be a finite number in [0, 1]"),
+        ({"random_starts": 1.5}, "random_starts must be a finite number in [0, 1]"),
+        ({"gamma": 0.0}, "gamma must be a finite number in (0, 1]"),
         ({"num_envs": 0}, "num_envs must be a positive integer"),
         ({"algo": "sac"}, "algo must be one of"),
     ],

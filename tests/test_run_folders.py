@@ -233,7 +233,7 @@ def test_config_settings_that_would_not_fit_are_refused_on_load(run, capsys):
     one_line_error(rc, err, "config.json: seed must be an integer")
     (run / "config.json").write_text("[1, 2")
     rc, _, err = cli(capsys, "evaluate", str(run))
-    one_line_error(rc, err, "config.json: unreadable")
+    one_line_error(rc, err, "config.json: malformed JSON")
 
 
 def test_model_files_that_are_not_finite_weights_are_refused(run, capsys):
@@ -308,11 +308,11 @@ def test_a_scenario_edited_after_training_is_refused(run, capsys):
 @pytest.mark.parametrize(
     ("argv", "words"),
     [
-        (["train", "M1", "--seed", str(2**64)], ["seed must be an integer in 0..4294967295"]),
-        (["train", "M1", "--robots", "0"], ["team sizes must lie in 1..64"]),
+        (["train", "M1", "--seed", str(2**64)], ["--seed: expected an integer in 0..4294967295"]),
+        (["train", "M1", "--robots", "0"], ["a team size in 1..64"]),
         (["train", "M1", "--policy", "shared", "--observe-radius", "-1"], ["positive distance"]),
-        (["train", "M1", "--observe-radius", "5"], ["belong to the shared policy"]),
-        (["train", "M1", "--critic-encoder", "actor"], ["belong to the shared policy"]),
+        (["train", "M1", "--observe-radius", "5"], ["belongs to the shared policy"]),
+        (["train", "M1", "--critic-encoder", "actor"], ["belongs to the shared policy"]),
         (["train", "M1", "--teammates", "mean"], ["teammates belongs to the shared policy"]),
         (["train", "M1", "--policy", "shared", "--observe-radius", "5,inf,5"], ["listed twice"]),
         (["train", "M1", "--policy", "shared", "--observe-radius", "5,,inf"], ["positive distance or inf"]),

@@ -318,7 +318,7 @@ INVALID = {
     "start too long": (_with("n_robots = 2", "n_robots = 2\nstart = [0, 0, 0]"), "start", r"2"),
     "start outside": (_with("n_robots = 2", "n_robots = 2\nstart = [0, 51]"), "start", r"\[0, 50\]"),
     "reference not a position": (_with("peak = 12", "peak = 12\nreference = 26"), "reference", r"not one"),
-    "n_robots 0": (_with("n_robots = 2", "n_robots = 0"), "n_robots", r"must lie in 1\.\."),
+    "n_robots 0": (_with("n_robots = 2", "n_robots = 0"), "n_robots", r"in 1\.\.10000"),
     "n_robots fractional": (_with("n_robots = 2", "n_robots = 2.5"), "n_robots", r"integer"),
     "route string": (_with("route_length = 50", 'route_length = "50"'), "route_length", r"number"),
 }

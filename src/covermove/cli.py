@@ -27,26 +27,17 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _floats(text: str, what: str) -> list[float]:
-    from covermove.errors import CovermoveError
+    """Comma-separated finite numbers (``"20, 50"``), read by the one check of numbers."""
+    from covermove import checks
 
-    values = []
-    for item in text.replace(" ", "").split(","):
-        if item == "":
-            continue
-        try:
-            if not item.isascii():
-                raise ValueError
-            values.append(float(item))
-        except ValueError:
-            raise CovermoveError(f"{what}: expected comma-separated numbers, got {_quote(text)}") from None
-    if not values:
-        raise CovermoveError(f"{what}: no values given")
-    return values
+    numbers = checks.several(checks.NUMBER, distinct=False)
+    return list(numbers.text(text.replace(" ", "").strip(","), what))
 
 
-def _quote(text: str, limit: int = 60) -> str:
-    shown = text if len(text) <= limit else text[: limit - 1] + "…"
-    return ascii(shown)
+def _quote(text: str) -> str:
+    from covermove.checks import quoted
+
+    return quoted(text)
 
 
 def _rows(text: str, what: str) -> list[list[float]]:
@@ -220,15 +211,9 @@ def cmd_solve(args: argparse.Namespace) -> int:
 def _load_plan(path: str) -> dict[str, Any]:
     """A plan file: ``{speeds, guards?, positions?}`` or the JSON that ``solve --json`` prints."""
     from covermove.errors import CovermoveError
+    from covermove.files import read_json
 
-    try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise CovermoveError(f"{path}: cannot read plan: {exc.strerror or exc}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise CovermoveError(f"{path}: malformed JSON: {' '.join(str(exc).split())[:200]}") from None
-    except RecursionError:
-        raise CovermoveError(f"{path}: malformed plan: JSON nested too deeply") from None
+    data = read_json(path)
     if isinstance(data, dict) and isinstance(data.get("trajectory"), dict):  # the output of solve --json
         data = {**data["trajectory"], "positions": data.get("adversary_schedule", data.get("positions"))}
     if not isinstance(data, dict) or not isinstance(data.get("speeds"), list):
@@ -539,55 +524,57 @@ def _option_type(option: Any):
     return convert
 
 
-def _whole_number(minimum: int, separators: bool = False) -> Callable[[str], int]:
-    """An argparse ``type``: ASCII digits (``3_000_000`` too with ``separators``), at least ``minimum`` (0 or 1)."""
-    kind = "a positive integer" if minimum == 1 else "a non-negative integer"
+def _typed(check: Any, name: str) -> Callable[[str], Any]:
+    """An argparse ``type`` that reads its text with a :class:`covermove.checks.Check` (its refusal becomes
+    argparse's one-line error)."""
 
-    def parse(text: str) -> int:
-        stripped = text.strip().replace("_", "") if separators else text.strip()
-        if not (stripped.isascii() and stripped.isdigit()) or int(stripped) < minimum:
-            raise argparse.ArgumentTypeError(f"expected {kind}, got {_quote(text)}")
-        return int(stripped)
+    def convert(text: str) -> Any:
+        from covermove.errors import CovermoveError
 
-    return parse
+        try:
+            return check.text(text)
+        except CovermoveError as exc:
+            raise argparse.ArgumentTypeError(str(exc).removeprefix("value: ")) from None
 
-
-_count = _whole_number(1, separators=True)
-_count0 = _whole_number(0)
-_robots = _whole_number(1)
+    convert.__name__ = name
+    return convert
 
 
-def _float_or_nan(text: str) -> float:
-    """The number ``text`` spells (ASCII only), or NaN, which every range check below refuses."""
-    try:
-        return float(text) if text.isascii() else float("nan")
-    except ValueError:
-        return float("nan")
+def _count(text: str) -> int:
+    from covermove import checks
 
-
-def _fraction(text: str) -> float:
-    value = _float_or_nan(text)
-    if not 0 <= value <= 1:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {_quote(text)}")
-    return value
+    return _typed(checks.POSITIVE_INTEGER, "count")(text)
 
 
 def _positive_float(text: str) -> float:
-    value = _float_or_nan(text)
-    if not (value > 0 and value != float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {_quote(text)}")
-    return value
+    from covermove import checks
+
+    return _typed(checks.POSITIVE, "number")(text)
+
+
+def _radius(text: str) -> float:
+    """One observation radius: a positive distance, or ``inf`` (every teammate)."""
+    from covermove import checks
+
+    return _typed(checks.number(0, open_low=True, infinite=True), "observe_radius")(text)
+
+
+def _team_sizes(text: str) -> Any:
+    from covermove.learning.config import TrainConfig
+
+    return _typed(TrainConfig.__dataclass_fields__["n_robots"].metadata["check"], "robots")(text)
 
 
 def _train_flags(p: argparse.ArgumentParser) -> None:
-    """``train``'s flags, one per :class:`~covermove.learning.config.TrainConfig` field that declares one."""
+    """``train``'s flags, one per :class:`~covermove.learning.config.TrainConfig` field that declares one; each
+    reads its text with the field's own check."""
     import dataclasses
 
-    from covermove.learning.config import cli_settings, flag_parser
+    from covermove.learning.config import cli_settings
 
     budget = p.add_mutually_exclusive_group()
     for f in cli_settings():
-        flag, default = f.metadata["flag"], f.default
+        flag, default, check = f.metadata["flag"], f.default, f.metadata["check"]
         where = budget if f.name in ("total_steps", "minutes") else p
         help_text = f.metadata["help"]
         if flag.startswith("--no-"):
@@ -597,41 +584,9 @@ def _train_flags(p: argparse.ArgumentParser) -> None:
             help_text += f" (default {'on' if default else 'off'})"
         elif default is not None and default is not dataclasses.MISSING:
             help_text += f" (default {default:,})" if isinstance(default, int) else f" (default {default})"
-        where.add_argument(flag, dest=f.name, type=_from_config(flag_parser(f), f.name), choices=f.metadata["choices"],
-                           metavar=f.metadata["metavar"] or _metavar(f),
+        metavar = f.metadata["metavar"] or (None if check.options else f.name.split("_")[-1].upper())
+        where.add_argument(flag, dest=f.name, type=_typed(check, f.name), choices=check.options, metavar=metavar,
                            help=help_text)  # fmt: skip
-
-
-def _metavar(f: Any) -> str | None:
-    return None if f.metadata["choices"] else f.name.split("_")[-1].upper()
-
-
-def _from_config(parse: Callable[[str], Any], name: str) -> Callable[[str], Any]:
-    """An argparse ``type`` from a config parser (its CovermoveError becomes argparse's one-line error)."""
-
-    def convert(text: str) -> Any:
-        from covermove.errors import CovermoveError
-
-        try:
-            return parse(text)
-        except CovermoveError as exc:
-            raise argparse.ArgumentTypeError(str(exc).split(": ", 1)[-1]) from None
-
-    convert.__name__ = name
-    return convert
-
-
-def _team_sizes(text: str) -> Any:
-    from covermove.learning.config import parse_team_sizes
-
-    return _from_config(parse_team_sizes, "robots")(text)
-
-
-def _radius(text: str) -> Any:
-    from covermove.learning.config import parse_radius
-
-    value = _from_config(parse_radius, "observe_radius")(text)
-    return float("inf") if value is None else value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -646,7 +601,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     def scenario_args(p: argparse.ArgumentParser, positions: bool = True) -> None:
         p.add_argument("scenario", help="a preset (M1, M2, M3) or a TOML file")
-        p.add_argument("--robots", type=_robots, metavar="N", help="number of robots (overrides the scenario)")
+        p.add_argument("--robots", type=_count, metavar="N", help="number of robots (overrides the scenario)")
         if positions:
             p.add_argument("--positions", metavar="Z1,Z2,…", help="adversary positions (default: the reference)")
 
@@ -661,7 +616,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("scenarios", help="list the presets, or show one scenario")
     p.add_argument("scenario", nargs="?", help="a preset or a TOML file to show")
-    p.add_argument("--robots", type=_robots, metavar="N", help=argparse.SUPPRESS)
+    p.add_argument("--robots", type=_count, metavar="N", help=argparse.SUPPRESS)
     p.set_defaults(func=cmd_scenarios)
 
     p = sub.add_parser("solve", help="plan with a method and report the replayed cost")
@@ -694,7 +649,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="solve scenarios with several methods; write a cost table and figures")
     p.add_argument("scenarios", nargs="+", help="presets or TOML files")
     p.add_argument("--methods", default=",".join(COMPARED_BY_DEFAULT), help="comma-separated methods")
-    p.add_argument("--robots", type=_robots, metavar="N", help="number of robots (overrides the scenarios)")
+    p.add_argument("--robots", type=_count, metavar="N", help="number of robots (overrides the scenarios)")
     method_option_args(p)
     p.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
     p.set_defaults(func=cmd_compare)
@@ -745,7 +700,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ray", metavar="ADDRESS", help="run the jobs on a Ray cluster (auto: a running one; local)")
     p.add_argument("--workers", type=_count, metavar="N", help="local worker processes (default: one per core)")
     p.add_argument("--scenarios", metavar="A,B,…", help="presets or TOML files (default M1,M2,M3)")
-    p.add_argument("--robots", type=_robots, metavar="N", help="number of robots (default 3)")
+    p.add_argument("--robots", type=_count, metavar="N", help="number of robots (default 3)")
     p.add_argument("--seeds", type=_count, metavar="N", help="training seeds per learner (quick 2, full 3)")
     p.add_argument("--train-minutes", type=_positive_float, metavar="M", help="minutes per training run")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

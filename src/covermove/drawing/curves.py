@@ -23,6 +23,7 @@ import numpy as np
 
 from covermove.drawing.style import STYLE, matplotlib, text_label
 from covermove.errors import CovermoveError
+from covermove.files import read_json, read_text
 from covermove.learning.config import TrainConfig
 
 if TYPE_CHECKING:
@@ -57,27 +58,13 @@ def _one_line(text: object) -> str:
     return " ".join(str(text).split())
 
 
-def _regular_file(path: Path) -> None:
-    """Refuse a missing file, and one that is not a regular file (a FIFO would block the read for ever)."""
-    if not path.exists():
-        raise CovermoveError(f"{path}: missing")
-    if not path.is_file():
-        raise CovermoveError(f"{path}: not a regular file")
-
-
 def read_metrics(run_dir: RunDir) -> dict[str, np.ndarray]:
     """The columns of ``run_dir/metrics.csv`` as float arrays (one entry per update, NaN for an empty cell).
 
     A last line without its newline and with too few cells (a row being written) is ignored.
     """
     path = Path(run_dir) / METRICS_FILE
-    _regular_file(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise CovermoveError(f"{path}: missing") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CovermoveError(f"{path}: unreadable ({type(exc).__name__})") from None
+    text = read_text(path)
     try:
         rows = list(csv.reader(text.splitlines()))
     except csv.Error as exc:
@@ -115,7 +102,6 @@ def read_metrics(run_dir: RunDir) -> dict[str, np.ndarray]:
 def read_config(run_dir: RunDir) -> TrainConfig:
     """The :class:`TrainConfig` of ``run_dir/config.json``."""
     path = Path(run_dir) / CONFIG_FILE
-    _regular_file(path)
     try:
         return TrainConfig.load(path)
     except CovermoveError as exc:
@@ -238,13 +224,7 @@ def reference_cost(run_dir: RunDir) -> float:
     certified optimum, or the reference that stood in for it, docs/model.md §6.8) — a level for the ``optimum``
     line of the cost panel."""
     path = Path(run_dir) / REFERENCES_FILE
-    _regular_file(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CovermoveError(f"{path}: missing") from None
-    except (OSError, ValueError, RecursionError) as exc:
-        raise CovermoveError(f"{path}: unreadable ({type(exc).__name__})") from None
+    data = read_json(path)
     try:
         rows = [row for entries in data["references"].values() for row in entries]
         costs = np.array([float(row["cost"]) for row in rows], dtype=np.float64)

@@ -16,13 +16,14 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
+from covermove import checks
 from covermove.errors import CovermoveError
-from covermove.methods import positive_int
-from covermove.route import cost, encoding
+from covermove.route import cost
+from covermove.route.encoding import ENCODINGS, encode
+from covermove.route.encoding import size as code_size
 from covermove.route.scenario import Scenario, is_schedule, load_scenario
 
 ACTION_MODES = ("hybrid", "discrete")
-ENCODINGS = ("weighted_hot", "scalar")
 RENDER_MODES = ("rgb_array",)
 RENDER_FPS = 4
 
@@ -83,15 +84,12 @@ class RouteCore:
         self._set_rows = np.arange(self.m)
         self.fixed_positions = None if adversary_positions is None else self.check_positions(adversary_positions)
 
-        if encoding == "weighted_hot":
-            size = (self.n + self.m) * (int(np.ceil(self.length)) + 1)
-            if size > MAX_OBSERVATION:
-                raise CovermoveError(
-                    f"the weighted-hot observation of {sc.name} would have {size:,} values (route length "
-                    f"{self.length:g}); use encoding='scalar'"
-                )
-        else:
-            size = self.n + self.m
+        size = code_size(self.encoding, self.n, self.m, self.length)
+        if size > MAX_OBSERVATION:
+            raise CovermoveError(
+                f"the {self.encoding} observation of {sc.name} would have {size:,} values (route length "
+                f"{self.length:g}); use encoding='scalar'"
+            )
         self.observation_space = spaces.Box(0.0, 1.0, (size,), dtype=np.float32)
 
     # ------------------------------------------------------------------ spaces
@@ -146,9 +144,7 @@ class RouteCore:
 
     def encode(self, robots: np.ndarray, adversaries: np.ndarray) -> np.ndarray:
         """The observation (float32) of robot and adversary positions, with any leading batch axes."""
-        if self.encoding == "weighted_hot":
-            return encoding.multi_weighted_hot(robots, adversaries, self.length)
-        return encoding.scalar(robots, adversaries, self.length)
+        return encode(self.encoding, robots, adversaries, self.length)
 
     # ------------------------------------------------------------------ adversaries
 
@@ -219,6 +215,10 @@ class RouteEnv(gym.Env[np.ndarray, Any]):
     | ``i(L+1) … i(L+1)+L``    | weighted-hot of robot ``i``'s position   | 0   | 1   |
     | ``(n+j)(L+1) … +L``      | weighted-hot of adversary ``j``'s position | 0 | 1   |
 
+    ``encoding="relative"`` (covermove's learners' default): the weighted-hot vector above, then the weighted-hot
+    code of each robot's offset from each adversary ``s_i − z_j + ⌈L⌉`` in blocks of ``2⌈L⌉+1`` (robot-major), so
+    that a zone sits in the same cells at every placement (docs/model.md §6.1).
+
     ``encoding="scalar"`` (ablation): ``Box(0, 1, (n+m,), float32)``: robot positions, then adversary positions,
     divided by ``L``.
 
@@ -248,7 +248,7 @@ class RouteEnv(gym.Env[np.ndarray, Any]):
 
     - ``scenario``: a preset name (``"M1"``, ``"M2"``, ``"M3"``), a TOML file or a ``Scenario``.
     - ``n_robots``: team size (default: the scenario's).
-    - ``action_mode``: ``"hybrid"`` or ``"discrete"``; ``encoding``: ``"weighted_hot"`` or ``"scalar"``.
+    - ``action_mode``: ``"hybrid"`` or ``"discrete"``; ``encoding``: ``"weighted_hot"``, ``"relative"`` or ``"scalar"``.
     - ``adversary_positions``: fix the adversary positions for every episode.
     - ``render_mode``: ``None`` or ``"rgb_array"`` (the route, shaded zones and robots, coloured by guard).
 
@@ -400,13 +400,13 @@ class RouteVectorEnv(gym.vector.VectorEnv):
         max_episode_steps = kwargs.pop("max_episode_steps", None)
         if kwargs:
             raise TypeError(f"RouteVectorEnv got unexpected keyword argument(s): {', '.join(sorted(kwargs))}")
-        self.num_envs = positive_int("num_envs", MAX_ENVS)(num_envs)
+        self.num_envs = checks.integer(1, MAX_ENVS)(num_envs, "num_envs")
         self.core = RouteCore(scenario, n_robots, action_mode, encoding, adversary_positions, render_mode)
         self.scenario = self.core.scenario
         self.render_mode = render_mode
         self.max_steps = self.scenario.max_steps
         if max_episode_steps is not None:
-            self.max_steps = min(self.max_steps, positive_int("max_episode_steps")(max_episode_steps))
+            self.max_steps = min(self.max_steps, checks.POSITIVE_INTEGER(max_episode_steps, "max_episode_steps"))
         self.single_observation_space = self.core.observation_space
         self.single_action_space = self.core.team_action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)

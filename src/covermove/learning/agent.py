@@ -27,10 +27,9 @@ from covermove.route.scenario import Scenario
 
 @dataclass
 class Context:
-    """What an observation's action needs to become speeds: the slot order (``None``: robot order) and each robot's
-    speed to the next zone edge ahead (for an edge atom)."""
+    """What an observation's action needs to become speeds: each robot's speed to the next zone edge ahead (for an
+    edge atom)."""
 
-    order: np.ndarray | None = None
     edge_speed: torch.Tensor | None = None
 
 
@@ -130,8 +129,6 @@ class TeamAgent(nn.Module):
 
     def robot_actions(self, action: Action, context: Context) -> tuple[np.ndarray, np.ndarray]:
         """Speeds (float64) and guards ``(B, n)`` per robot, in robot order, for the environment."""
-        if context.order is not None:  # slot k acts for robot order[k]
-            action = _unsort(action, context.order)
         action = Action(*(None if x is None else x.detach().cpu() for x in (action.speed, action.guard, action.mode)))
         speeds = self.head.speeds(action, context.edge_speed)
         return speeds.numpy(), action.guard.numpy().astype(np.int64)
@@ -154,15 +151,3 @@ def zone_edge_speeds(
     nearest = torch.where(ahead, edges, torch.full_like(edges, float("inf"))).amin(dim=-1)
     speed = ((nearest - robots) / dt).clamp(max=max_speed)
     return torch.where(robots < route_length, speed, torch.zeros_like(speed))
-
-
-def _unsort(action: Action, order: np.ndarray) -> Action:
-    """The action of slot-ordered robots in robot order (slot ``k`` acts for robot ``order[k]``)."""
-    index = torch.from_numpy(np.argsort(order, axis=-1)).to(action.guard.device)
-
-    def back(x: torch.Tensor | None) -> torch.Tensor | None:
-        return None if x is None else torch.gather(x, -1, index)
-
-    speed, guard = back(action.speed), back(action.guard)
-    assert speed is not None and guard is not None
-    return Action(speed, guard, back(action.mode))

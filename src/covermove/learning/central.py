@@ -28,10 +28,9 @@ class CentralAgent(TeamAgent):
     value_per_robot = False
     ACTOR = ("actor",)
 
-    def __init__(self, scenario: Scenario, head: SpeedHead, encoding: str, sort_robots: bool, hidden: int,
-                 layers: int) -> None:  # fmt: skip
+    def __init__(self, scenario: Scenario, head: SpeedHead, encoding: str, hidden: int, layers: int) -> None:
         super().__init__(scenario, head)
-        self.team = TeamInterface(scenario, encoding, sort_robots)
+        self.team = TeamInterface(scenario, encoding)
         self.n, self.m = scenario.n_robots, scenario.n_adversaries
         obs_dim = self.team.obs_dim
         outputs = self.n * (head.params + self.m)
@@ -53,9 +52,9 @@ class CentralAgent(TeamAgent):
     ) -> tuple[Any, Context]:
         if radius is not None:
             raise ValueError("a centralised policy sees the whole team: it has no observation radius")
-        obs, order = self.team.state(robots, adversaries, self.device)
+        obs = self.team.state(robots, adversaries, self.device)
         edge = self.edge_speeds(robots, adversaries) if getattr(self.head, "atoms", False) else None
-        return obs, Context(order, edge)
+        return obs, Context(edge)
 
     def forward(self, obs: Any, critic: bool = True) -> tuple[ActionDistribution, torch.Tensor | None]:
         out = self.actor(obs)

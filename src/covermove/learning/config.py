@@ -1,232 +1,203 @@
 """Every setting of a training run, in one dataclass saved with the run (``config.json``).
 
-Each field declares its default, its help text and — for the settings ``covermove train`` exposes — its command-line
-flag (:func:`setting`); the CLI builds ``train``'s flags from these declarations, so defaults, choices and help are
-written once.
+Each field declares its default, its help text, its check (:mod:`covermove.checks`) and — for the settings
+``covermove train`` exposes — its command-line flag (:func:`setting`). The CLI builds ``train``'s flags from these
+declarations and reads their text with the same checks, and a config built in Python or read from ``config.json``
+is checked by them too: defaults, rules and help are written once.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
-import math
-import numbers
 import re
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from covermove import checks
+from covermove.checks import Check, Rejected
 from covermove.errors import CovermoveError
+from covermove.learning.devices import DEVICES
+from covermove.route.encoding import ENCODINGS
 
 ALGOS = ("hppo", "dppo")
 POLICIES = ("central", "shared")
 CRITICS = ("central", "robot")
-CRITIC_ENCODERS = ("own", "actor")
+CRITIC_ENCODERS = ("actor", "own")
 TEAMMATE_POOLS = ("mean", "mean+sum")
-ENCODINGS = ("relative", "weighted_hot", "scalar")
-DEVICES = ("cpu", "cuda")
-MAX_SEED = 2**32 - 1
 MAX_TEAM = 64
+"""The largest team size a shared policy trains on (a larger team is evaluated zero-shot)."""
 
 
-def setting(default: Any, help: str, flag: str | None = None, choices: tuple[str, ...] | None = None,
-            metavar: str | None = None, parse: Callable[[str], Any] | None = None) -> Any:  # fmt: skip
-    """A :class:`TrainConfig` field: its default, a help sentence and, for ``covermove train``, its flag (a flag
-    ``--no-…`` on a boolean switches it off), choices, metavar and the parser of its command-line text."""
-    metadata = {"help": help, "flag": flag, "choices": choices, "metavar": metavar, "parse": parse}
-    return dataclasses.field(default=default, metadata=metadata)
+def setting(default: Any, help: str, check: Check, flag: str | None = None, metavar: str | None = None) -> Any:
+    """A :class:`TrainConfig` field: its default, a help sentence, its check and, for ``covermove train``, its flag
+    (a flag ``--no-…`` on a boolean switches it off) and metavar."""
+    return dataclasses.field(default=default, metadata={"help": help, "check": check, "flag": flag, "metavar": metavar})
 
 
-def _number(text: str, flag: str, low: float, high: float, closed: bool, kind: str) -> float:
-    try:
-        value = float(text) if text.isascii() else math.nan
-    except ValueError:
-        value = math.nan
-    ok = (low <= value if closed else low < value) and value <= high
-    if not ok:
-        raise CovermoveError(f"{flag}: expected {kind}, got {text!r}")
-    return value
+def _team_sizes() -> Check:
+    """A team size in 1..MAX_TEAM, or several (distinct); text ``3``, ``2,3,4`` or ``2-4``."""
+    size = checks.integer(1, MAX_TEAM)
+    several = checks.several(size)
+
+    def accept(value: Any) -> int | tuple[int, ...]:
+        try:
+            return several.accept(value) if isinstance(value, list | tuple) else size.accept(value)
+        except Rejected as why:
+            raise Rejected(str(why).replace("a value", "a team size")) from None
+
+    def read(text: str) -> int | list[int]:
+        sizes: list[int] = []
+        for part in text.replace(" ", "").split(","):
+            match = re.fullmatch(r"(\d{1,6})(?:-(\d{1,6}))?", part) if part.isascii() else None
+            if match is None:
+                raise Rejected
+            low, high = int(match.group(1)), int(match.group(2) or match.group(1))
+            if high < low:
+                raise Rejected("N ≤ M in N-M")
+            sizes.extend(range(low, min(high, 10**6) + 1))
+        return sizes[0] if len(sizes) == 1 else sizes
+
+    return Check(f"a team size in 1..{MAX_TEAM} or several, distinct (N, N,M,… or N-M)", accept, read)
 
 
-def _integer(text: str, flag: str, low: int) -> int:
-    stripped = text.strip().replace("_", "")
-    if not (stripped.isascii() and stripped.isdigit()) or int(stripped) < low:
-        kind = "a positive integer" if low == 1 else "a non-negative integer"
-        raise CovermoveError(f"{flag}: expected {kind}, got {text!r}")
-    return int(stripped)
+def _radii() -> Check:
+    """An observation radius (a positive distance; ``None``: every teammate), or several (distinct); text ``10``,
+    ``inf`` or ``20,10,inf``."""
+    one = checks.optional(checks.POSITIVE, "null (every teammate)")
+
+    def accept(value: Any) -> float | tuple[float | None, ...] | None:
+        try:
+            return checks.several(one).accept(value) if isinstance(value, list | tuple) else one.accept(value)
+        except Rejected as why:
+            raise Rejected(str(why).replace("a value", "a radius")) from None
+
+    def read_one(text: str) -> float | None:
+        value = checks.number(0, open_low=True, infinite=True).text(text)
+        return None if value == float("inf") else value
+
+    def read(text: str) -> float | list[float | None] | None:
+        try:
+            radii = [read_one(part.strip()) for part in text.split(",")]
+        except CovermoveError:
+            raise Rejected from None
+        return radii[0] if len(radii) == 1 else radii
+
+    return Check("a positive distance or inf (every teammate), or several, distinct", accept, read)
 
 
-def flag_parser(f: dataclasses.Field) -> Callable[[str], Any]:
-    """How ``covermove train`` reads the text of a field's flag (its own ``parse``, or by its type: integers at
-    least 1, numbers above 0, fractions in [0, 1]); the value is then checked again by :class:`TrainConfig`."""
-    flag, custom = f.metadata["flag"], f.metadata.get("parse")
-    if custom is not None:
-        return custom
-    kind = str(f.type)
-    if kind.startswith("int"):
-        low = 0 if f.name == "seed" else 1
-        return lambda text: _integer(text, flag, low)
-    if f.name == "random_starts":
-        return lambda text: _number(text, flag, 0.0, 1.0, True, "a number in [0, 1]")
-    if f.name == "entropy_coef":
-        return lambda text: _number(text, flag, 0.0, 1e300, True, "a non-negative number")
-    if kind.startswith("float"):
-        return lambda text: _number(text, flag, 0.0, 1e300, False, "a positive number")
-    return str
-
-
-def parse_team_sizes(text: str) -> int | tuple[int, ...]:
-    """``"3"`` → 3; ``"2,3,4"`` or ``"2-4"`` → ``(2, 3, 4)`` (several sizes: the shared policy's mixture)."""
-    sizes: list[int] = []
-    for part in text.replace(" ", "").split(","):
-        match = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
-        if not part.isascii() or match is None:
-            raise CovermoveError(f"--robots: expected N, N,M,… or N-M with team sizes 1..{MAX_TEAM}, got {text!r}")
-        low, high = int(match.group(1)), int(match.group(2) or match.group(1))
-        if not 1 <= low <= high <= MAX_TEAM:
-            raise CovermoveError(f"--robots: team sizes must lie in 1..{MAX_TEAM} (and N ≤ M in N-M), got {text!r}")
-        sizes.extend(range(low, high + 1))
-    if len(set(sizes)) != len(sizes):
-        raise CovermoveError(f"--robots: a team size is listed twice in {text!r}")
-    return sizes[0] if len(sizes) == 1 else tuple(sizes)
-
-
-def parse_value_norm(text: str) -> bool:
-    """``--value-norm``: ``on`` or ``off``."""
-    if text not in ("on", "off"):
-        raise CovermoveError(f"--value-norm: expected on or off, got {text!r}")
-    return text == "on"
-
-
-def parse_radius(text: str) -> float | None:
-    """A positive distance, or ``inf`` (every teammate visible): ``None``."""
-    try:
-        value = float(text) if text.isascii() else math.nan
-    except ValueError:
-        value = math.nan
-    if value == math.inf:
-        return None
-    if not (value > 0):
-        raise CovermoveError(f"--observe-radius: expected a positive distance or inf, got {text!r}")
-    return value
-
-
-def parse_radii(text: str) -> float | tuple[float | None, ...] | None:
-    """``"10"`` → 10.0, ``"inf"`` → ``None``; ``"20,10,inf"`` → ``(20.0, 10.0, None)`` (several radii: the shared
-    policy trains on a mixture, each world with one of them)."""
-    radii = [parse_radius(part.strip()) for part in text.split(",")]
-    if len(set(radii)) != len(radii):
-        raise CovermoveError(f"--observe-radius: a radius is listed twice in {text!r}")
-    return radii[0] if len(radii) == 1 else tuple(radii)
+SIZE = checks.POSITIVE_INTEGER
+NUMBER, POSITIVE, NON_NEGATIVE, FRACTION = checks.NUMBER, checks.POSITIVE, checks.NON_NEGATIVE, checks.FRACTION
+DISCOUNT = checks.number(0, 1, open_low=True)
+SWITCH = checks.switch()
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     """A D-PPO or H-PPO run: the problem, the learner, the budget, PPO's settings and the paper's two techniques."""
 
-    scenario: str = setting("M1", "a preset name or the path of a TOML file (the run keeps a copy of the scenario)")
+    scenario: str = setting("M1", "a preset name or the path of a TOML file (the run keeps a copy of the scenario)",
+                            checks.text())  # fmt: skip
     algo: str = setting("hppo", "hppo: continuous speeds (a Beta per robot); dppo: integer speeds (categorical)",
-                        "--algo", ALGOS)  # fmt: skip
+                        checks.choice(*ALGOS), "--algo")  # fmt: skip
     policy: str = setting(
-        "central",
-        "central: the paper's centralised actor-critic for one team size; shared: one per-robot policy for any team "
-        "size, each robot acting on its own observation",
-        "--policy",
-        POLICIES,
-    )
+        "central", "central: the paper's centralised actor-critic for one team size; shared: one per-robot policy for "
+        "any team size, each robot acting on its own observation", checks.choice(*POLICIES), "--policy",
+    )  # fmt: skip
     n_robots: int | tuple[int, ...] | None = setting(
         None, "team size (default: the scenario's); the shared policy trains on a mixture, e.g. 2,3,4 or 2-4",
-        "--robots", metavar="N|N,M,…", parse=parse_team_sizes,
+        checks.optional(_team_sizes(), "null (the scenario's)"), "--robots", "N|N,M,…",
     )  # fmt: skip
     critic: str = setting(
         "central", "shared policy: a centralised critic over the pooled team (MAPPO), or robot: one per robot (IPPO)",
-        "--critic", CRITICS,
+        checks.choice(*CRITICS), "--critic",
     )  # fmt: skip
     critic_encoder: str | None = setting(
-        None, "shared policy: actor (its default): the critic reads the actor's encoder (one encoder, trained by both "
-        "losses: less work per update); own: the critic has an encoder of its own", "--critic-encoder",
-        CRITIC_ENCODERS,
+        None, "shared policy: actor (its default): the critic reads the actor's encoder (one encoder trained by both "
+        "losses, 1.4-1.5x the env-steps per second); own: an encoder of its own, which learned better with "
+        "--observe-radius (docs/learning.md)", checks.optional(checks.choice(*CRITIC_ENCODERS)), "--critic-encoder",
     )  # fmt: skip
     teammates: str | None = setting(
         None, "shared policy: how a robot reads its teammates — mean+sum (the default on a mixture of team sizes): "
         "their offsets averaged and summed, which carries over to sizes never trained on; mean (the default for one "
-        "team size): averaged only, which learned teams of 3 and 5 trained alone better (not 8)", "--teammates",
-        TEAMMATE_POOLS,
+        "team size): averaged only, which learned teams of 3 and 5 trained alone better (docs/learning.md)",
+        checks.optional(checks.choice(*TEAMMATE_POOLS)), "--teammates",
     )  # fmt: skip
     observe_radius: float | tuple[float | None, ...] | None = setting(
         None, "shared policy: each robot sees only the teammates within this distance (default inf: all); several, "
         "e.g. 20,10,5,inf, train on a mixture (the worlds split evenly over them; the run evaluates and exports at "
-        "the first)", "--observe-radius", metavar="R|R,R2,…", parse=parse_radii,
+        "the first)", _radii(), "--observe-radius", "R|R,R2,…",
     )  # fmt: skip
-    seed: int = setting(0, "seeds torch, the placements, the exploring starts and the action samples", "--seed")
-    total_steps: int = setting(3_000_000, "budget in environment steps (one step of one world)", "--steps")
-    minutes: float | None = setting(None, "budget in wall-clock minutes of training (evaluation included)", "--minutes")
-    num_envs: int = setting(256, "worlds stepped together (split evenly over the team sizes)", "--envs")
-    rollout_steps: int = setting(64, "steps per world between two updates", "--rollout-steps")
-    epochs: int = setting(4, "passes over each batch")
-    minibatches: int = setting(4, "minibatches per pass")
-    learning_rate: float = setting(3e-4, "Adam's step size at the start", "--lr")
-    anneal_lr: bool = setting(True, "anneal the step size linearly to 0 over the budget")
-    gamma: float = setting(0.995, "discount (the paper's)")
-    gae_lambda: float = setting(0.95, "λ of generalised advantage estimation")
-    clip_coef: float = setting(0.2, "PPO's ratio clip")
-    clip_value: bool = setting(True, "clip the value update around the old value, as PPO does")
-    value_coef: float = setting(0.5, "weight of the value loss")
-    entropy_coef: float = setting(0.01, "weight of the entropy bonus at the start", "--entropy-coef")
-    entropy_coef_final: float = setting(0.0, "weight of the entropy bonus at the end of the budget (linear schedule)")
-    max_grad_norm: float = setting(0.5, "global gradient-norm clip")
-    normalize_advantages: bool = setting(True, "normalise advantages per minibatch")
+    seed: int = setting(0, "seeds torch, the placements, the exploring starts and the action samples", checks.SEED,
+                        "--seed")  # fmt: skip
+    total_steps: int = setting(3_000_000, "budget in environment steps (one step of one world)", SIZE, "--steps")
+    minutes: float | None = setting(None, "budget in wall-clock minutes of training (evaluation included)",
+                                    checks.optional(POSITIVE, "null (steps only)"), "--minutes")  # fmt: skip
+    num_envs: int = setting(256, "worlds stepped together (split evenly over the team sizes)", SIZE, "--envs")
+    rollout_steps: int = setting(64, "steps per world between two updates", SIZE, "--rollout-steps")
+    epochs: int = setting(4, "passes over each batch", SIZE)
+    minibatches: int = setting(4, "minibatches per pass", SIZE)
+    learning_rate: float = setting(3e-4, "Adam's step size at the start", POSITIVE, "--lr")
+    anneal_lr: bool = setting(True, "anneal the step size linearly to 0 over the budget", SWITCH)
+    gamma: float = setting(0.995, "discount (the paper's)", DISCOUNT)
+    gae_lambda: float = setting(0.95, "λ of generalised advantage estimation", DISCOUNT)
+    clip_coef: float = setting(0.2, "PPO's ratio clip", POSITIVE)
+    clip_value: bool = setting(True, "clip the value update around the old value, as PPO does", SWITCH)
+    value_coef: float = setting(0.5, "weight of the value loss", NON_NEGATIVE)
+    entropy_coef: float = setting(0.01, "weight of the entropy bonus at the start", NON_NEGATIVE, "--entropy-coef")
+    entropy_coef_final: float = setting(0.0, "weight of the entropy bonus at the end of the budget (linear schedule)",
+                                        NON_NEGATIVE)  # fmt: skip
+    max_grad_norm: float = setting(0.5, "global gradient-norm clip", POSITIVE)
+    normalize_advantages: bool = setting(True, "normalise advantages per minibatch", SWITCH)
     value_norm: bool = setting(
         False, "on: the critic learns its targets normalised by their running mean and deviation (MAPPO's value "
-        "normalisation)", "--value-norm", metavar="on|off", parse=parse_value_norm,
+        "normalisation)", SWITCH, "--value-norm", "on|off",
     )  # fmt: skip
-    hidden: int | None = setting(None, "width of the hidden layers (default 256 central, 64 shared)", "--hidden")
-    layers: int = setting(2, "hidden layers of the centralised actor and critic", "--layers")
+    hidden: int | None = setting(None, "width of the hidden layers (default 256 central, 64 shared)",
+                                 checks.optional(SIZE, "null (the policy's default)"), "--hidden")  # fmt: skip
+    layers: int = setting(2, "hidden layers of the centralised actor and critic", SIZE, "--layers")
     encoding: str = setting(
-        "relative",
-        "central policy's observation: relative (the paper's multi-weighted-hot code plus each robot's offset from "
-        "each adversary), weighted_hot (the paper's) or scalar (the paper's ablation: positions / L)",
-        "--encoding",
-        ENCODINGS,
-    )
+        "relative", "central policy's observation: relative (the paper's multi-weighted-hot code plus each robot's "
+        "offset from each adversary), weighted_hot (the paper's) or scalar (the paper's ablation: positions / L)",
+        checks.choice(*ENCODINGS), "--encoding",
+    )  # fmt: skip
     shaping: bool = setting(True, "the paper's reshaped reward; off trains on the plain reward −cost (the ablation)",
-                            "--no-shaping")  # fmt: skip
-    terminal_reward: float = setting(10.0, "q: paid once when every robot has reached L")
-    progress_coef: float = setting(0.2, "c of the progress term F = c·Σ_i(γ·s'_i − s_i)")
-    reward_scale: float = setting(0.05, "every training reward is multiplied by this (the paper's 1/20)")
+                            SWITCH, "--no-shaping")  # fmt: skip
+    terminal_reward: float = setting(10.0, "q: paid once when every robot has reached L", NON_NEGATIVE)
+    progress_coef: float = setting(0.2, "c of the progress term F = c·Σ_i(γ·s'_i − s_i)", NON_NEGATIVE)
+    reward_scale: float = setting(0.05, "every training reward is multiplied by this (the paper's 1/20)", POSITIVE)
     speed_margin: float = setting(
         0.3, "H-PPO: the Beta spans speeds up to (1 + margin)·vmax (and down to −margin·vmax without atoms), clipped "
-        "to [0, vmax], so that the clipped ends are reached exactly",
+        "to [0, vmax], so that the clipped ends are reached exactly", NON_NEGATIVE,
     )  # fmt: skip
     speed_atoms: bool = setting(
         True, "H-PPO: beside the Beta, a stop atom (speed 0) and an edge atom (land exactly on the next zone edge)",
-        "--no-speed-atoms",
+        SWITCH, "--no-speed-atoms",
     )  # fmt: skip
-    sort_robots: bool = setting(False, "central policy: present the robots sorted by position (actions mapped back)")
     random_starts: float = setting(
         0.5, "exploring starts: the fraction of training episodes begun with robots at random positions, falling "
-        "linearly to 0 over the budget", "--random-starts", metavar="P",
+        "linearly to 0 over the budget", FRACTION, "--random-starts", "P",
     )  # fmt: skip
-    eval_every: int = setting(10, "evaluate the deterministic policy every this many updates")
-    eval_placements: int = setting(64, "at most this many placements are evaluated (a seeded sample where D is larger)")
-    checkpoint_seconds: float = setting(60.0, "write a checkpoint at least this often (and at the end)",
-                                        "--checkpoint-seconds", metavar="S")  # fmt: skip
-    device: str = setting("cpu", "torch device", "--device", DEVICES)
-    torch_threads: int | None = setting(None, "CPU threads of torch (default: torch's choice)", "--threads")
+    eval_every: int = setting(10, "evaluate the deterministic policy every this many updates", SIZE)
+    eval_placements: int = setting(64, "at most this many placements are evaluated (a seeded sample where D is larger)",
+                                   SIZE)  # fmt: skip
+    checkpoint_seconds: float = setting(60.0, "write a checkpoint at least this often (and at the end)", POSITIVE,
+                                        "--checkpoint-seconds", "S")  # fmt: skip
+    device: str = setting("cpu", "torch device", checks.choice(*DEVICES), "--device")
+    torch_threads: int | None = setting(None, "CPU threads of torch (default: torch's choice)",
+                                        checks.optional(SIZE, "null (torch's choice)"), "--threads")  # fmt: skip
 
     def __post_init__(self) -> None:
-        for name in ("n_robots", "observe_radius"):
-            if isinstance(getattr(self, name), list):
-                object.__setattr__(self, name, tuple(getattr(self, name)))
+        for f in dataclasses.fields(self):  # every field's own check; lists become tuples
+            object.__setattr__(self, f.name, f.metadata["check"](getattr(self, f.name), f"training config: {f.name}"))
         if self.critic_encoder is None and self.policy == "shared":  # the shared policy's default, written down
             object.__setattr__(self, "critic_encoder", "actor")
         if self.teammates is None and self.policy == "shared":  # written down too
             several = len(self.team_sizes or ()) > 1
             object.__setattr__(self, "teammates", "mean+sum" if several else "mean")
-        problems = _problems(self)
-        if problems:
-            raise CovermoveError(f"training config: {problems[0]}")
+        problem = _combination_problem(self)
+        if problem:
+            raise CovermoveError(f"training config: {problem}")
 
     @property
     def team_sizes(self) -> tuple[int, ...] | None:
@@ -261,6 +232,10 @@ class TrainConfig:
     def from_json(cls, data: Any, source: str = "config.json") -> TrainConfig:
         if not isinstance(data, dict):
             raise CovermoveError(f"{source}: expected a JSON object of training settings")
+        data = dict(data)
+        for name, value in REMOVED_SETTINGS.items():  # a run from an earlier release, written with the only value
+            if name in data and data[name] == value:
+                del data[name]
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
@@ -271,13 +246,13 @@ class TrainConfig:
             raise CovermoveError(f"{source}: {str(exc).removeprefix('training config: ')}") from None
 
     def save(self, path: Path) -> None:
-        from covermove.files import write_text_atomic
+        from covermove.files import write_json
 
-        write_text_atomic(path, json.dumps(self.to_json(), indent=1) + "\n")
+        write_json(path, self.to_json())
 
     @classmethod
     def load(cls, path: Path) -> TrainConfig:
-        from covermove.learning.runs import read_json
+        from covermove.files import read_json
 
         data = read_json(Path(path))
         if isinstance(data, dict) and data.get("policy") == "shared" and "teammates" not in data:
@@ -285,80 +260,26 @@ class TrainConfig:
         return cls.from_json(data, str(path))
 
 
+REMOVED_SETTINGS = {"sort_robots": False}
+"""Settings of earlier releases that a ``config.json`` may still hold at the one value they kept."""
+
+
 def cli_settings() -> list[dataclasses.Field]:
     """The fields that ``covermove train`` has a flag for, in declaration order."""
     return [f for f in dataclasses.fields(TrainConfig) if f.metadata.get("flag")]
 
 
-def _problems(c: TrainConfig) -> list[str]:
-    """What is wrong with a config, one sentence each."""
-
-    def integer(value: Any, low: int = 1, high: int | None = None) -> bool:
-        ok = isinstance(value, numbers.Integral) and not isinstance(value, bool) and value >= low
-        return ok and (high is None or value <= high)
-
-    def number(value: Any) -> bool:
-        return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
-
-    out = []
-    if not isinstance(c.scenario, str) or not c.scenario:
-        out.append("scenario must be a preset name or a file")
-    for name, choices in (("algo", ALGOS), ("policy", POLICIES), ("critic", CRITICS), ("encoding", ENCODINGS),
-                          ("device", DEVICES)):  # fmt: skip
-        if getattr(c, name) not in choices:
-            out.append(f"{name} must be one of {', '.join(choices)}, got {getattr(c, name)!r}")
-    for name in ("total_steps", "num_envs", "rollout_steps", "epochs", "minibatches", "layers", "eval_every",
-                 "eval_placements"):  # fmt: skip
-        if not integer(getattr(c, name)):
-            out.append(f"{name} must be a positive integer, got {getattr(c, name)!r}")
-    for name in ("hidden", "torch_threads"):
-        if getattr(c, name) is not None and not integer(getattr(c, name)):
-            out.append(f"{name} must be a positive integer, got {getattr(c, name)!r}")
-    sizes = c.n_robots
-    if sizes is not None:
-        many = isinstance(sizes, tuple)
-        members = sizes if many else (sizes,)
-        if not all(integer(k, 1, MAX_TEAM) for k in members) or (many and not sizes):
-            out.append(f"n_robots must be a team size in 1..{MAX_TEAM} or a list of them, got {sizes!r}")
-        elif many and len(set(members)) != len(members):
-            out.append(f"n_robots lists a team size twice: {list(sizes)}")
-        elif many and len(members) > 1 and c.policy == "central":
-            out.append("several team sizes need the shared policy (policy = shared, --policy shared): a centralised "
-                       "policy is built for one team size")  # fmt: skip
-    if not integer(c.seed, 0, MAX_SEED):
-        out.append(f"seed must be an integer in 0..{MAX_SEED}, got {c.seed!r}")
-    if c.minutes is not None and not (number(c.minutes) and c.minutes > 0):
-        out.append(f"minutes must be a positive number, got {c.minutes!r}")
-    radii = c.radii
-    if not radii or not all(r is None or (number(r) and r > 0) for r in radii):
-        shown = list(radii) if isinstance(c.observe_radius, tuple) else c.observe_radius
-        out.append(f"observe_radius must be a positive number (or null: all teammates) or a list of them, got {shown}")
-    elif len(set(radii)) != len(radii):
-        out.append(f"observe_radius lists a radius twice: {list(radii)}")
-    if c.critic_encoder is not None and c.critic_encoder not in CRITIC_ENCODERS:
-        out.append(f"critic_encoder must be one of {', '.join(CRITIC_ENCODERS)}, got {c.critic_encoder!r}")
-    if c.teammates is not None and c.teammates not in TEAMMATE_POOLS:
-        out.append(f"teammates must be one of {', '.join(TEAMMATE_POOLS)}, got {c.teammates!r}")
-    central = c.policy == "central"
-    if central and (c.observe_radius is not None or c.critic != "central" or c.critic_encoder == "actor"):
-        out.append("observe_radius, critic = robot and critic_encoder = actor belong to the shared policy "
-                   "(--policy shared)")  # fmt: skip
-    elif central and c.teammates is not None:
-        out.append("teammates belongs to the shared policy (--policy shared)")
-    for name in ("learning_rate", "clip_coef", "max_grad_norm", "reward_scale", "checkpoint_seconds"):
-        if not (number(getattr(c, name)) and getattr(c, name) > 0):
-            out.append(f"{name} must be a positive number, got {getattr(c, name)!r}")
-    for name in ("gamma", "gae_lambda"):
-        if not (number(getattr(c, name)) and 0 < getattr(c, name) <= 1):
-            out.append(f"{name} must lie in (0, 1], got {getattr(c, name)!r}")
-    if not (number(c.random_starts) and 0 <= c.random_starts <= 1):
-        out.append(f"random_starts must lie in [0, 1], got {c.random_starts!r}")
-    for name in ("value_coef", "entropy_coef", "entropy_coef_final", "terminal_reward", "progress_coef",
-                 "speed_margin"):  # fmt: skip
-        if not (number(getattr(c, name)) and getattr(c, name) >= 0):
-            out.append(f"{name} must be a non-negative number, got {getattr(c, name)!r}")
-    for name in ("anneal_lr", "clip_value", "normalize_advantages", "shaping", "sort_robots", "speed_atoms",
-                 "value_norm"):  # fmt: skip
-        if not isinstance(getattr(c, name), bool):
-            out.append(f"{name} must be true or false, got {getattr(c, name)!r}")
-    return out
+def _combination_problem(c: TrainConfig) -> str | None:
+    """What is wrong with a combination of settings that each pass their own check (one sentence), or ``None``."""
+    if len(c.team_sizes or ()) > 1 and c.policy == "central":
+        return ("several team sizes need the shared policy (policy = shared, --policy shared): a centralised policy "
+                "is built for one team size")  # fmt: skip
+    if c.policy == "central":
+        shared_only = [name for name, value in (("observe_radius", c.observe_radius), ("critic_encoder",
+                       c.critic_encoder), ("teammates", c.teammates)) if value is not None]  # fmt: skip
+        if c.critic != "central":
+            shared_only.insert(0, "critic = robot")
+        if shared_only:
+            verb = "belongs" if len(shared_only) == 1 else "belong"
+            return f"{', '.join(shared_only)} {verb} to the shared policy (--policy shared)"
+    return None

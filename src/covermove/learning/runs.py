@@ -22,17 +22,14 @@ from __future__ import annotations
 
 import hashlib
 import io
-import json
 import math
-import os
-import stat
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from covermove.errors import CovermoveError
-from covermove.files import write_bytes_atomic, write_text_atomic
+from covermove.files import read_json, regular_file, write_bytes_atomic
 from covermove.learning.agent import TeamAgent
 from covermove.learning.config import TrainConfig
 from covermove.learning.distributions import speed_head
@@ -61,7 +58,7 @@ def build(config: TrainConfig, scenario: Scenario) -> TeamAgent:
         raise CovermoveError("training plans forward speeds only: set allow_reverse = false")
     head = speed_head(config.algo, scenario.max_speed, config.speed_margin, config.speed_atoms)
     if config.policy == "central":
-        return CentralAgent(scenario, head, config.encoding, config.sort_robots, config.width, config.layers)
+        return CentralAgent(scenario, head, config.encoding, config.width, config.layers)
     return SharedAgent(
         scenario, head, config.width, config.critic, config.radii[0], config.critic_encoder, config.teammates
     )
@@ -74,7 +71,7 @@ def check_size(config: TrainConfig, scenario: Scenario, sizes: tuple[int, ...], 
     if config.policy == "central":
         from covermove.learning.team import TeamInterface
 
-        obs = TeamInterface(scenario.with_overrides(n_robots=n_max), config.encoding, False).obs_dim
+        obs = TeamInterface(scenario.with_overrides(n_robots=n_max), config.encoding).obs_dim
         outputs = n_max * (5 + m)
         params = 2 * (obs + 1) * width + 2 * (config.layers - 1) * width * width + width * (outputs + 1)
         per_row = 4 * (2 * config.layers * width + outputs) * 3  # activations kept for the backward pass
@@ -109,16 +106,7 @@ def save_torch(path: Path, data: dict[str, Any]) -> None:
 def load_torch(path: Path) -> Any:
     """Tensors and plain containers only (``weights_only=True``): a run folder cannot run code when loaded. Only a
     regular file is opened (a FIFO would block forever)."""
-    try:
-        info = os.stat(path)
-    except FileNotFoundError:
-        raise CovermoveError(f"{path}: missing") from None
-    except OSError as exc:
-        raise CovermoveError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    if not stat.S_ISREG(info.st_mode):
-        raise CovermoveError(f"{path}: not a regular file")
-    if info.st_size > MAX_FILE_BYTES:
-        raise CovermoveError(f"{path}: {info.st_size / 2**30:.1f} GiB, larger than any covermove run writes")
+    regular_file(path, MAX_FILE_BYTES)
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # a truncated or foreign file: say which, in one line
@@ -164,25 +152,6 @@ def error_detail(exc: BaseException, skip_header: bool = False) -> str:
     if not lines:
         return type(exc).__name__
     return lines[0] if len(lines[0]) <= 200 else lines[0][:199] + "…"
-
-
-def write_json(path: Path, data: Any) -> None:
-    write_text_atomic(path, json.dumps(data, indent=1, allow_nan=False) + "\n")
-
-
-def read_json(path: Path, limit: int = 64 * 2**20) -> Any:
-    """A JSON file of a run or reproduction folder (a regular file of at most ``limit`` bytes)."""
-    try:
-        info = os.stat(path)
-        if not stat.S_ISREG(info.st_mode):
-            raise CovermoveError(f"{path}: not a regular file")
-        if info.st_size > limit:
-            raise CovermoveError(f"{path}: too large ({info.st_size:,} bytes)")
-        return json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CovermoveError(f"{path}: missing") from None
-    except (OSError, ValueError, RecursionError) as exc:
-        raise CovermoveError(f"{path}: unreadable ({type(exc).__name__})") from None
 
 
 def scenario_digest(path: Path) -> str:

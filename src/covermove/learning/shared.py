@@ -235,7 +235,7 @@ class SharedAgent(TeamAgent):
         z = torch.as_tensor(np.asarray(adversaries, dtype=np.float64), device=device)
         edge = self.edge_speeds(robots, adversaries) if getattr(self.head, "atoms", False) else None
         each = None if radius is None else torch.as_tensor(np.asarray(radius, dtype=np.float64), device=device)
-        return self.views(r, z, each), Context(None, edge)
+        return self.views(r, z, each), Context(edge)
 
     def views(self, robots: torch.Tensor, adversaries: torch.Tensor, radius: torch.Tensor | None = None) -> SharedObs:
         """The actor's and the critic's views of positions (the critic sees everyone unless it is per robot);

@@ -33,6 +33,7 @@ import torch
 from covermove import ruler as references
 from covermove.envs.route import RouteVectorEnv
 from covermove.errors import CovermoveError, TrainingInterrupted
+from covermove.files import read_json, write_json
 from covermove.learning import evaluation, runs
 from covermove.learning.advantages import compute_gae
 from covermove.learning.agent import TeamAgent
@@ -211,7 +212,7 @@ class Trainer:
 
     def _stored_references(self) -> dict[str, Any]:
         path = self.run_dir / runs.REFERENCES
-        data = runs.read_json(path)
+        data = read_json(path)
         sizes = [str(k) for k in self.sizes]
         ok = (
             isinstance(data, dict)
@@ -257,7 +258,7 @@ class Trainer:
             "placements": rows.tolist(),
             "references": table,
         }
-        runs.write_json(self.run_dir / runs.REFERENCES, self.references)
+        write_json(self.run_dir / runs.REFERENCES, self.references)
         from covermove.files import write_text_atomic
 
         write_text_atomic(self.run_dir / runs.METRICS, ",".join(METRIC_FIELDS) + "\n")
@@ -392,7 +393,7 @@ class Trainer:
                 store.valid[t] = ~envs.autoreset_mask
                 obs, context = agent.observe(robots, adversaries, group.radius)
                 action, speed_lp, guard_lp = agent.sample(obs)
-                store.keep(t, action, speed_lp, guard_lp, _slot_acting(robots, context.order, group.scenario))
+                store.keep(t, action, speed_lp, guard_lp, robots < group.scenario.route_length)
                 speeds, guards = agent.robot_actions(action, context)
                 _, reward, term, trunc, info = envs.step({"speed": speeds, "guard": guards})
                 cost = -reward
@@ -458,7 +459,7 @@ class Trainer:
         summary = evaluation.combine(summaries)
         summary.update(update=self.progress.update, env_steps=self.progress.env_steps,
                        wall_seconds=round(self.progress.wall_seconds, 3))  # fmt: skip
-        runs.write_json(self.run_dir / runs.EVALUATION, summary)
+        write_json(self.run_dir / runs.EVALUATION, summary)
         self.progress.last_eval = {k: v for k, v in summary.items() if k != "rows"}
         return summary
 
@@ -614,12 +615,6 @@ class _Rollout:
             advantage=flat(advantages),
             ret=flat(returns),
         )
-
-
-def _slot_acting(robots: np.ndarray, order: np.ndarray | None, scenario: Scenario) -> np.ndarray:
-    """Which robots are still on the route, ``(B, n)``, in the network's slot order."""
-    seen = robots if order is None else np.take_along_axis(robots, order, axis=-1)
-    return seen < scenario.route_length
 
 
 def _trim_metrics(path: Path, update: int) -> None:

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from covermove.errors import CovermoveError
-from covermove.files import write_text_atomic
+from covermove.files import read_json, write_text_atomic
 from covermove.locks import LOCK_NAME, FolderLock
 from covermove.reproduction.executors import executor
 from covermove.reproduction.jobs import discard_run, run_job
@@ -146,12 +146,10 @@ def _check_folder(out: Path, settings: dict[str, Any]) -> None:
     if out.exists() and not out.is_dir():
         raise CovermoveError(f"{out}: not a folder; use another --out")
     if path.exists() or path.is_symlink():
-        if not path.is_file():
-            raise CovermoveError(f"{path}: not a regular file; use another --out")
         try:
-            stored = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError, RecursionError) as exc:
-            raise CovermoveError(f"{path}: unreadable ({type(exc).__name__}); use another --out") from None
+            stored = read_json(path)
+        except CovermoveError as exc:
+            raise CovermoveError(f"{exc}; use another --out") from None
         protocol_from_json(stored, str(path))  # a malformed file: its key and rule
         differ = next((key for key in settings if stored.get(key) != settings[key]), None)
         if differ is not None:

@@ -113,8 +113,9 @@ def _shipped(job: Job, out: Path) -> dict[str, Any]:
 
     import numpy as np
 
+    from covermove.files import read_json
     from covermove.learning import evaluation
-    from covermove.learning.runs import load_agent, read_json
+    from covermove.learning.runs import load_agent
     from covermove.route.scenario import load_scenario
     from covermove.solvers import solve
 

@@ -8,10 +8,10 @@ that can run in any order, in any process, on any machine.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from covermove import checks
 from covermove.errors import CovermoveError
 from covermove.reproduction.rows import ABLATIONS, BASE_LEARNER, LEARNERS, SOLVERS
 from covermove.route.scenario import Scenario
@@ -84,35 +84,32 @@ RESERVED_TRAIN_OPTIONS = ("scenario", "n_robots", "algo", "seed", "minutes", "to
 MAX_TRAIN_STEPS = 10**15
 
 
-def _integer(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _names(value: Any) -> bool:
-    return isinstance(value, list | tuple) and all(isinstance(item, str) for item in value)
-
-
-FIELD_RULES: dict[str, tuple[Any, str]] = {
-    "name": (lambda v: isinstance(v, str) and v != "", "must be a non-empty string"),
-    "scenarios": (_names, "must be a list of preset names or scenario files"),
-    "n_robots": (lambda v: v is None or (_integer(v) and v >= 1), "must be null or a positive integer"),
-    "seeds": (_integer, "must be an integer"),
-    "train_minutes": (lambda v: v is None or _number(v), "must be null or a number"),
-    "train_steps": (_integer, "must be an integer"),
-    "train_options": (lambda v: isinstance(v, dict), "must be an object of training settings"),
-    "minlp_time_limit": (_number, "must be a number"),
-    "surrogate_budget": (_integer, "must be an integer"),
-    "surrogate_time_limit": (_number, "must be a number"),
-    "half_integer": (lambda v: isinstance(v, bool), "must be true or false"),
-    "ablation_scenarios": (_names, "must be a list of preset names or scenario files"),
-    "ablation_seeds": (_integer, "must be an integer"),
-    "shipped_runs": (lambda v: isinstance(v, bool), "must be true or false"),
+_NAMES = checks.Check("a list of preset names or scenario files", lambda v: checks.several(checks.text(),
+                      distinct=False, minimum=0).accept(v))  # fmt: skip
+_MAYBE_MINUTES = checks.optional(checks.NUMBER)
+FIELD_RULES: dict[str, checks.Check] = {
+    "name": checks.text(),
+    "scenarios": _NAMES,
+    "n_robots": checks.optional(checks.POSITIVE_INTEGER),
+    "seeds": checks.integer(),
+    "train_minutes": _MAYBE_MINUTES,
+    "train_steps": checks.integer(),
+    "train_options": checks.Check("an object of training settings", lambda v: _object(v)),
+    "minlp_time_limit": checks.NUMBER,
+    "surrogate_budget": checks.integer(),
+    "surrogate_time_limit": checks.NUMBER,
+    "half_integer": checks.switch(),
+    "ablation_scenarios": _NAMES,
+    "ablation_seeds": checks.integer(),
+    "shipped_runs": checks.switch(),
 }
 """The JSON type of every :class:`Protocol` setting (``protocol.json``); :func:`check` then checks the ranges."""
+
+
+def _object(value: Any) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise checks.Rejected
+    return value
 
 
 def protocol_from_json(data: Any, source: str) -> Protocol:
@@ -127,9 +124,9 @@ def protocol_from_json(data: Any, source: str) -> Protocol:
     for key in names:
         if key not in data:
             raise CovermoveError(f"{source}: {key}: missing")
-        rule, text = FIELD_RULES[key]
-        if not rule(data[key]):
-            raise CovermoveError(f"{source}: {key}: {text}")
+        problem = FIELD_RULES[key].problem(data[key])
+        if problem is not None:
+            raise CovermoveError(f"{source}: {key}: {problem}")
     values = {**data, "scenarios": tuple(data["scenarios"]), "ablation_scenarios": tuple(data["ablation_scenarios"])}
     try:
         return check(Protocol(**values))
@@ -142,9 +139,8 @@ def check(protocol: Protocol) -> Protocol:
     p = protocol
     if not isinstance(p, Protocol):
         raise CovermoveError(f"a protocol is a Protocol or one of the names {', '.join(PROTOCOLS)}")
-    for key, (rule, text) in FIELD_RULES.items():
-        if not rule(getattr(p, key)):
-            raise CovermoveError(f"{key.replace('_', ' ')} {text}, got {getattr(p, key)!r}")
+    for key, rule in FIELD_RULES.items():
+        rule(getattr(p, key), key.replace("_", " "))
     if not p.scenarios:
         raise CovermoveError("reproduce needs at least one scenario")
     if "" in p.scenarios:

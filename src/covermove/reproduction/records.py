@@ -8,60 +8,52 @@ the figures can read; otherwise the job runs again.
 from __future__ import annotations
 
 import json
-import math
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from covermove import checks
 from covermove.errors import CovermoveError
+from covermove.files import read_json
 from covermove.reproduction.jobs import RUNS, SOLUTIONS
 from covermove.reproduction.protocol import Job
 
 JOBS = "jobs"
 
 
-def _number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+_COST = checks.optional(checks.NUMBER)
+_COUNT = checks.COUNT
+_SECONDS = checks.NON_NEGATIVE
+_TEXT = checks.text(nonempty=False)
 
-
-def _count(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
-
-
-def _maybe(rule: Callable[[Any], bool]) -> Callable[[Any], bool]:
-    return lambda value: value is None or rule(value)
-
-
-def _text(value: Any) -> bool:
-    return isinstance(value, str)
-
-
-RESULT_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
-    "cost": (_maybe(_number), "must be null or a finite number"),
-    "finished": (lambda v: isinstance(v, bool), "must be true or false"),
-    "risk": (_maybe(_number), "must be null or a finite number"),
-    "time_penalty": (_maybe(_number), "must be null or a finite number"),
-    "steps": (_count, "must be a non-negative integer"),
-    "solve_seconds": (lambda v: _number(v) and v >= 0, "must be a non-negative number"),
-    "lower_bound": (_maybe(_number), "must be null or a finite number"),
-    "accumulated_cost": (_maybe(_number), "must be null or a finite number"),
+RESULT_RULES: dict[str, checks.Check] = {
+    "cost": _COST,
+    "finished": checks.switch(),
+    "risk": _COST,
+    "time_penalty": _COST,
+    "steps": _COUNT,
+    "solve_seconds": _SECONDS,
+    "lower_bound": _COST,
+    "accumulated_cost": _COST,
 }
-TRAIN_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
-    "run_dir": (_text, "must be the run folder"),
-    "train_seconds": (_maybe(lambda v: _number(v) and v >= 0), "must be null or a non-negative number"),
-    "env_steps": (_maybe(_count), "must be null or a non-negative integer"),
-    "mean_gap_over_placements": (_maybe(_number), "must be null or a finite number"),
-    "placements": (_maybe(_count), "must be null or a non-negative integer"),
-    "placements_finished": (_maybe(_count), "must be null or a non-negative integer"),
+TRAIN_RULES: dict[str, checks.Check] = {
+    "run_dir": checks.text(),
+    "train_seconds": checks.optional(_SECONDS),
+    "env_steps": checks.optional(_COUNT),
+    "mean_gap_over_placements": _COST,
+    "placements": checks.optional(_COUNT),
+    "placements_finished": checks.optional(_COUNT),
 }
-SHIPPED_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
-    "source": (lambda v: v == "shipped", 'must be "shipped"'),
-    "provenance": (lambda v: isinstance(v, dict), "must be an object (how the shipped run was made)"),
+SHIPPED_RULES: dict[str, checks.Check] = {
+    "source": checks.choice("shipped"),
+    "provenance": checks.Check("an object (how the shipped run was made)", lambda v: _object(v)),
 }
-OUTCOME_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
-    "refused": (_text, "must be the refusal's message"),
-    "failed": (_text, "must be the failure's message"),
-}
+OUTCOME_RULES: dict[str, checks.Check] = {"refused": _TEXT, "failed": _TEXT}
+
+
+def _object(value: Any) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise checks.Rejected
+    return value
 
 
 def record_path(out: Path, job: Job) -> Path:
@@ -73,12 +65,10 @@ def read_record(out: Path, job: Job) -> dict[str, Any] | None:
     path = record_path(out, job)
     if not path.exists() and not path.is_symlink():
         return None
-    if not path.is_file():
-        raise CovermoveError(f"{path}: not a regular file; remove it to run the job again")
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError, RecursionError) as exc:
-        raise CovermoveError(f"{path}: unreadable ({type(exc).__name__}); delete it to run the job again") from None
+        data = read_json(path)
+    except CovermoveError as exc:
+        raise CovermoveError(f"{exc}; delete it to run the job again") from None
     try:
         check_record(data, job)
     except CovermoveError as exc:
@@ -95,11 +85,12 @@ def check_record(data: Any, job: Job) -> None:
         if key not in data:
             raise CovermoveError(f"{key}: missing")
         if data[key] != value or type(data[key]) is not type(value):
-            raise CovermoveError(f"{key}: must be {json.dumps(value)} (this job's), got {_shown(data[key])}")
+            raise CovermoveError(f"{key}: must be {json.dumps(value)} (this job's), got {checks.shown(data[key])}")
     if "wall_seconds" not in data:
         raise CovermoveError("wall_seconds: missing")
-    if not (_number(data["wall_seconds"]) and data["wall_seconds"] >= 0):
-        raise CovermoveError("wall_seconds: must be a non-negative number")
+    problem = _SECONDS.problem(data["wall_seconds"])
+    if problem is not None:
+        raise CovermoveError(f"wall_seconds: {problem}")
     outcomes = [key for key in OUTCOME_RULES if key in data]
     rules = dict(OUTCOME_RULES)
     if len(outcomes) > 1:
@@ -118,9 +109,9 @@ def check_record(data: Any, job: Job) -> None:
             continue
         if key not in rules:
             raise CovermoveError(f"{key}: not a key of this job's record")
-        rule, text = rules[key]
-        if not rule(value):
-            raise CovermoveError(f"{key}: {text}, got {_shown(value)}")
+        problem = rules[key].problem(value)
+        if problem is not None:
+            raise CovermoveError(f"{key}: {problem}")
     if not outcomes:
         if (data["cost"] is not None) != data["finished"]:
             raise CovermoveError("cost: a number exactly when finished is true (only crossings have a cost)")
@@ -151,8 +142,3 @@ def missing_output(out: Path, job: Job, record: dict[str, Any]) -> str | None:
 def _learner(job: Job) -> bool:
     """A job whose record points to a run folder: a training job, or a shipped run's evaluation."""
     return job.train is not None or job.shipped is not None
-
-
-def _shown(value: Any) -> str:
-    text = json.dumps(value) if not isinstance(value, dict | list) else f"a JSON {type(value).__name__}"
-    return text if len(text) <= 40 else text[:39] + "…"

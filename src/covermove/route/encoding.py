@@ -1,4 +1,5 @@
-"""Observation encodings (docs/model.md §6): the multi-weighted-hot vector of the paper and the scalar ablation."""
+"""Observation encodings (docs/model.md §6.1): the paper's multi-weighted-hot vector, its scalar ablation and
+covermove's relative code, one source for the environments and the learners."""
 
 from __future__ import annotations
 
@@ -35,3 +36,35 @@ def scalar(robots: np.ndarray, adversaries: np.ndarray, route_length: float) -> 
     """The ablation: positions divided by ``L``, shape ``(..., n+m)``."""
     both = np.concatenate([np.asarray(robots, np.float64), np.asarray(adversaries, np.float64)], axis=-1)
     return (both / route_length).astype(np.float32)
+
+
+def relative(robots: np.ndarray, adversaries: np.ndarray, route_length: float) -> np.ndarray:
+    """covermove's code: :func:`multi_weighted_hot`, then the weighted-hot code of every robot's offset from every
+    adversary, ``s_i − z_j + ⌈L⌉ ∈ [0, 2⌈L⌉]`` (robot-major): the zone then sits in the same cells at every
+    placement, so what is learnt at one placement carries over to the others. Shape ``(..., size("relative"))``."""
+    robots = np.asarray(robots, np.float64)
+    adversaries = np.asarray(adversaries, np.float64)
+    span = np.ceil(route_length)
+    offsets = (robots[..., :, None] - adversaries[..., None, :] + span).reshape(*robots.shape[:-1], -1)
+    absolute = multi_weighted_hot(robots, adversaries, route_length)
+    relative_code = weighted_hot(offsets, 2 * span)
+    return np.concatenate([absolute, relative_code.reshape(*robots.shape[:-1], -1)], axis=-1)
+
+
+ENCODINGS = ("relative", "weighted_hot", "scalar")
+"""Every observation code (docs/model.md §6.1): ``relative`` (covermove's: the paper's code and each robot's offset
+from each adversary), ``weighted_hot`` (the paper's multi-weighted-hot code) and ``scalar`` (the paper's ablation)."""
+_ENCODERS = {"relative": relative, "weighted_hot": multi_weighted_hot, "scalar": scalar}
+
+
+def encode(name: str, robots: np.ndarray, adversaries: np.ndarray, route_length: float) -> np.ndarray:
+    """The observation ``(..., size(name, n, m, L))`` (float32) of robot and adversary positions in code ``name``."""
+    return _ENCODERS[name](robots, adversaries, route_length)
+
+
+def size(name: str, n: int, m: int, route_length: float) -> int:
+    """The length of code ``name`` for ``n`` robots and ``m`` adversaries on a route of length ``L``."""
+    cells = int(np.ceil(route_length)) + 1
+    if name == "scalar":
+        return n + m
+    return (n + m) * cells + (n * m * (2 * cells - 1) if name == "relative" else 0)

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from covermove import checks
 from covermove.errors import ScenarioError
 
 PRESETS = ("M1", "M2", "M3")
@@ -23,6 +24,8 @@ MAX_STEPS_LIMIT = 1_000_000
 """Horizons beyond this are surely typos; rejecting them keeps solvers from allocating per-step tables."""
 MAX_COST = 1e250
 """Scenarios whose worst team cost could exceed this are refused: their sums would overflow to infinity."""
+SCENARIO_FILE_LIMIT = 2**20
+"""A scenario file is data of a few hundred bytes; one beyond a MiB is not read."""
 MAX_ROBOTS = 10_000
 """Teams beyond this are surely typos (the per-robot tables of every method grow with the team)."""
 
@@ -217,41 +220,25 @@ _REQUIRED = ("route_length", "n_robots", "max_speed", "time_penalty", "guard_str
 _ADV_KEYS = {"name", "position", "positions", "reference", "left", "right", "peak", "power", "profile"}
 
 
-def _finite(value: Any) -> float | None:
-    """``value`` as a finite float, or ``None`` (NaN, infinity, or an integer beyond the float range)."""
-    try:
-        number = float(value)
-    except OverflowError:
-        return None
-    return number if math.isfinite(number) else None
+def _checked(source: str, key: str, value: Any, check: checks.Check) -> Any:
+    """``value`` normalised by ``check``, or a :class:`ScenarioError` naming the file, the key and the rule."""
+    problem = check.problem(value)
+    if problem is not None:
+        raise ScenarioError(source, key, problem)
+    return check.accept(value)
 
 
 def _number(source: str, key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ScenarioError(source, key, f"must be a number, got {_short(value)}")
-    number = _finite(value)
-    if number is None:
-        raise ScenarioError(source, key, f"must be finite, got {_short(value)}")
-    return number
-
-
-def _integer(source: str, key: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ScenarioError(source, key, f"must be an integer, got {_short(value)}")
-    return int(value)
+    return _checked(source, key, value, checks.NUMBER)
 
 
 def _team_size(source: str, value: Any) -> int:
-    n = _integer(source, "n_robots", value)
-    if not 1 <= n <= MAX_ROBOTS:
-        raise ScenarioError(source, "n_robots", f"must lie in 1..{MAX_ROBOTS:,}, got {n}")
-    return n
+    return _checked(source, "n_robots", value, TEAM_SIZE)
 
 
-def _positive(source: str, key: str, value: float) -> float:
-    if value <= 0:
-        raise ScenarioError(source, key, f"must be positive, got {value!r}")
-    return value
+TEAM_SIZE = checks.integer(1, MAX_ROBOTS)
+HORIZON = checks.integer(1, MAX_STEPS_LIMIT)
+GUARD_STRENGTH = checks.number(0, 1, open_low=True, open_high=True)
 
 
 def _number_row(source: str, values: Any) -> tuple[float, ...]:
@@ -269,12 +256,11 @@ def _number_row(source: str, values: Any) -> tuple[float, ...]:
         raise ScenarioError(source, key, f"expected a list of numbers, one per adversary, got {type(values).__name__}")
     for v in items:
         if isinstance(v, bool) or not isinstance(v, numbers.Real):
-            raise ScenarioError(source, key, f"expected numbers, got {_short(v)}")
-    floats = tuple(_finite(v) for v in items)
-    if any(v is None for v in floats):
-        shown = ", ".join(_short(v, 20) for v in items[:6])
+            raise ScenarioError(source, key, f"expected numbers, got {checks.shown(v)}")
+    if not all(checks.finite(v) for v in items):
+        shown = ", ".join(checks.shown(v, 20) for v in items[:6])
         raise ScenarioError(source, key, f"positions must be finite numbers, got [{shown}]")
-    return floats  # type: ignore[return-value]
+    return tuple(float(v) for v in items)
 
 
 def is_schedule(values: Any) -> bool:
@@ -287,14 +273,6 @@ def is_schedule(values: Any) -> bool:
 def _one_line(text: str, limit: int = 200) -> str:
     """``text`` on one line, cut to ``limit`` characters."""
     text = " ".join(text.split())
-    return text if len(text) <= limit else text[: limit - 1] + "…"
-
-
-def _short(value: Any, limit: int = 40) -> str:
-    """``repr`` cut to ``limit`` characters (no deep recursion into nested containers)."""
-    if isinstance(value, list | tuple | dict):
-        return f"a {type(value).__name__}"
-    text = repr(value)
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
@@ -330,12 +308,10 @@ def _profile(source: str, key: str, raw: Mapping[str, Any]) -> RiskProfile:
     for k in ("left", "right", "peak"):
         if k not in raw:
             raise ScenarioError(source, f"{key}.{k}", "missing (or give 'profile')")
-    left = _positive(source, f"{key}.left", _number(source, f"{key}.left", raw["left"]))
-    right = _positive(source, f"{key}.right", _number(source, f"{key}.right", raw["right"]))
-    peak = _number(source, f"{key}.peak", raw["peak"])
-    if peak < 0:
-        raise ScenarioError(source, f"{key}.peak", f"must be non-negative, got {peak:g}")
-    power = _positive(source, f"{key}.power", _number(source, f"{key}.power", raw.get("power", 1.0)))
+    left = _checked(source, f"{key}.left", raw["left"], checks.POSITIVE)
+    right = _checked(source, f"{key}.right", raw["right"], checks.POSITIVE)
+    peak = _checked(source, f"{key}.peak", raw["peak"], checks.NON_NEGATIVE)
+    power = _checked(source, f"{key}.power", raw.get("power", 1.0), checks.POSITIVE)
     return RiskProfile(kind="triangle", left=left, right=right, peak=peak, power=power)
 
 
@@ -346,9 +322,7 @@ def _adversary(source: str, index: int, raw: Any, route_length: float) -> Advers
     unknown = sorted(set(raw) - _ADV_KEYS)
     if unknown:
         raise ScenarioError(source, f"{key}.{unknown[0]}", "unknown key")
-    name = raw.get("name", f"a{index}")
-    if not isinstance(name, str) or not name:
-        raise ScenarioError(source, f"{key}.name", "must be a non-empty string")
+    name = _checked(source, f"{key}.name", raw.get("name", f"a{index}"), checks.text())
     if ("position" in raw) == ("positions" in raw):
         raise ScenarioError(source, key, "give exactly one of 'position' and 'positions'")
     if "position" in raw:
@@ -384,28 +358,16 @@ def from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
     for key in _REQUIRED:
         if key not in data:
             raise ScenarioError(source, key, "missing required key")
-    name = data.get("name", Path(source).stem)
-    if not isinstance(name, str) or not name:
-        raise ScenarioError(source, "name", "must be a non-empty string")
-    route_length = _positive(source, "route_length", _number(source, "route_length", data["route_length"]))
+    name = _checked(source, "name", data.get("name", Path(source).stem), checks.text())
+    route_length = _checked(source, "route_length", data["route_length"], checks.POSITIVE)
     n_robots = _team_size(source, data["n_robots"])
-    max_speed = _positive(source, "max_speed", _number(source, "max_speed", data["max_speed"]))
-    dt = _positive(source, "dt", _number(source, "dt", data.get("dt", 1.0)))
-    time_penalty = _number(source, "time_penalty", data["time_penalty"])
-    if time_penalty < 0:
-        raise ScenarioError(source, "time_penalty", f"must be non-negative, got {time_penalty:g}")
-    beta = _number(source, "guard_strength", data["guard_strength"])
-    if not 0 < beta < 1:
-        raise ScenarioError(source, "guard_strength", f"must lie in (0, 1), got {beta:g}")
-    risk_scale = _number(source, "risk_scale", data.get("risk_scale", 1.0))
-    if risk_scale < 0:
-        raise ScenarioError(source, "risk_scale", f"must be non-negative, got {risk_scale:g}")
-    max_steps = _integer(source, "max_steps", data.get("max_steps", 100))
-    if not 1 <= max_steps <= MAX_STEPS_LIMIT:
-        raise ScenarioError(source, "max_steps", f"must lie in 1..{MAX_STEPS_LIMIT:,}, got {max_steps}")
-    allow_reverse = data.get("allow_reverse", False)
-    if not isinstance(allow_reverse, bool):
-        raise ScenarioError(source, "allow_reverse", f"must be true or false, got {_short(allow_reverse)}")
+    max_speed = _checked(source, "max_speed", data["max_speed"], checks.POSITIVE)
+    dt = _checked(source, "dt", data.get("dt", 1.0), checks.POSITIVE)
+    time_penalty = _checked(source, "time_penalty", data["time_penalty"], checks.NON_NEGATIVE)
+    beta = _checked(source, "guard_strength", data["guard_strength"], GUARD_STRENGTH)
+    risk_scale = _checked(source, "risk_scale", data.get("risk_scale", 1.0), checks.NON_NEGATIVE)
+    max_steps = _checked(source, "max_steps", data.get("max_steps", 100), HORIZON)
+    allow_reverse = _checked(source, "allow_reverse", data.get("allow_reverse", False), checks.switch())
     raw_start = data.get("start", [0.0] * n_robots)
     if not isinstance(raw_start, list) or len(raw_start) != n_robots:
         raise ScenarioError(source, "start", f"must be a list of {n_robots} positions (one per robot)")
@@ -542,11 +504,14 @@ def load_scenario(name_or_path: str | Path | Scenario, **overrides: Any) -> Scen
             is_file = False
         if not is_file:
             known = ", ".join(PRESETS)
-            source = _short(str(name_or_path), 80)
+            source = checks.shown(str(name_or_path), 80)
             raise ScenarioError(source, "<scenario>", f"no such preset or file (presets: {known})")
+        from covermove.errors import CovermoveError
+        from covermove.files import read_text
+
         try:
-            text = path.read_text()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ScenarioError(str(path), "<file>", f"cannot read: {exc}") from None
+            text = read_text(path, SCENARIO_FILE_LIMIT)
+        except CovermoveError as exc:
+            raise ScenarioError(str(path), "<file>", str(exc).removeprefix(f"{path}: ")) from None
         scenario = loads(text, source=str(path))
     return scenario.with_overrides(**overrides) if overrides else scenario
