@@ -108,9 +108,6 @@ TABLES = (
 """The model's arrays and constants that every sweep reads, in the order of the ``tables`` tuple the kernels take
 (:meth:`covermove.solvers.lattice.SweepModel._args` builds it)."""
 _WEIGHT, _NEXT_IDX, _RAW_T = (TABLES.index(name) for name in ("weight", "next_idx", "raw_t"))
-SERIAL_STAGE = 256
-"""Stages with fewer states than this are swept by one thread."""
-
 U = np.uint64
 """Array indices are cast to unsigned in the hot loops: numba then skips its negative-index wraparound."""
 
@@ -578,38 +575,44 @@ def _sweep_rows(order, lo, hi, source, target, best, goal, cap, tables):
 
 
 @njit(cache=True, parallel=True)
-def sweep(order, bounds, value, best, goal, cap, tables):
-    """Fill ``value`` (optimal cost-to-go) and ``best`` (its joint index) for every state, stage by stage; return
-    the number of transitions evaluated."""
-    value[goal] = 0.0
-    best[goal] = -1
+def sweep(order, bounds, stage, lo, hi, value, best, goal, cap, serial_below, tables):
+    """Fill ``value`` (optimal cost-to-go) and ``best`` (its joint index) for the states ``order[lo:hi]``, stage by
+    stage from ``stage`` (the stage that holds position ``lo``); return the number of transitions evaluated.
+
+    The states of a stage are independent and their successors lie in the stages before it, so the caller may cut
+    the sweep into calls anywhere (:class:`covermove.solvers.lattice.SweepModel` does, so that Python can act on
+    Ctrl-C between them). A stage's share of fewer than ``serial_below`` states runs on one thread.
+    """
     total = 0
-    for st in range(len(bounds) - 1):
-        lo = bounds[st]
-        hi = bounds[st + 1]
-        size = hi - lo
-        if size == 0:
+    st = stage
+    while st < len(bounds) - 1 and bounds[st] < hi:
+        a = max(lo, bounds[st])
+        b = min(hi, bounds[st + 1])
+        st += 1
+        size = b - a
+        if size <= 0:
             continue
-        if size < SERIAL_STAGE:  # a parallel launch costs more than it saves here
-            total += _sweep_rows(order, lo, hi, value, value, best, goal, cap, tables)
+        if size < serial_below:  # a parallel launch costs more than it saves here
+            total += _sweep_rows(order, a, b, value, value, best, goal, cap, tables)
             continue
         n_chunks = min(size, 32)
         per = (size + n_chunks - 1) // n_chunks
         for ch in prange(n_chunks):
-            total += _sweep_rows(
-                order, lo + ch * per, min(hi, lo + (ch + 1) * per), value, value, best, goal, cap, tables
-            )
+            total += _sweep_rows(order, a + ch * per, min(b, a + (ch + 1) * per), value, value, best, goal, cap, tables)
     return total
 
 
 @njit(cache=True, parallel=True)
-def sweep_layer(old, new, best, goal, cap, tables):
-    """One time layer: ``new[s]`` = least cost to finish from ``s`` within one step more than ``old`` allows."""
-    n_states = len(old)
-    order = np.arange(n_states)
-    new[goal] = 0.0
-    best[goal] = -1
-    n_chunks = min(n_states, 64)
-    per = (n_states + n_chunks - 1) // n_chunks
+def sweep_layer(order, lo, hi, old, new, best, goal, cap, serial_below, tables):
+    """One time layer over the states ``order[lo:hi]``: ``new[s]`` = least cost to finish from ``s`` within one
+    step more than ``old`` allows; return the number of transitions evaluated (fewer than ``serial_below`` states
+    run on one thread)."""
+    size = hi - lo
+    if size < serial_below:
+        return _sweep_rows(order, lo, hi, old, new, best, goal, cap, tables)
+    total = 0
+    n_chunks = min(size, 64)
+    per = (size + n_chunks - 1) // n_chunks
     for ch in prange(n_chunks):
-        _sweep_rows(order, ch * per, min(n_states, (ch + 1) * per), old, new, best, goal, cap, tables)
+        total += _sweep_rows(order, lo + ch * per, min(hi, lo + (ch + 1) * per), old, new, best, goal, cap, tables)
+    return total

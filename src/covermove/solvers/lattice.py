@@ -1,8 +1,14 @@
-"""The speed lattice ``{0, vmax/K, …, vmax}`` and the finite set of positions it reaches from the start."""
+"""The speed lattice ``{0, vmax/K, …, vmax}``, the finite set of positions it reaches from the start, and what
+the lattice solvers (``exact``, ``groups``) share: the sizes of their problems before any grid is built, and the
+sweep of their compiled kernel (docs/model.md §3)."""
 
 from __future__ import annotations
 
 import math
+import os
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -10,6 +16,9 @@ import numpy as np
 from covermove.errors import CovermoveError, ProblemTooLarge
 from covermove.route import cost
 from covermove.route.scenario import Scenario
+
+MEMORY_LIMIT_BYTES = 8 * 2**30
+"""The lattice solvers' default refusal threshold for the estimated peak memory."""
 
 
 def default_levels(scenario: Scenario) -> int:
@@ -98,6 +107,69 @@ class PositionGrid:
         )
         speeds = np.arange(levels + 1) * (scenario.max_speed / levels)
         return cls(np.array(values), next_index, speeds, start_index)
+
+
+# --------------------------------------------------------------------------- sizes, before any grid is built
+
+
+def coset_counts(scenario: Scenario, step: float) -> list[float]:
+    """Grid cells short of ``L`` per coset of the lattice (one coset per distinct start short of ``L``), for the
+    speed step ``step = vmax·dt/K``; the grid has their sum plus one cell (``L``)."""
+    return [
+        max(0.0, math.ceil((scenario.route_length - s0) / step - 1e-9))
+        for s0 in sorted(set(scenario.start))
+        if s0 < scenario.route_length
+    ]
+
+
+def slot_choices(counts: list[float], levels: int) -> float:
+    """The (cell, useful speed level) pairs a slot can take (docs/model.md §3.2), the goal cell's one included,
+    for cosets of ``counts`` cells (:func:`coset_counts`): the kernel's transitions are the multisets of them."""
+    k = levels
+    pairs = sum(c * (k + 1) - (k + 1) * (k - 2) / 2 - 1 if c > k else c * (c + 3) / 2 for c in counts)
+    return pairs + 1.0
+
+
+def contest(scenario: Scenario, levels: int) -> tuple[float, float]:
+    """At the reference placement: the share of the route where a robot could guard two or more adversaries, and
+    the mean number of adversaries there (sampled on 512 points; it sizes the guard search in the estimates)."""
+    lo = min(scenario.start) if scenario.start else 0.0
+    points = np.linspace(lo, scenario.route_length, 512)
+    _, zones = cost.risk_and_zones(scenario, points[None, :], np.array(scenario.reference_positions)[None, :])
+    count = zones[0].sum(axis=-1)
+    several = count >= 2
+    share = float(several.mean()) * levels / (levels + 1)  # a robot at full speed guards no one
+    return share, float(count[several].mean()) if several.any() else 1.0
+
+
+def scientific(log10_value: float, digits: int = 3) -> str:
+    """``10**log10_value`` printed without overflow (``3.4e+1200`` for huge values)."""
+    if log10_value < 15:
+        return f"{10.0**log10_value:.{digits}g}"
+    exponent = math.floor(log10_value)
+    return f"{10.0 ** (log10_value - exponent):.{digits}g}e+{exponent}"
+
+
+def duration(seconds: float) -> str:
+    """An estimated wall time in words: "under a second", "40 s", "3 min", "7 h", …, "2.1e+05 years"."""
+    log10_seconds = math.log10(seconds) if 0 < seconds < math.inf else (-math.inf if seconds <= 0 else 400.0)
+    if log10_seconds > 12:
+        return f"{scientific(log10_seconds - math.log10(365 * 86400), 2)} years"
+    seconds = 10.0**log10_seconds
+    for unit, size in (("years", 365 * 86400), ("days", 86400), ("h", 3600), ("min", 60)):
+        if seconds >= 2 * size:
+            return f"{seconds / size:,.0f} {unit}"
+    return f"{seconds:.0f} s" if seconds >= 1 else "under a second"
+
+
+def threads() -> int:
+    """The threads the compiled kernel uses (numba's default: the usable cores, or ``NUMBA_NUM_THREADS``)."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cores = os.cpu_count() or 1
+    configured = os.environ.get("NUMBA_NUM_THREADS", "")
+    return max(1, min(cores, int(configured))) if configured.isdigit() and int(configured) > 0 else max(1, cores)
 
 
 # --------------------------------------------------------------------------- joint states over the grid
@@ -242,6 +314,47 @@ def candidate_bound(weights: tuple[int, ...], max_targets: int) -> int:
     return bound
 
 
+CALL_SECONDS = 0.2
+"""The wall time one call of the compiled sweep aims at. Numba code cannot be interrupted and Python's signal
+handlers run between calls, so a long solve stops on Ctrl-C within about this."""
+PARALLEL_SECONDS = 0.02
+"""A stage whose work on one thread is estimated below this runs on one thread: a parallel launch costs more than
+it saves (on a loaded machine, milliseconds each)."""
+FIRST_CALL_STATES = 1024
+"""The first call's states (near the goal, where states are cheapest), swept on one thread to measure the rate."""
+
+
+class Pacer:
+    """Sizes the calls of a sweep from the wall time per state that the last call took: each call about
+    :data:`CALL_SECONDS`, growing at most fourfold from one call to the next; stages too small to gain from
+    threads on one thread. The partition never changes a result: every state is evaluated alike."""
+
+    def __init__(self) -> None:
+        self.threads = threads()
+        self.last_states = 0
+        self.per_state = 0.0  # wall seconds per state in the last call
+
+    def states(self) -> int:
+        """How many states the next call sweeps."""
+        if self.last_states == 0:
+            return FIRST_CALL_STATES
+        target = CALL_SECONDS / max(self.per_state, 1e-12)
+        return max(FIRST_CALL_STATES, int(min(target, 4.0 * self.last_states)))
+
+    def serial_below(self) -> int:
+        """Stages with fewer states than this run on one thread (all of them in the first call)."""
+        if self.last_states == 0:
+            return 2**62
+        return max(256, int(min(2.0**62, PARALLEL_SECONDS / max(self.per_state * self.threads, 1e-12))))
+
+    @contextmanager
+    def timing(self, states: int) -> Iterator[None]:
+        """Time one call of ``states`` states."""
+        start = time.perf_counter()
+        yield
+        self.last_states, self.per_state = states, (time.perf_counter() - start) / max(1, states)
+
+
 @dataclass
 class SweepModel:
     """Everything the compiled sweep needs for one layout and one adversary placement."""
@@ -295,7 +408,11 @@ class SweepModel:
 
     def sweep(self) -> tuple[np.ndarray, np.ndarray]:
         """Optimal cost-to-go and its joint index (``-1`` at the goal) for every state; ``self.evaluated`` is then
-        the number of transitions the kernel tried."""
+        the number of transitions the kernel tried.
+
+        The kernel runs in calls of about :data:`CALL_SECONDS` each, stage by stage: numba code cannot be
+        interrupted, and Python acts on a pending Ctrl-C between calls.
+        """
         from covermove.solvers import _kernels
 
         lay = self.layout
@@ -304,20 +421,41 @@ class SweepModel:
         )
         value = np.full(lay.n_states, np.inf)
         best = np.full(lay.n_states, -1, dtype=np.int64)
-        self.evaluated = int(_kernels.sweep(order, bounds, value, best, self.goal, self.cap, self._args()))
+        value[self.goal] = 0.0
+        args, pacer, lo, stage = self._args(), Pacer(), 0, 0
+        self.evaluated = 0
+        while lo < lay.n_states:
+            hi = min(lay.n_states, lo + pacer.states())
+            with pacer.timing(hi - lo):
+                self.evaluated += int(
+                    _kernels.sweep(
+                        order, bounds, stage, lo, hi, value, best, self.goal, self.cap, pacer.serial_below(), args
+                    )
+                )
+            lo = hi
+            stage = int(np.searchsorted(bounds, lo, side="right")) - 1
         return value, best
 
     def layers(self, horizon: int) -> tuple[np.ndarray, list[np.ndarray]]:
-        """``V_horizon`` and the best joint index per state for each number of steps left, ``1 … horizon``."""
+        """``V_horizon`` and the best joint index per state for each number of steps left, ``1 … horizon`` (each
+        layer in calls of about :data:`CALL_SECONDS`, like :meth:`sweep`)."""
         from covermove.solvers import _kernels
 
-        old = np.full(self.layout.n_states, np.inf)
+        n_states = self.layout.n_states
+        order = np.arange(n_states, dtype=np.int64)
+        old = np.full(n_states, np.inf)
         old[self.goal] = 0.0
-        layers = []
+        args, pacer, layers = self._args(), Pacer(), []
         for _ in range(horizon):
             new = np.empty_like(old)
-            best = np.empty(len(old), dtype=np.int64)
-            _kernels.sweep_layer(old, new, best, self.goal, self.cap, self._args())
+            best = np.empty(n_states, dtype=np.int64)
+            new[self.goal], best[self.goal] = 0.0, -1
+            lo = 0
+            while lo < n_states:
+                hi = min(n_states, lo + pacer.states())
+                with pacer.timing(hi - lo):
+                    _kernels.sweep_layer(order, lo, hi, old, new, best, self.goal, self.cap, pacer.serial_below(), args)
+                lo = hi
             layers.append(best)
             old = new
         return old, layers
