@@ -447,9 +447,9 @@ def test_symmetry_reduction_counts_by_brute_force(make_scenario, length, vmax, n
         [{"position": 2, "left": 1, "right": 1, "peak": 1}], route_length=length, max_speed=float(vmax), n_robots=n
     )
     expected = _canonical_transitions(length, vmax, n)
-    solution = solve_lattice(scn, (2.0,))
+    solution = solve_lattice(scn, (2.0,), kernel="numba")
     assert solution.evaluated == expected  # what the kernel tried
-    size = problem_size(scn, vmax)
+    size = problem_size(scn, vmax, kernel="numba")
     assert size.transitions - size.states == expected  # the estimate: every class, plus standing still per state
     # Five robots at the start: 56 multisets of the four integer speeds instead of 4**5 = 1,024 tuples.
     assert math.comb(4 + 5 - 1, 5) == 56
@@ -477,9 +477,9 @@ def test_dominated_speeds_are_dominated_by_brute_force(make_scenario, spec):
 
 
 def test_problem_size_carries_seconds_and_the_refusal_quotes_it():
-    small = problem_size(load_scenario("M1", n_robots=2), 3)
+    small = problem_size(load_scenario("M1", n_robots=2), 3, kernel="numba")
     assert 0 < small.seconds < 10 and small.kernel == "numba"
-    sizes = [problem_size(load_scenario("M2", n_robots=n), 3) for n in (3, 4, 5, 6)]
+    sizes = [problem_size(load_scenario("M2", n_robots=n), 3, kernel="numba") for n in (3, 4, 5, 6)]
     assert all(a.seconds < b.seconds for a, b in itertools.pairwise(sizes))
     reference = problem_size(load_scenario("M2", n_robots=4), 3, kernel="numpy")
     assert reference.transitions == reference.states * 4**4  # every tuple
@@ -522,3 +522,86 @@ def test_a_long_solve_is_announced_in_one_line_before_it_starts(monkeypatch: pyt
     monkeypatch.setattr(solvers, "NOTICE_SECONDS", 1e9)
     solve("M1", "groups", notify=said.append)
     assert said == []
+
+
+# --------------------------------------------------------------------------- which kernel runs, and stopping it
+
+
+@pytest.mark.parametrize(
+    ("preset", "robots", "levels", "expected"),
+    [("M1", 2, 3, "numpy"), ("M2", 3, 3, "numpy"), ("M3", 3, 3, "numpy"), ("M1", 4, 3, "numba"), ("M2", 3, 6, "numba")],
+)
+def test_auto_runs_the_kernel_whose_estimate_is_lower(preset, robots, levels, expected):
+    """``kernel="auto"`` (the default) is the faster of the two estimates, the compiled kernel's start-up
+    included: the numpy sweep for the paper's small teams, the kernel from four robots or half-integer speeds."""
+    scn = load_scenario(preset, n_robots=robots)
+    sizes = {kernel: problem_size(scn, levels, kernel=kernel) for kernel in exact.KERNELS}
+    assert min(sizes, key=lambda kernel: sizes[kernel].seconds) == expected
+    assert sizes["numba"].seconds > exact.KERNEL_STARTUP_SECONDS
+    assert exact.estimate(scn, levels).kernel == expected == problem_size(scn, levels).kernel
+    assert exact.DEFAULT_KERNEL == "auto"
+
+
+def test_the_details_say_which_kernel_ran_and_auto_gives_the_same_plan():
+    scn = load_scenario("M2", n_robots=2)
+    auto = solve(scn, "exact")
+    assert auto.to_json()["details"]["kernel"] == "numpy"
+    compiled = solve(scn, "exact", kernel="numba")
+    assert compiled.details["kernel"] == "numba"
+    assert np.array_equal(auto.trajectory.speeds, compiled.trajectory.speeds)
+    assert auto.cost == pytest.approx(compiled.cost, abs=1e-9)
+    with pytest.raises(CovermoveError, match="kernel must be one of auto, numba, numpy"):
+        solve(scn, "exact", kernel="fortran")
+
+
+def test_a_sweep_cut_into_many_calls_gives_the_same_solution(monkeypatch):
+    """The compiled sweep runs in short calls so that Ctrl-C is acted on between them; cutting it anywhere, inside
+    stages too, changes nothing."""
+    from covermove.solvers import _kernels, lattice
+
+    scn = load_scenario("M3", n_robots=3)
+    z = scn.reference_positions
+    whole = solve_lattice(scn, z, kernel="numba")
+    calls = []
+    original = _kernels.sweep
+    monkeypatch.setattr(_kernels, "sweep", lambda *args: calls.append(args[3:5]) or original(*args))
+    monkeypatch.setattr(lattice, "FIRST_CALL_STATES", 300)
+    monkeypatch.setattr(lattice, "CALL_SECONDS", 0.0)  # every call takes FIRST_CALL_STATES states
+    monkeypatch.setattr(lattice, "PARALLEL_SECONDS", 0.0)  # and the larger parts of its stages run on threads
+    cut = solve_lattice(scn, z, kernel="numba")
+    assert len(calls) == math.ceil(len(whole.value) / 300)
+    assert [lo for lo, _ in calls[1:]] == [hi for _, hi in calls[:-1]]  # contiguous, every state once
+    assert np.array_equal(cut.value, whole.value) and np.array_equal(cut.best_joint, whole.best_joint)
+    assert cut.evaluated == whole.evaluated
+
+
+def test_ctrl_c_stops_a_long_compiled_solve_within_seconds(tmp_path):
+    """SIGINT during a solve estimated at a minute or more ends it within a few seconds: exit status 130 and the
+    one-line message of ``covermove.cli.main`` (numba code cannot be interrupted; the sweep runs in short calls)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    scn = load_scenario("M1", n_robots=5)
+    assert exact.estimate(scn, kernel="numba").seconds > 30  # it would run for a long while
+    exact.plan(load_scenario("M1", n_robots=2), (25.0,), kernel="numba")  # the kernel is compiled and cached
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "covermove.cli", "solve", "M1", "--robots", "5", "--kernel", "numba"],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # as in a terminal, even under `make &`
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    notice = proc.stderr.readline()  # "M1 exact: … ; solving", printed just before the sweep starts
+    assert notice.rstrip().endswith("solving"), notice
+    time.sleep(3.0)  # inside the compiled sweep
+    assert proc.poll() is None
+    sent = time.perf_counter()
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert time.perf_counter() - sent < 5.0
+    assert proc.returncode == 130, err
+    assert err == "covermove: interrupted (SIGINT)\n" and out == ""

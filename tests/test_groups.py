@@ -226,3 +226,67 @@ def test_refusals_come_at_once_with_the_estimate(make_scenario):
         solve(apart, "groups")
     with pytest.raises(CovermoveError, match="groups K"):
         solve("M1", "groups", groups=0)
+
+
+def test_split_counts_by_recurrence_match_the_listed_splits():
+    for n in range(1, 21):
+        for k in range(1, 7):
+            assert groups.split_count(n, k) == len(splits(n, k)), (n, k)
+    assert groups.split_count(64, 64) == 1_741_630  # p(64), the partitions of 64
+    start = time.perf_counter()
+    assert groups.split_count(1000, 64) > 10**20  # counted, never listed
+    assert time.perf_counter() - start < 1.0
+
+
+@pytest.mark.parametrize(
+    ("robots", "k", "why"), [(1000, 64, "at most 64"), (64, 64, "1,741,630 splits"), (65, 3, "at most 64")]
+)
+def test_a_huge_split_space_is_refused_at_once(robots, k, why):
+    """The splits are counted before any is listed: a refusal takes no time, whatever the team and K."""
+    scn = load_scenario("M1", n_robots=robots)
+    start = time.perf_counter()
+    with pytest.raises(ProblemTooLarge, match=why) as info:
+        solve(scn, "groups", groups=k)
+    assert time.perf_counter() - start < 1.0
+    assert "\n" not in str(info.value)
+    with pytest.raises(ProblemTooLarge) as again:  # the estimate refuses with the same words
+        get_method("groups")[0].estimate(scn, groups=k)
+    assert str(again.value) == str(info.value)
+
+
+def test_a_refused_solve_is_not_announced(monkeypatch, capsys):
+    """``solve M1 --robots 65 --method groups`` said "solving" and then "refused": now only the refusal."""
+    import covermove.solvers as solvers
+
+    monkeypatch.setattr(solvers, "NOTICE_SECONDS", -1.0)  # any estimate counts as long
+    assert main(["solve", "M1", "--robots", "65", "--method", "groups"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "refused" in err and "solving" not in err, err
+    assert main(["solve", "M1", "--robots", "4", "--method", "groups", "--groups", "2"]) == 0  # and a solve is
+    err = capsys.readouterr().err
+    assert err.startswith("M1 groups: ") and err.rstrip().endswith("; solving"), err
+
+
+def test_compare_refuses_a_huge_split_space_and_goes_on(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    start = time.perf_counter()
+    code = main(["compare", "M1", "--robots", "200", "--groups", "64", "--methods", "groups,baseline", "--out", "c"])
+    assert code == 0 and time.perf_counter() - start < 30
+    rows = json.loads((tmp_path / "c" / "costs.json").read_text())
+    assert "at most 64" in rows[0]["refused"] and rows[1]["cost"] > 0
+    capsys.readouterr()
+
+
+def test_estimate_is_the_plans_own_check():
+    """``estimate`` refuses exactly what ``plan`` refuses, and their sizes agree."""
+    scn = load_scenario("M2", n_robots=8)
+    size = groups.estimate(scn, 3)
+    assert size.splits == 10 and size.seconds > 0 and "10 splits" in size.describe()
+    with pytest.raises(ProblemTooLarge) as by_estimate:
+        groups.estimate(scn, 3, max_transitions=1e4)
+    with pytest.raises(ProblemTooLarge) as by_plan:
+        groups.plan(scn, scn.reference_positions, 3, max_transitions=1e4)
+    assert str(by_estimate.value) == str(by_plan.value)
+    apart = load_scenario("M1").with_overrides(n_robots=2, start=[0.0, 2.0])
+    with pytest.raises(CovermoveError, match="same position"):
+        groups.estimate(apart)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import ast
+import inspect
 import json
 import re
 import textwrap
@@ -10,9 +12,11 @@ from pathlib import Path
 import pytest
 
 import covermove.methods as registry
+import covermove.solvers as registry_solvers
 from covermove.cli import main
-from covermove.errors import CovermoveError
-from covermove.solvers import METHODS, Method, Option, get_method, register, solve
+from covermove.errors import CovermoveError, ProblemTooLarge
+from covermove.route.scenario import load_scenario
+from covermove.solvers import METHODS, Method, Option, Plan, WorkEstimate, get_method, register, solve
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "covermove"
 
@@ -21,7 +25,7 @@ PLUGIN = '''
 
 import numpy as np
 
-from covermove.solvers import Plan
+from covermove.solvers.result import Plan
 
 
 def plan(scenario, adversary_positions, speed=3.0, run_dir=None):
@@ -108,7 +112,7 @@ def test_registry_declarations():
     """Each shipped method says what it is: the exact optimum certifies and is closed-loop; the others are not."""
     exact, _ = get_method("exact")
     assert exact.closed_loop and exact.certifies_optimum
-    assert set(exact.option_names) == {"speed_levels", "max_transitions"}
+    assert set(exact.option_names) == {"speed_levels", "max_transitions", "kernel"}
     baseline, _ = get_method("baseline")
     assert not baseline.closed_loop and not baseline.certifies_optimum and baseline.option_names == ("speed_levels",)
     with pytest.raises(CovermoveError, match="open-loop"):
@@ -116,3 +120,89 @@ def test_registry_declarations():
     missing = Method("needs-extra", "covermove.solvers.full_speed", "x", requires=(("no_such_package_xyz", "minlp"),))
     with pytest.raises(CovermoveError, match=r"pip install 'covermove\[minlp\]'"):
         missing.load()
+
+
+def test_the_registry_is_true():
+    """Every declared option is a keyword of the module's ``plan`` (and ``policy``, ``estimate`` where it has
+    them); ``solve`` names no method; the solver modules reach into no other module's private names."""
+    for method in METHODS.values():
+        try:
+            module = method.load()
+        except CovermoveError:  # an optional package is missing
+            continue
+        closed_loop = [module.policy] if method.closed_loop else []
+        entry_points = [module.plan, *closed_loop, getattr(module, "estimate", None)]
+        for function in filter(None, entry_points):
+            takes = inspect.signature(function).parameters
+            for name in method.option_names:
+                assert name in takes, (method.name, function.__name__, name)
+    text = (SRC / "solvers" / "__init__.py").read_text()
+    for method in METHODS:
+        assert not re.search(rf"[\"']{method}[\"']|\b{method}\.", text), method
+    for path in [SRC / "methods.py", *sorted((SRC / "solvers").glob("*.py"))]:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("covermove"):
+                private = [a.name for a in node.names if a.name.startswith("_") and a.name != "_kernels"]
+                assert not private, (path.name, node.module, private)
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in METHOD_MODULES:
+                assert not node.attr.startswith("_") or node.value.id == "_kernels", (path.name, ast.unparse(node))
+
+
+METHOD_MODULES = {"exact", "groups", "baseline", "lattice", "minlp", "surrogate", "full_speed", "methods", "registry"}
+
+
+def test_method_estimate_asks_the_module():
+    """``Method.estimate`` is the module's estimate (what ``solve`` announces and refuses by), or ``None``."""
+    scenario = load_scenario("M2", n_robots=4)
+    exact, _ = get_method("exact")
+    work = exact.estimate(scenario)
+    assert isinstance(work, WorkEstimate) and work.seconds > 0 and "transitions" in work.describe()
+    assert work == exact.load().estimate(scenario) and work.kernel == "numba"
+    assert exact.estimate(scenario, kernel="numpy").kernel == "numpy"
+    assert get_method("baseline")[0].estimate(scenario) is None
+    assert get_method("groups")[0].estimate(scenario, groups=2).splits == 3
+    with pytest.raises(ProblemTooLarge) as refused:
+        exact.estimate(scenario, max_transitions=1e3)
+    with pytest.raises(ProblemTooLarge) as by_solve:
+        solve(scenario, "exact", max_transitions=1e3)
+    assert str(refused.value) == str(by_solve.value) and "\n" not in str(refused.value)
+    with pytest.raises(CovermoveError, match="does not take 'groups'"):
+        exact.estimate(scenario, groups=2)
+
+
+def test_plan_lives_beside_the_results():
+    from covermove.solvers import result
+
+    assert Plan is result.Plan and registry_solvers.Plan is result.Plan
+    assert registry_solvers.SolveResult is result.SolveResult
+
+
+BAD_LIMITS = [float("nan"), float("inf"), -1.0, 0, "1e9", True, [1e9]]
+
+
+@pytest.mark.parametrize("value", BAD_LIMITS, ids=repr)
+def test_bad_limits_are_one_line_errors_naming_the_option(value):
+    """In Python too: NaN, infinity, strings, bools are refused (NaN used to mean "no limit")."""
+    from covermove.solvers import exact, groups
+
+    scenario = load_scenario("M1", n_robots=2)
+    z = scenario.reference_positions
+    calls = {
+        "max_transitions": [
+            lambda: exact.plan(scenario, z, max_transitions=value),
+            lambda: exact.estimate(scenario, max_transitions=value),
+            lambda: exact.ExactPolicy(scenario, max_transitions=value),
+            lambda: groups.plan(scenario, z, max_transitions=value),
+            lambda: solve(scenario, "exact", max_transitions=value),
+        ],
+        "memory_limit": [
+            lambda: exact.plan(scenario, z, memory_limit=value),
+            lambda: exact.solve_lattice(scenario, z, memory_limit=value),
+            lambda: groups.plan(scenario, z, memory_limit=value),
+        ],
+    }
+    for option, attempts in calls.items():
+        for attempt in attempts:
+            with pytest.raises(CovermoveError, match=option) as info:
+                attempt()
+            assert "\n" not in str(info.value) and not isinstance(info.value, ProblemTooLarge)

@@ -1,10 +1,15 @@
 """The method registry: what every planning method declares, so the CLI, reports and experiments need not know it.
 
 A method is one module with ``plan(scenario, adversary_positions, **options) -> Plan``; a closed-loop method also
-has ``policy(scenario, **options) -> Policy``. Its :class:`Method` entry declares its options (the CLI builds its
-flags and their validation from them), whether it is closed-loop, whether its cost certifies the optimum (the ruler
-that reports measure gaps against) and the optional packages it needs. Adding a method is adding a module and a
+has ``policy(scenario, **options) -> Policy``, and a method that knows its work up front has
+``estimate(scenario, **options) -> WorkEstimate``, which refuses (:class:`~covermove.errors.ProblemTooLarge`) what
+its ``plan`` would refuse. Its :class:`Method` entry declares its options (the CLI builds its flags and their
+validation from them), whether it is closed-loop, whether its cost certifies the optimum (the ruler that reports
+measure gaps against) and the optional packages it needs. Adding a method is adding a module and a
 :func:`register` call; nothing else changes.
+
+The options are declared here, not in the solver modules, so that the command line builds its parser without
+importing numpy or a solver (``covermove --help`` stays fast; ``benchmarks/cli_startup.py``).
 """
 
 from __future__ import annotations
@@ -15,7 +20,7 @@ import numbers
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from types import ModuleType
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 from covermove.errors import CovermoveError
 
@@ -36,6 +41,16 @@ class Option:
 
     def from_text(self, text: str) -> Any:
         return self.check(self.parse(text))
+
+
+@runtime_checkable
+class WorkEstimate(Protocol):
+    """What a method's ``estimate`` returns: the estimated wall time and a one-line description of the work."""
+
+    @property
+    def seconds(self) -> float: ...
+
+    def describe(self) -> str: ...
 
 
 @dataclass(frozen=True)
@@ -79,6 +94,18 @@ class Method:
                     f"method {self.name!r} needs the package {package}: pip install 'covermove[{extra}]'"
                 ) from None
         return importlib.import_module(self.module)
+
+    def estimate(self, scenario: Any, **options: Any) -> WorkEstimate | None:
+        """The work of this method's plan for ``scenario`` (a :class:`~covermove.route.scenario.Scenario`) with
+        these options, before any is done: ``None`` for a method without an up-front estimate.
+
+        Raises :class:`~covermove.errors.ProblemTooLarge` (one line, with the estimate) where the method's plan
+        would refuse the problem at once (it applies the same check), and
+        :class:`~covermove.errors.CovermoveError` for an option the method does not take or a bad value.
+        """
+        checked = self.check_options(options)
+        estimate = getattr(self.load(), "estimate", None)
+        return None if estimate is None else estimate(scenario, **checked)
 
     def policy(self, scenario: Any, **options: Any) -> Any:
         """The closed-loop policy (a :data:`covermove.route.trajectory.Policy`) of a closed-loop method."""
@@ -197,6 +224,15 @@ MAX_TRANSITIONS = Option(
     "refuse problems above T transitions (defaults: exact 1e11, groups 2e10 over all splits)",
     "T",
 )
+KERNEL_CHOICES = ("auto", "numba", "numpy")
+KERNEL = Option(
+    "kernel",
+    str,
+    lambda value: _one_of("kernel", value, KERNEL_CHOICES),
+    "the exact solver's sweep: auto (default: the numpy sweep where its estimate is below the compiled kernel's "
+    "with its start-up, else the kernel), numba (the compiled kernel) or numpy (the reference)",
+    "NAME",
+)
 GROUPS = Option(
     "groups",
     parse_int("--groups"),
@@ -204,6 +240,9 @@ GROUPS = Option(
     "the group planner: robots move in at most K groups (default 3; docs/model.md §3.5)",
     "K",
 )
+
+check_memory_limit = positive_number("memory_limit")
+"""The lattice solvers' ``memory_limit`` (bytes; a Python keyword of their ``plan``, not a command-line flag)."""
 
 DEFAULT_METHOD = "exact"
 COMPARED_BY_DEFAULT = ("exact", "baseline", "full-speed")
@@ -213,7 +252,7 @@ register(
         "exact",
         "covermove.solvers.exact",
         "the certified optimum over the speed lattice (dynamic programming); closed-loop",
-        options=(SPEED_LEVELS, MAX_TRANSITIONS),
+        options=(SPEED_LEVELS, MAX_TRANSITIONS, KERNEL),
         closed_loop=True,
         certifies_optimum=True,
     )

@@ -56,7 +56,7 @@ class LearnedPolicy:
 
 def plan(scenario: Scenario, adversary_positions: Sequence[float], run_dir: str) -> object:
     """The registry's ``policy:RUN_DIR``: the learned team's episode at this placement, as a plan."""
-    from covermove.solvers import Plan
+    from covermove.solvers.result import Plan
 
     learned = LearnedPolicy(run_dir, scenario)
     trajectory = simulate(scenario, learned, adversary_positions=adversary_positions)

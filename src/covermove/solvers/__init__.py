@@ -10,29 +10,28 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from covermove.errors import CovermoveError, ProblemTooLarge
-from covermove.methods import METHODS, Method, Option, get_method, register
+from covermove.methods import DEFAULT_METHOD, METHODS, Method, Option, WorkEstimate, get_method, register
 from covermove.route.scenario import Scenario, load_scenario
 from covermove.route.trajectory import replay
-from covermove.solvers.result import SolveResult
+from covermove.solvers.result import Plan, SolveResult
 
-__all__ = ["METHODS", "Method", "Option", "Plan", "SolveResult", "check_crossable", "get_method", "register", "solve"]
-
-
-@dataclass(frozen=True)
-class Plan:
-    """What a method returns before replay: speeds ``(T, n)``, guards ``(T, n)`` or ``None`` (best per step)."""
-
-    speeds: np.ndarray
-    guards: np.ndarray | None = None
-    lower_bound: float | None = None
-    objective: float | None = None  # the method's own value of its plan, checked against the replay
-    details: dict[str, Any] = field(default_factory=dict)
+__all__ = [
+    "METHODS",
+    "Method",
+    "Option",
+    "Plan",
+    "SolveResult",
+    "WorkEstimate",
+    "check_crossable",
+    "get_method",
+    "register",
+    "solve",
+]
 
 
 def crossing_steps(scenario: Scenario) -> float:
@@ -72,42 +71,19 @@ NOTICE_SECONDS = 10.0
 """A solve estimated to take longer than this is announced (see :func:`solve`'s ``notify``)."""
 
 
-def expected_work(scenario: Scenario, method: str, **options: Any) -> tuple[float, str] | None:
-    """The estimated wall time of ``method``'s plan and a sentence saying what it will do, for the methods that
-    know their work up front (``exact``, ``groups``); ``None`` for the others."""
-    limit, memory = options.get("max_transitions"), options.get("memory_limit")
-    try:  # each solver's own size check: a solve it refuses at once is not announced
-        if method == "exact":
-            from covermove.solvers import exact
-
-            levels = exact.check_levels(scenario, options.get("speed_levels"))
-            kernel = options.get("kernel", exact.DEFAULT_KERNEL)
-            size = exact._checked_size(scenario, levels, limit, memory or exact.MEMORY_LIMIT_BYTES, kernel)
-        elif method == "groups":
-            from covermove.solvers import groups
-
-            levels = groups.check_levels(scenario, options.get("speed_levels"))
-            count = options.get("groups", groups.DEFAULT_GROUPS)
-            size = groups._checked_size(scenario, count, levels, limit, memory or groups.MEMORY_LIMIT_BYTES)
-        else:
-            return None
-    except ProblemTooLarge:
-        return None
-    return size.seconds, size.describe()
-
-
 def solve(
     scenario: Scenario | str,
-    method: str = "exact",
+    method: str = DEFAULT_METHOD,
     adversary_positions: Sequence[float] | None = None,
     notify: Callable[[str], None] | None = None,
     **options: Any,
 ) -> SolveResult:
     """Plan with ``method`` for one adversary placement (default: the reference) and replay the plan.
 
-    ``options`` go to the method (its registry entry lists them, e.g. ``speed_levels=`` for ``exact``); an
-    option the method does not take is an error. ``notify`` is told, in one line, of a solve estimated to take
-    longer than :data:`NOTICE_SECONDS` before it starts.
+    ``options`` go to the method (its registry entry lists them, e.g. ``speed_levels=``); an
+    option the method does not take is an error. A method with an up-front estimate (:meth:`Method.estimate`)
+    refuses a problem over its limits here, before any work; ``notify`` is then told, in one line, of a solve
+    estimated to take longer than :data:`NOTICE_SECONDS` before it starts.
     """
     entry, argument = get_method(method)
     options = entry.check_options({**options, **argument})
@@ -117,10 +93,9 @@ def solve(
     )
     check_crossable(scenario)
     module = entry.load()
-    if notify is not None:
-        work = expected_work(scenario, method, **options)
-        if work is not None and work[0] > NOTICE_SECONDS:
-            notify(f"{scenario.name} {method}: {work[1]}; solving")
+    work = entry.estimate(scenario, **options)  # the method's own limits: a refusal comes before any notice
+    if notify is not None and work is not None and work.seconds > NOTICE_SECONDS:
+        notify(f"{scenario.name} {method}: {work.describe()}; solving")
     start = time.perf_counter()
     plan: Plan = module.plan(scenario, z, **options)
     seconds = time.perf_counter() - start

@@ -15,8 +15,8 @@ import numpy as np
 from covermove.errors import CovermoveError, ProblemTooLarge
 from covermove.route import cost
 from covermove.route.scenario import Scenario
-from covermove.solvers import Plan
 from covermove.solvers.lattice import check_levels
+from covermove.solvers.result import Plan
 
 
 def greedy_guards(raw: np.ndarray, in_zone: np.ndarray) -> np.ndarray:

@@ -8,10 +8,13 @@ states grouped by that sum.
 
 Two kernels run the sweep (``kernel=``):
 
-* ``"numba"`` (the default): the compiled kernel of :mod:`covermove.solvers._kernels`, on every core; co-located
-  robots take multisets of speeds and dominated speeds are skipped (§3.2); the guard search is exact (§3.3);
+* ``"numba"``: the compiled kernel of :mod:`covermove.solvers._kernels`, on every core; co-located robots take
+  multisets of speeds and dominated speeds are skipped (§3.2); the guard search is exact (§3.3);
 * ``"numpy"``: the reference — vectorised over all states and joint speed *tuples* of a stage, with the guard
   search of :func:`covermove.route.cost.best_guard_risk_rm`. The tests check the kernel against it.
+
+``"auto"`` (the default) runs the one :func:`estimate` says is faster, the kernel's start-up in a fresh process
+included: the numpy sweep for the paper's small teams, the compiled kernel beyond.
 
 Both read the cost model's ingredients (:class:`~covermove.solvers.lattice.CostTables`); ties between joint speeds
 go to the lexicographically smallest speed vector over the robots in sorted order, within a relative tolerance of
@@ -24,7 +27,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -35,29 +37,57 @@ import numpy as np
 from covermove.errors import CovermoveError, ProblemTooLarge
 from covermove.route import cost
 from covermove.route.scenario import Scenario
-from covermove.solvers import Plan
 from covermove.solvers.lattice import (
+    MEMORY_LIMIT_BYTES,
     TIE_TOLERANCE,
     CostTables,
     PositionGrid,
     SlotLayout,
     SweepModel,
     check_levels,
+    contest,
+    coset_counts,
+    duration,
+    scientific,
+    slot_choices,
+    threads,
 )
+from covermove.solvers.result import Plan
+
+__all__ = [
+    "DEFAULT_KERNEL",
+    "KERNELS",
+    "KERNEL_STARTUP_SECONDS",
+    "MAX_TRANSITIONS",
+    "MEMORY_LIMIT_BYTES",
+    "NUMPY_MAX_TRANSITIONS",
+    "ExactPolicy",
+    "ExactSolution",
+    "ProblemSize",
+    "decode_joint",
+    "estimate",
+    "plan",
+    "policy",
+    "problem_size",
+    "solve_horizon",
+    "solve_lattice",
+    "threads",
+    "unfinished_bound",
+]
 
 KERNELS = ("numba", "numpy")
-"""The sweep's implementations: the compiled kernel (default) and the numpy reference."""
-DEFAULT_KERNEL = "numba"
+"""The sweep's implementations: the compiled kernel and the numpy reference."""
+DEFAULT_KERNEL = "auto"
+"""``kernel="auto"`` runs whichever of :data:`KERNELS` its estimate says is faster (the kernel's start-up
+included): the numpy sweep for the small problems, the compiled kernel for the others."""
 
 MAX_TRANSITIONS = 1e11
 """Default refusal threshold: the transitions (joint states × the joint speeds tried there) one sweep evaluates.
 The numpy reference refuses above :data:`NUMPY_MAX_TRANSITIONS` unless a limit is given."""
 NUMPY_MAX_TRANSITIONS = 2e9
-"""The numpy reference's default threshold (it evaluates every joint speed tuple, at about 5e6 per second)."""
+"""The numpy reference's default threshold (it evaluates every joint speed tuple)."""
 MAX_STAGES = 1e6
 """The sweep visits states in stages of equal grid-index sum (about n·G of them); each costs Python overhead."""
-MEMORY_LIMIT_BYTES = 8 * 2**30
-"""Default refusal threshold for the estimated peak memory."""
 _LAYER_COST = 0.1
 """A time layer over stored transitions (gather, add, argmin) costs about a tenth of a costed transition."""
 _CHUNK_ROWS = 1 << 18
@@ -69,10 +99,10 @@ class ProblemSize:
     """How big the dynamic programme is, known before any work is done (cheap: no grid, no big integers).
 
     Counts are floats (estimates, exact while below 2**53); astronomically large ones are ``inf``, with their
-    decimal logarithms kept. ``transitions`` counts what the selected ``kernel`` evaluates: joint speed *multisets*
-    with dominated speeds skipped for ``"numba"`` (docs/model.md §3.2), every joint speed *tuple* for
-    ``"numpy"``. ``seconds`` is the estimated wall time of the sweep on this machine (the one-time compilation of
-    the kernel, cached afterwards, not included).
+    decimal logarithms kept. ``transitions`` counts what ``kernel`` evaluates: joint speed *multisets* with
+    dominated speeds skipped for ``"numba"`` (docs/model.md §3.2), every joint speed *tuple* for ``"numpy"``.
+    ``seconds`` is the estimated wall time of the solve on this machine, the kernel's start-up included (its
+    one-time compilation, cached afterwards, is not).
     """
 
     grid_points: float
@@ -84,7 +114,7 @@ class ProblemSize:
     log10_joint_speeds: float
     log10_transitions: float
     seconds: float
-    kernel: str = DEFAULT_KERNEL
+    kernel: str = "numba"
 
     @property
     def _log10_memory(self) -> float:
@@ -92,97 +122,54 @@ class ProblemSize:
         return self.log10_states + per_state
 
     def describe(self) -> str:
+        """One line: states, transitions, the estimated wall time with this kernel and the peak memory."""
         per_state = "joint speeds" if self.kernel == "numpy" else "speed multisets"
         log_per_state = self.log10_transitions - self.log10_states
         return (
             f"{_count(self.states, self.log10_states)} joint states × about "
-            f"{_scientific(log_per_state)} {per_state} = {_scientific(self.log10_transitions)} transitions "
-            f"(roughly {_duration(_log10(self.seconds))} with the {self.kernel} kernel), "
-            f"about {_scientific(self._log10_memory - math.log10(2**30), 3)} GiB"
+            f"{scientific(log_per_state)} {per_state} = {scientific(self.log10_transitions)} transitions "
+            f"(roughly {duration(self.seconds)} with the {self.kernel} kernel), "
+            f"about {scientific(self._log10_memory - math.log10(2**30), 3)} GiB"
         )
-
-
-def _log10(value: float) -> float:
-    return math.log10(value) if 0 < value < math.inf else (-math.inf if value <= 0 else 400.0)
 
 
 def _exp10(log10_value: float) -> float:
     return 10.0**log10_value if log10_value < 300 else math.inf
 
 
-def _scientific(log10_value: float, digits: int = 3) -> str:
-    """``10**log10_value`` printed without overflow (``3.4e+1200`` for huge values)."""
-    if log10_value < 15:
-        return f"{10.0**log10_value:.{digits}g}"
-    exponent = math.floor(log10_value)
-    return f"{10.0 ** (log10_value - exponent):.{digits}g}e+{exponent}"
-
-
 def _count(value: float, log10_value: float) -> str:
-    return f"{value:,.0f}" if value < 1e15 else _scientific(log10_value)
+    return f"{value:,.0f}" if value < 1e15 else scientific(log10_value)
 
 
-def _duration(log10_seconds: float) -> str:
-    if log10_seconds > 12:
-        return f"{_scientific(log10_seconds - math.log10(365 * 86400), 2)} years"
-    seconds = 10.0**log10_seconds
-    for unit, size in (("years", 365 * 86400), ("days", 86400), ("h", 3600), ("min", 60)):
-        if seconds >= 2 * size:
-            return f"{seconds / size:,.0f} {unit}"
-    return f"{seconds:.0f} s" if seconds >= 1 else "under a second"
-
-
-_NUMPY_SECONDS_PER_TRANSITION = 2e-7
-"""The numpy reference on the project's machine (M2, 4 robots: 2.9e8 transitions in about 55 s)."""
-_KERNEL_NS = (72.0, 22.0, 26.0)
-"""The compiled kernel's CPU time per transition on the project's 2-core machine, ``a + b·m + c·E[candidates]``
-nanoseconds (m adversaries; E[candidates] the guard products the guard search tries per transition), fitted to
-the 4- and 5-robot cases of ``benchmarks/exact_solver.py`` (2026-12-17, within 16 %)."""
-_KERNEL_NS_PER_STATE = 400.0
-"""Per state: unranking it and starting its enumeration."""
-_KERNEL_OVERHEAD_SECONDS = 1.0
-"""Loading the cached kernel and building the tables."""
+_NUMPY_NS = (37.0, 8.5, 47.5)
+"""The numpy sweep's nanoseconds per joint speed tuple, ``a + b·(m − 1)·n + c·(E[candidates] − 1)`` (m
+adversaries, n robots; E[candidates] the guard assignments per tuple, ``(1 + share·(targets − 1))^n`` with the
+contest of :func:`~covermove.solvers.lattice.contest`), fitted on this project's 2-core machine to 18 cases of
+M1–M3 with 2–4 robots (2026-12-23, under load; within 30 % where it takes over 0.1 s)."""
+_NUMPY_STAGE_SECONDS = 4e-5
+"""Per stage of the numpy sweep and per adversary: Python's overhead of its vectorised batches."""
+_KERNEL_NS = (0.0, 2.1, 10.5, 1.7)
+"""The compiled kernel's CPU time per transition, ``a + b·m + c·E[candidates] + d·n²`` nanoseconds (m adversaries,
+n robots; E[candidates] the guard products the guard search tries per transition), fitted on this project's
+2-core machine to 13 cases of M1–M3 with 2–5 robots (2026-12-23, under load; within 25 %)."""
+_KERNEL_NS_PER_STATE = 3900.0
+"""Per state: ordering and unranking it, starting its enumeration and the sweep's calls."""
+KERNEL_STARTUP_SECONDS = 0.5
+"""The compiled kernel's start-up in a fresh process, measured on this project's 2-core machine (2026-12-23,
+median of 5): importing numba and the kernels (0.15 s), loading the cached machine code and starting the threads
+on the first calls (0.33 s). The one-time compilation (about a minute, then cached) is not included."""
 _PARALLEL_EFFICIENCY = 0.9
 
 
-def threads() -> int:
-    """The threads the compiled kernel uses (numba's default: the usable cores, or ``NUMBA_NUM_THREADS``)."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        cores = os.cpu_count() or 1
-    configured = os.environ.get("NUMBA_NUM_THREADS", "")
-    return max(1, min(cores, int(configured))) if configured.isdigit() and int(configured) > 0 else max(1, cores)
-
-
-def _coset_counts(scenario: Scenario, step: float) -> list[float]:
-    """Grid points per coset of the lattice (one per distinct start short of ``L``)."""
-    return [
-        max(0.0, math.ceil((scenario.route_length - s0) / step - 1e-9))
-        for s0 in sorted(set(scenario.start))
-        if s0 < scenario.route_length
-    ]
-
-
-def _contest(scenario: Scenario, levels: int) -> tuple[float, float]:
-    """At the reference placement: the share of the route where a robot could guard two or more adversaries, and
-    the mean number of adversaries there (sampled on 512 points; it sizes the guard search of the estimate)."""
-    lo = min(scenario.start) if scenario.start else 0.0
-    points = np.linspace(lo, scenario.route_length, 512)
-    _, zones = cost.risk_and_zones(scenario, points[None, :], np.array(scenario.reference_positions)[None, :])
-    count = zones[0].sum(axis=-1)
-    several = count >= 2
-    share = float(several.mean()) * levels / (levels + 1)  # a robot at full speed guards no one
-    return share, float(count[several].mean()) if several.any() else 1.0
-
-
 def problem_size(scenario: Scenario, levels: int, kernel: str = DEFAULT_KERNEL) -> ProblemSize:
-    """Estimate states, transitions, peak memory and wall time of the exact solver (cheap: no grid, no big
-    integers). ``size.seconds`` is the estimated wall time of the sweep."""
+    """Estimate states, transitions, peak memory and wall time of the exact solver with ``kernel`` (cheap: no
+    grid, no big integers); ``"auto"`` gives the faster kernel's. No limit is checked (:func:`estimate` does)."""
     kernel = _check_kernel(kernel)
+    if kernel == "auto":
+        return min((problem_size(scenario, levels, k) for k in KERNELS), key=lambda size: size.seconds)
     n, m = scenario.n_robots, scenario.n_adversaries
     step = scenario.max_speed * scenario.dt / levels
-    counts = _coset_counts(scenario, step)
+    counts = coset_counts(scenario, step)
     points = sum(counts) + 1.0
     log_states = _log10_comb(points + n - 1, n)
     log_joint = n * math.log10(levels + 1)
@@ -191,28 +178,29 @@ def problem_size(scenario: Scenario, levels: int, kernel: str = DEFAULT_KERNEL) 
         states = float(comb(int(points) + n - 1, n))
     if log_joint < 15:
         joint = float((levels + 1) ** n)
+    share, targets = contest(scenario, levels)
     if kernel == "numpy":
         log_transitions = log_states + log_joint
         transitions = states * joint
         per_state = 8 + 8 + 2 * n + 8  # value, policy, grid indices, sweep order
         per_row = 2 * (n * (8 * 5 + 2 * m * 9) + 8 * 8)  # one transition's working arrays and their temporaries
         memory = states * per_state + _CHUNK_ROWS * per_row
-        seconds = transitions * _NUMPY_SECONDS_PER_TRANSITION
+        a, b, c = _NUMPY_NS
+        candidates = (1.0 + share * (targets - 1.0)) ** n
+        per_transition = (a + b * (m - 1) * n + c * (candidates - 1.0)) * 1e-9
+        seconds = transitions * per_transition + n * points * m * _NUMPY_STAGE_SECONDS
     else:
         # a slot's choices: every (cell, useful speed level) pair; the transitions are the multisets of n of them
-        k = levels
-        pairs = sum(c * (k + 1) - (k + 1) * (k - 2) / 2 - 1 if c > k else c * (c + 3) / 2 for c in counts)
-        pairs = pairs + 1.0
+        pairs = slot_choices(counts, levels)
         log_transitions = _log10_comb(pairs + n - 1, n)
         transitions = _exp10(log_transitions)
         if log_transitions < 15:
             transitions = float(comb(round(pairs) + n - 1, n))
         memory = states * 24 + 150 * 2**20  # value, policy and the stage order; numba and its compiled code
-        share, targets = _contest(scenario, levels)
         candidates = (1.0 + share * (targets - 1.0)) ** max(0, n - 1)
-        a, b, c = _KERNEL_NS
-        cpu = transitions * (a + b * m + c * candidates) * 1e-9 + states * _KERNEL_NS_PER_STATE * 1e-9
-        seconds = cpu / (_PARALLEL_EFFICIENCY * threads()) + _KERNEL_OVERHEAD_SECONDS
+        a, b, c, d = _KERNEL_NS
+        cpu = transitions * (a + b * m + c * candidates + d * n * n) * 1e-9 + states * _KERNEL_NS_PER_STATE * 1e-9
+        seconds = cpu / (_PARALLEL_EFFICIENCY * threads()) + KERNEL_STARTUP_SECONDS
     return ProblemSize(
         points, states, joint, transitions, memory, log_states, log_joint, log_transitions, seconds, kernel
     )
@@ -225,9 +213,61 @@ def _log10_comb(top: float, k: int) -> float:
 
 
 def _check_kernel(kernel: str) -> str:
-    if kernel not in KERNELS:
-        raise CovermoveError(f"kernel must be one of {', '.join(KERNELS)}, got {kernel!r}")
-    return kernel
+    from covermove.methods import KERNEL
+
+    return KERNEL.check(kernel)
+
+
+def _refusal(scenario: Scenario, levels: int, size: ProblemSize, max_transitions: float | None, memory: float) -> str:
+    """Why ``size`` is over its limits (``max_transitions=None``: its kernel's default), or ``""`` if within them."""
+    limit = max_transitions
+    if limit is None:
+        limit = NUMPY_MAX_TRANSITIONS if size.kernel == "numpy" else MAX_TRANSITIONS
+    stages = scenario.n_robots * size.grid_points
+    what = f"exact solver refused {scenario.name} with {scenario.n_robots} robots and K = {levels}"
+    if stages > MAX_STAGES:
+        return f"{what}: the sweep has {stages:.3g} stages (limit {MAX_STAGES:.0e}); use fewer robots or speed levels"
+    if size.transitions > limit or size.memory_bytes > memory:
+        return (
+            f"{what} ({levels + 1} speeds): {size.describe()} (limits {limit:.3g} transitions, "
+            f"{memory / 2**30:.1f} GiB); use fewer robots or speed levels, raise --max-transitions, or plan with "
+            "--method groups (docs/model.md §3.5)"
+        )
+    return ""
+
+
+def estimate(
+    scenario: Scenario,
+    speed_levels: int | None = None,
+    max_transitions: float | None = None,
+    memory_limit: float = MEMORY_LIMIT_BYTES,
+    kernel: str = DEFAULT_KERNEL,
+) -> ProblemSize:
+    """The work of :func:`plan` with these options, before any is done: the size and wall time with the kernel
+    that will run (``"auto"``: the faster of those within the limits).
+
+    Raises :class:`~covermove.errors.ProblemTooLarge` (one line, with the estimate) where the problem is over the
+    limits: ``max_transitions`` (default :data:`MAX_TRANSITIONS`, :data:`NUMPY_MAX_TRANSITIONS` for numpy),
+    ``memory_limit`` bytes and :data:`MAX_STAGES`. :func:`plan` applies this same check first, so an estimate and
+    a solve never disagree. A bad option is a :class:`~covermove.errors.CovermoveError` naming it.
+    """
+    levels = check_levels(scenario, speed_levels)
+    max_transitions, memory_limit = _check_limits(max_transitions, memory_limit)
+    kernel = _check_kernel(kernel)
+    sizes = [problem_size(scenario, levels, k) for k in (KERNELS if kernel == "auto" else (kernel,))]
+    reasons = [_refusal(scenario, levels, size, max_transitions, memory_limit) for size in sizes]
+    accepted = [size for size, reason in zip(sizes, reasons, strict=True) if not reason]
+    if not accepted:
+        raise ProblemTooLarge(reasons[0])
+    return min(accepted, key=lambda size: size.seconds)
+
+
+def _check_limits(max_transitions: float | None, memory_limit: float) -> tuple[float | None, float]:
+    from covermove.methods import MAX_TRANSITIONS as TRANSITIONS_OPTION
+    from covermove.methods import check_memory_limit
+
+    transitions = None if max_transitions is None else TRANSITIONS_OPTION.check(max_transitions)
+    return transitions, check_memory_limit(memory_limit)
 
 
 def _multisets(points: int, n: int) -> np.ndarray:
@@ -269,7 +309,7 @@ class ExactSolution:
     speed_levels: int
     size: ProblemSize
     seconds: float
-    kernel: str = DEFAULT_KERNEL
+    kernel: str = "numba"  # the kernel that ran
     evaluated: int = 0  # the transitions the sweep tried
 
     def __post_init__(self) -> None:
@@ -422,28 +462,6 @@ class _JointModel:
                 yield ranks, next_rank, step_cost
 
 
-def _checked_size(
-    scenario: Scenario, levels: int, max_transitions: float | None, memory_limit: float, kernel: str
-) -> ProblemSize:
-    size = problem_size(scenario, levels, kernel)
-    if max_transitions is None:
-        max_transitions = NUMPY_MAX_TRANSITIONS if kernel == "numpy" else MAX_TRANSITIONS
-    stages = scenario.n_robots * size.grid_points
-    if stages > MAX_STAGES:
-        raise ProblemTooLarge(
-            f"exact solver refused {scenario.name} with {scenario.n_robots} robots and K = {levels}: the sweep has "
-            f"{stages:.3g} stages (limit {MAX_STAGES:.0e}); use fewer robots or speed levels"
-        )
-    if size.transitions > max_transitions or size.memory_bytes > memory_limit:
-        raise ProblemTooLarge(
-            f"exact solver refused {scenario.name} with {scenario.n_robots} robots and K = {levels} "
-            f"({levels + 1} speeds): {size.describe()} (limits {max_transitions:.3g} transitions, "
-            f"{memory_limit / 2**30:.1f} GiB); use fewer robots or speed levels, raise --max-transitions, or plan "
-            "with --method groups (docs/model.md §3.5)"
-        )
-    return size
-
-
 def _first_within_tolerance(total: np.ndarray) -> np.ndarray:
     """Per row, the first column whose total is within the tie tolerance of the row's minimum (docs/model.md
     §3.3: ties go to the lexicographically smallest joint speed, not to floating-point noise)."""
@@ -462,19 +480,18 @@ def solve_lattice(
     adversary_positions: Sequence[float],
     levels: int | None = None,
     max_transitions: float | None = None,
-    memory_limit: int = MEMORY_LIMIT_BYTES,
+    memory_limit: float = MEMORY_LIMIT_BYTES,
     kernel: str = DEFAULT_KERNEL,
 ) -> ExactSolution:
     """Optimal cost-to-go over all joint states for one adversary placement (ignores ``max_steps``).
 
-    ``kernel``: ``"numba"`` (compiled, the default) or ``"numpy"`` (the reference). ``max_transitions``: refuse
-    above this many transitions (default :data:`MAX_TRANSITIONS`, or :data:`NUMPY_MAX_TRANSITIONS` for numpy).
+    ``kernel``: ``"auto"`` (the default: the faster by :func:`estimate`), ``"numba"`` (compiled) or ``"numpy"``
+    (the reference); the solution says which ran. Refused as :func:`estimate` refuses.
     """
     t0 = time.perf_counter()
-    kernel = _check_kernel(kernel)
-    levels = check_levels(scenario, levels)
+    size = estimate(scenario, levels, max_transitions, memory_limit, kernel)
+    levels, kernel = check_levels(scenario, levels), size.kernel
     z = scenario.check_adversary_positions(adversary_positions)
-    size = _checked_size(scenario, levels, max_transitions, memory_limit, kernel)
     if kernel == "numba":
         model = _numba_model(scenario, z, levels)
         value, best = model.sweep()
@@ -500,7 +517,7 @@ def solve_horizon(
     adversary_positions: Sequence[float],
     levels: int | None = None,
     max_transitions: float | None = None,
-    memory_limit: int = MEMORY_LIMIT_BYTES,
+    memory_limit: float = MEMORY_LIMIT_BYTES,
     kernel: str = DEFAULT_KERNEL,
 ) -> tuple[np.ndarray, float]:
     """The optimal plan that brings every robot to ``L`` within ``max_steps`` steps, and its cost.
@@ -508,10 +525,10 @@ def solve_horizon(
     Backward induction over time layers: ``V_t(s)`` is the least cost to finish from ``s`` within ``t`` steps.
     Used when the unconstrained optimum needs more than ``max_steps`` steps.
     """
-    kernel = _check_kernel(kernel)
-    levels = check_levels(scenario, levels)
+    size = estimate(scenario, levels, max_transitions, memory_limit, kernel)
+    levels, kernel = check_levels(scenario, levels), size.kernel
     z = scenario.check_adversary_positions(adversary_positions)
-    size = _checked_size(scenario, levels, max_transitions, memory_limit, kernel)
+    max_transitions = _check_limits(max_transitions, memory_limit)[0]
     if max_transitions is None:
         max_transitions = NUMPY_MAX_TRANSITIONS if kernel == "numpy" else MAX_TRANSITIONS
     layer_work = size.transitions * scenario.max_steps * (_LAYER_COST if kernel == "numpy" else 1.0)
@@ -584,21 +601,22 @@ def plan(
     adversary_positions: Sequence[float],
     speed_levels: int | None = None,
     max_transitions: float | None = None,
-    memory_limit: int = MEMORY_LIMIT_BYTES,
+    memory_limit: float = MEMORY_LIMIT_BYTES,
     kernel: str = DEFAULT_KERNEL,
 ) -> Plan:
     """The optimal crossing over the speed lattice: every robot reaches ``L`` within ``max_steps``.
 
     ``lower_bound`` is the optimum itself (the value function at the start), so the gap is 0: the certificate is
-    the dynamic programme. The replayed cost must equal it. ``kernel``: ``"numba"`` (default) or ``"numpy"``.
+    the dynamic programme. The replayed cost must equal it. ``kernel``: ``"auto"`` (default), ``"numba"`` or
+    ``"numpy"``; ``details["kernel"]`` says which ran.
     """
     solution = solve_lattice(scenario, adversary_positions, speed_levels, max_transitions, memory_limit, kernel)
     speeds = solution.rollout()
     optimum = solution.start_value()
     horizon_bound = len(speeds) > scenario.max_steps
-    if horizon_bound:  # the unconstrained optimum is too slow: solve over time layers
+    if horizon_bound:  # the unconstrained optimum is too slow: solve over time layers (with the same kernel)
         speeds, optimum = solve_horizon(
-            scenario, adversary_positions, speed_levels, max_transitions, memory_limit, kernel
+            scenario, adversary_positions, speed_levels, max_transitions, memory_limit, solution.kernel
         )
     levels = check_levels(scenario, speed_levels)
     details = {
@@ -652,11 +670,9 @@ class ExactPolicy:
         max_transitions: float | None = None,
         kernel: str = DEFAULT_KERNEL,
     ) -> None:
-        from covermove.methods import MAX_TRANSITIONS as TRANSITIONS_OPTION
-
         self.scenario = scenario
         self.speed_levels = check_levels(scenario, speed_levels)
-        self.max_transitions = None if max_transitions is None else TRANSITIONS_OPTION.check(max_transitions)
+        self.max_transitions = _check_limits(max_transitions, MEMORY_LIMIT_BYTES)[0]
         self.kernel = _check_kernel(kernel)
         self._solutions: dict[tuple[float, ...], ExactSolution] = {}
 

@@ -7,7 +7,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from covermove.route.scenario import Scenario
-from covermove.solvers import Plan, crossing_steps
+from covermove.solvers import crossing_steps
+from covermove.solvers.result import Plan
 
 
 def plan(scenario: Scenario, adversary_positions: Sequence[float]) -> Plan:

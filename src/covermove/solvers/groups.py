@@ -26,29 +26,29 @@ import numpy as np
 from covermove.errors import CovermoveError, ProblemTooLarge
 from covermove.route import cost
 from covermove.route.scenario import Scenario
-from covermove.solvers import Plan
-from covermove.solvers.exact import (
-    MEMORY_LIMIT_BYTES,
-    _contest,
-    _coset_counts,
-    _duration,
-    _log10,
-    threads,
-)
 from covermove.solvers.lattice import (
     CANDIDATE_LIMIT,
+    MEMORY_LIMIT_BYTES,
     CostTables,
     PositionGrid,
     SlotLayout,
     SweepModel,
     check_levels,
+    contest,
+    coset_counts,
+    duration,
+    slot_choices,
+    threads,
 )
+from covermove.solvers.result import Plan
 
 DEFAULT_GROUPS = 3
 MAX_TEAM = 64
 """The largest team the group planner takes."""
 MAX_TRANSITIONS = 2e10
 """Default refusal threshold: the transitions of all splits together."""
+MAX_SPLITS = 10_000
+"""The most splits the planner walks (each is a sweep of its own); more are refused before any is listed."""
 _KERNEL_NS = (100.0, 0.0, 37.0)
 """CPU nanoseconds per transition: ``a + b·m + c·E[guard work]`` (see :func:`problem_size`), fitted on the
 project's 2-core machine to the sweep times of 47 splits of M1–M3 with 8–16 robots (within 25 % on all but the
@@ -75,13 +75,35 @@ def splits(n: int, groups: int) -> list[tuple[int, ...]]:
     return out
 
 
+def split_counts(n: int, groups: int) -> list[int]:
+    """How many splits of ``n`` robots have exactly ``j`` groups, for ``j = 0 … groups``: the partitions of ``n``
+    into ``j`` parts, by the recurrence ``p(n, j) = p(n − 1, j − 1) + p(n − j, j)`` (no split is listed)."""
+    groups = min(groups, n)
+    table = [[0] * (groups + 1) for _ in range(n + 1)]
+    table[0][0] = 1
+    for total in range(1, n + 1):
+        for parts in range(1, min(total, groups) + 1):
+            table[total][parts] = table[total - 1][parts - 1] + table[total - parts][parts]
+    return table[n]
+
+
+def split_count(n: int, groups: int) -> int:
+    """How many splits :func:`splits` lists: the partitions of ``n`` into at most ``groups`` parts."""
+    return sum(split_counts(n, groups))
+
+
 def _multisets(items: float, k: int) -> float:
     return float(math.comb(round(items) + k - 1, k)) if items < 1e15 else math.inf
 
 
 @dataclass(frozen=True)
 class GroupProblemSize:
-    """The group planner's work, known before any work is done: summed over every split of the team."""
+    """The group planner's work, known before any work is done: summed over every split of the team.
+
+    Where there are more than :data:`MAX_SPLITS` splits they are counted, not listed, and the sizes are lower
+    bounds (``at_least``): each split of ``j`` groups has at least as many joint states and transitions as ``j``
+    interchangeable groups.
+    """
 
     splits: int
     states: float  # summed over the splits
@@ -89,16 +111,25 @@ class GroupProblemSize:
     transitions: float
     memory_bytes: float
     seconds: float  # estimated wall time
+    at_least: bool = False
 
     def describe(self) -> str:
+        """One line: the splits, states and transitions, the estimated wall time and the peak memory."""
+        bound = "at least " if self.at_least else ""
         return (
-            f"{self.splits} splits, {self.states:,.0f} joint states and {self.transitions:.3g} transitions in all "
-            f"(roughly {_duration(_log10(self.seconds))}), about {self.memory_bytes / 2**30:.2g} GiB"
+            f"{self.splits:,} splits, {bound}{_shown(self.states)} joint states and {bound}{self.transitions:.3g} "
+            f"transitions in all (roughly {bound}{duration(self.seconds)}), about {bound}"
+            f"{self.memory_bytes / 2**30:.2g} GiB"
         )
 
 
+def _shown(count: float) -> str:
+    return f"{count:,.0f}" if count < 1e15 else f"{count:.3g}"
+
+
 def problem_size(scenario: Scenario, groups: int = DEFAULT_GROUPS, speed_levels: int | None = None) -> GroupProblemSize:
-    """Estimate states, transitions, peak memory and wall time of :func:`plan` (cheap: no grid is built).
+    """Estimate states, transitions, peak memory and wall time of :func:`plan` (cheap: no grid is built, and no
+    split is listed where there are more than :data:`MAX_SPLITS`). No limit is checked (:func:`estimate` does).
 
     ``size.seconds`` is the estimated wall time (the kernel's one-time compilation, cached afterwards, excluded).
     """
@@ -106,16 +137,17 @@ def problem_size(scenario: Scenario, groups: int = DEFAULT_GROUPS, speed_levels:
     groups = _check_groups(groups)
     n, m = scenario.n_robots, scenario.n_adversaries
     step = scenario.max_speed * scenario.dt / levels
-    counts = _coset_counts(scenario, step)
+    counts = coset_counts(scenario, step)
     cells = sum(counts) + 1.0
-    k = levels
-    pairs = sum(c * (k + 1) - (k + 1) * (k - 2) / 2 - 1 if c > k else c * (c + 3) / 2 for c in counts) + 1.0
-    share, targets = _contest(scenario, levels)
-    r = max(2, round(targets))
+    pairs = slot_choices(counts, levels)
     a, b, c = _KERNEL_NS
+    count = split_count(n, groups)
+    if count > MAX_SPLITS:
+        return _lower_bound(n, groups, count, cells, pairs)
+    share, targets = contest(scenario, levels)
+    r = max(2, round(targets))
     total_states = total_transitions = largest = cpu = 0.0
-    all_splits = splits(n, min(groups, n))
-    for split in all_splits:
+    for split in splits(n, min(groups, n)):
         sizes = [split.count(w) for w in sorted(set(split), reverse=True)]
         states = math.prod(_multisets(cells, s) for s in sizes)
         transitions = math.prod(_multisets(pairs, s) for s in sizes)
@@ -128,7 +160,55 @@ def problem_size(scenario: Scenario, groups: int = DEFAULT_GROUPS, speed_levels:
         cpu += transitions * (a + b * m + c * work) * 1e-9 + states * _NS_PER_STATE * 1e-9
     memory = largest * 24 + 150 * 2**20
     seconds = cpu / (_PARALLEL_EFFICIENCY * threads()) + _OVERHEAD_SECONDS
-    return GroupProblemSize(len(all_splits), total_states, largest, total_transitions, memory, seconds)
+    return GroupProblemSize(count, total_states, largest, total_transitions, memory, seconds)
+
+
+def _lower_bound(n: int, groups: int, count: int, cells: float, pairs: float) -> GroupProblemSize:
+    """Sizes at least those of ``count`` splits, from how many have each number of groups (none is listed): the
+    fewest states and transitions of a ``j``-group split are those of ``j`` interchangeable groups."""
+    per_groups = split_counts(n, groups)
+    states = sum(k * _multisets(cells, j) for j, k in enumerate(per_groups) if k)
+    transitions = sum(k * _multisets(pairs, j) for j, k in enumerate(per_groups) if k)
+    largest = max(_multisets(cells, j) for j, k in enumerate(per_groups) if k)
+    cpu = transitions * _KERNEL_NS[0] * 1e-9
+    seconds = cpu / (_PARALLEL_EFFICIENCY * threads()) + _OVERHEAD_SECONDS
+    return GroupProblemSize(count, states, largest, transitions, largest * 24 + 150 * 2**20, seconds, at_least=True)
+
+
+def estimate(
+    scenario: Scenario,
+    groups: int = DEFAULT_GROUPS,
+    speed_levels: int | None = None,
+    max_transitions: float | None = None,
+    memory_limit: float = MEMORY_LIMIT_BYTES,
+) -> GroupProblemSize:
+    """The work of :func:`plan` with these options, before any is done.
+
+    Raises :class:`~covermove.errors.ProblemTooLarge` (one line, with the estimate) above :data:`MAX_TEAM`
+    robots, :data:`MAX_SPLITS` splits, ``max_transitions`` over all splits (default :data:`MAX_TRANSITIONS`) or
+    ``memory_limit`` bytes, and :class:`~covermove.errors.CovermoveError` where the robots do not share a start or
+    an option is bad. :func:`plan` applies this same check first, so an estimate and a solve never disagree.
+    """
+    from covermove.methods import MAX_TRANSITIONS as TRANSITIONS_OPTION
+    from covermove.methods import check_memory_limit
+
+    levels = check_levels(scenario, speed_levels)
+    groups = _check_groups(groups)
+    limit = MAX_TRANSITIONS if max_transitions is None else TRANSITIONS_OPTION.check(max_transitions)
+    memory_limit = check_memory_limit(memory_limit)
+    _check_team(scenario)
+    size = problem_size(scenario, groups, levels)
+    what = f"group planner refused {scenario.name} with {scenario.n_robots} robots in at most {groups} groups"
+    if size.splits > MAX_SPLITS:
+        raise ProblemTooLarge(
+            f"{what}: {size.describe()} (limit {MAX_SPLITS:,} splits); use fewer groups (docs/model.md §3.5)"
+        )
+    if size.transitions > limit or size.memory_bytes > memory_limit:
+        raise ProblemTooLarge(
+            f"{what} and K = {levels}: {size.describe()} (limits {limit:.3g} transitions, "
+            f"{memory_limit / 2**30:.1f} GiB); use fewer groups or speed levels, or raise --max-transitions"
+        )
+    return size
 
 
 def estimate_seconds(scenario: Scenario, groups: int = DEFAULT_GROUPS, speed_levels: int | None = None) -> float:
@@ -336,20 +416,6 @@ def _guards_for(scenario: Scenario, z: Sequence[float], speeds: np.ndarray) -> n
 # --------------------------------------------------------------------------- the planner
 
 
-def _checked_size(
-    scenario: Scenario, groups: int, levels: int, max_transitions: float | None, memory_limit: float
-) -> GroupProblemSize:
-    size = problem_size(scenario, groups, levels)
-    limit = MAX_TRANSITIONS if max_transitions is None else max_transitions
-    if size.transitions > limit or size.memory_bytes > memory_limit:
-        raise ProblemTooLarge(
-            f"group planner refused {scenario.name} with {scenario.n_robots} robots in at most {groups} groups and "
-            f"K = {levels}: {size.describe()} (limits {limit:.3g} transitions, {memory_limit / 2**30:.1f} GiB); "
-            "use fewer groups or speed levels, or raise --max-transitions"
-        )
-    return size
-
-
 @dataclass
 class GroupResult:
     """The best split for one placement, its value, its plan and the stationary value of every split."""
@@ -367,16 +433,14 @@ def solve_groups(
     groups: int = DEFAULT_GROUPS,
     speed_levels: int | None = None,
     max_transitions: float | None = None,
-    memory_limit: int = MEMORY_LIMIT_BYTES,
+    memory_limit: float = MEMORY_LIMIT_BYTES,
 ) -> GroupResult:
     """The best grouped crossing within ``max_steps``: every split is solved; where the best split's stationary
     optimum is too long, splits are solved over time layers in order of their stationary value (a lower bound on
     their constrained value) until no split left can do better."""
-    levels = check_levels(scenario, speed_levels)
-    groups = _check_groups(groups)
-    _check_team(scenario)
+    estimate(scenario, groups, speed_levels, max_transitions, memory_limit)
+    levels, groups = check_levels(scenario, speed_levels), _check_groups(groups)
     z = scenario.check_adversary_positions(adversary_positions)
-    _checked_size(scenario, groups, levels, max_transitions, memory_limit)
     grid = PositionGrid.build(scenario, levels)
     tables = CostTables.build(scenario, grid, z)
     values: dict[tuple[int, ...], float] = {}
@@ -416,17 +480,18 @@ def plan(
     groups: int = DEFAULT_GROUPS,
     speed_levels: int | None = None,
     max_transitions: float | None = None,
+    memory_limit: float = MEMORY_LIMIT_BYTES,
 ) -> Plan:
     """The best crossing in which the robots move in at most ``groups`` groups (docs/model.md §3.5).
 
     An upper bound on the team optimum over the lattice, equal to it where an optimal plan uses at most
-    ``groups`` groups. No lower bound is claimed.
+    ``groups`` groups. No lower bound is claimed. Refused as :func:`estimate` refuses.
     """
     t0 = time.perf_counter()
-    result = solve_groups(scenario, adversary_positions, groups, speed_levels, max_transitions)
+    size = estimate(scenario, groups, speed_levels, max_transitions, memory_limit)
+    result = solve_groups(scenario, adversary_positions, groups, speed_levels, max_transitions, memory_limit)
     z = scenario.check_adversary_positions(adversary_positions)
     guards = _guards_for(scenario, z, result.speeds)
-    size = problem_size(scenario, groups, speed_levels)
     ranked = sorted(result.split_values.items(), key=lambda item: item[1])
     details = {
         "groups": _check_groups(groups),
@@ -474,13 +539,11 @@ class GroupPolicy:
         speed_levels: int | None = None,
         max_transitions: float | None = None,
     ) -> None:
-        from covermove.methods import MAX_TRANSITIONS as TRANSITIONS_OPTION
-
-        _check_team(scenario)
+        estimate(scenario, groups, speed_levels, max_transitions)  # refused at once, as plan() is
         self.scenario = scenario
         self.groups = _check_groups(groups)
         self.speed_levels = check_levels(scenario, speed_levels)
-        self.max_transitions = None if max_transitions is None else TRANSITIONS_OPTION.check(max_transitions)
+        self.max_transitions = max_transitions
         self._results: dict[tuple[float, ...], GroupResult] = {}
         self._splits: dict[tuple[tuple[float, ...], tuple[int, ...]], SplitSolution] = {}
         self.split: tuple[int, ...] | None = None

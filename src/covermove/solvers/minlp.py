@@ -45,7 +45,8 @@ from covermove.errors import CovermoveError
 from covermove.route import cost
 from covermove.route.scenario import Scenario
 from covermove.route.trajectory import replay
-from covermove.solvers import Plan, crossing_steps
+from covermove.solvers import crossing_steps
+from covermove.solvers.result import Plan
 
 SEED = 12345
 """SCIP's random seed shift: fixed, so that a run (single-threaded) is repeatable."""

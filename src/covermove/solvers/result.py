@@ -1,4 +1,5 @@
-"""The answer every method gives: a trajectory replayed through the cost model, and its cost."""
+"""What methods return: a :class:`Plan` (speeds and guards, before replay), and the :class:`SolveResult` that
+:func:`covermove.solvers.solve` makes of it (the trajectory replayed through the cost model, and its cost)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,17 @@ import numpy as np
 
 from covermove.route.scenario import Scenario
 from covermove.route.trajectory import Trajectory
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What a method returns before replay: speeds ``(T, n)``, guards ``(T, n)`` or ``None`` (best per step)."""
+
+    speeds: np.ndarray
+    guards: np.ndarray | None = None
+    lower_bound: float | None = None
+    objective: float | None = None  # the method's own value of its plan, checked against the replay
+    details: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)

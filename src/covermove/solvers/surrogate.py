@@ -39,7 +39,8 @@ from covermove.errors import CovermoveError
 from covermove.route import cost
 from covermove.route.scenario import Scenario
 from covermove.route.trajectory import replay
-from covermove.solvers import Plan, crossing_steps
+from covermove.solvers import crossing_steps
+from covermove.solvers.result import Plan
 
 PARAMETRISATION = "waypoint waits and segment speeds"
 N_STARTUP_TRIALS = 10
