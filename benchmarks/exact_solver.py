@@ -1,13 +1,15 @@
-"""Benchmark: the exact solver's numpy reference sweep and its compiled kernel side by side, the largest team each
-preset solves within 10 minutes and 8 GiB, and the group planner's cost for 2 … 16 robots.
+"""Benchmark: the exact solver's numpy reference sweep and its compiled kernel side by side, the small cases from the
+command line with each kernel, the largest team each preset solves within 10 minutes and 8 GiB, and the group
+planner's cost for 2 … 16 robots.
 
 Every case runs in a fresh subprocess, so that its peak resident memory is its own (Python, numpy, numba and the
 compiled kernel included); a first child compiles the kernel into numba's cache, so no case pays for that.
 Writes ``benchmarks/results/exact_solver.md``.
 
-    python benchmarks/exact_solver.py              # side by side (n = 2, 3, 4), group planner n = 2 … 16
+    python benchmarks/exact_solver.py              # side by side (n = 2, 3, 4), CLI times, group planner n = 2 … 16
     python benchmarks/exact_solver.py --long       # also n = 5, M2 n = 4 half-integer, and the largest teams
     python benchmarks/exact_solver.py --cases M2:4:3 --no-groups
+    python benchmarks/exact_solver.py --cli-only   # only the command-line table, updated in the results file
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import argparse
 import json
 import os
 import platform
+import statistics
 import subprocess
 import sys
 import time
@@ -132,7 +135,7 @@ def _estimated(name: str, n: int, k: int) -> dict | None:
     from covermove import load_scenario
     from covermove.solvers.exact import problem_size
 
-    size = problem_size(load_scenario(name, n_robots=n), k)
+    size = problem_size(load_scenario(name, n_robots=n), k, kernel="numba")
     if size.seconds <= MAX_SECONDS:
         return None
     return {"states": size.states, "transitions": size.transitions, "estimate": size.seconds, "skipped": True}
@@ -196,7 +199,7 @@ def largest_teams(timeout: float, log, known: dict) -> list[str]:
         for k in (3, 6):
             solved, last = None, None
             for n in range(2, 12):
-                size = problem_size(load_scenario(name, n_robots=n), k)
+                size = problem_size(load_scenario(name, n_robots=n), k, kernel="numba")
                 too_long = MAX_SECONDS if MAX_SECONDS is not None else 1.5 * LIMIT_SECONDS
                 if size.seconds > too_long or size.memory_bytes > LIMIT_GIB * 2**30:
                     last = f"n = {n}: estimated {size.seconds / 60:,.0f} min, {size.memory_bytes / 2**30:.2g} GiB"
@@ -211,6 +214,70 @@ def largest_teams(timeout: float, log, known: dict) -> list[str]:
             cell = f"{solved[0]} | {solved[1]['seconds']:.1f} | {solved[1]['peak_rss_mib']:.0f}" if solved else "– | | "
             lines.append(f"| {name} | {k} | {cell} | {last or ''} |")
     return lines
+
+
+CLI_CASES = [(name, n) for name in ("M1", "M2", "M3") for n in (2, 3)]
+CLI_HEADING = "### Small cases from the command line"
+
+
+def cli_seconds(name: str, n: int, kernel: str) -> float:
+    """Wall time of ``covermove solve NAME --robots n --method exact --kernel KERNEL`` in a fresh process."""
+    command = [sys.executable, "-m", "covermove.cli", "solve", name, "--robots", str(n), "--method", "exact"]
+    start = time.perf_counter()
+    subprocess.run([*command, "--kernel", kernel], check=True, capture_output=True)
+    return time.perf_counter() - start
+
+
+def cli_table(runs: int, log) -> list[str]:
+    """The small cases from the command line, numpy and the compiled kernel alternating (so that a change of the
+    machine's load hits both alike): medians of ``runs`` each, and which kernel ``auto`` (the default) runs."""
+    from covermove import load_scenario
+    from covermove.solvers import exact
+
+    lines = [
+        "| scenario | robots | `auto` runs | numpy s | numba s | numba / numpy (median of pairs) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, n in CLI_CASES:
+        auto = exact.estimate(load_scenario(name, n_robots=n)).kernel
+        pairs = [(cli_seconds(name, n, "numpy"), cli_seconds(name, n, "numba")) for _ in range(runs)]
+        numpy_s, numba_s = (statistics.median(column) for column in zip(*pairs, strict=True))
+        ratio = statistics.median(b / a for a, b in pairs)
+        log(f"cli {name} n={n}: auto {auto}, numpy {numpy_s:.2f} s, numba {numba_s:.2f} s")
+        lines.append(f"| {name} | {n} | {auto} | {numpy_s:.2f} | {numba_s:.2f} | {ratio:.2f} |")
+    return lines
+
+
+def cli_section(runs: int, log) -> list[str]:
+    load = os.getloadavg()[0]
+    return [
+        CLI_HEADING,
+        "",
+        f"`covermove solve SCENARIO --robots N --method exact --kernel numpy|numba`, each run a fresh process "
+        f"(Python's start-up and the imports included), {runs} runs of each kernel alternating, medians; measured "
+        f"{time.strftime('%Y-%m-%d')}, load average {load:.1f} at the start. `auto` is the default kernel; the "
+        "numba column includes the compiled kernel's start-up (importing numba, loading its cached code, starting "
+        "its threads).",
+        "",
+        *cli_table(runs, log),
+        "",
+    ]
+
+
+def with_section(text: str, heading: str, section: list[str]) -> str:
+    """``text`` (a results file) with the section under ``heading`` replaced by ``section``, or added after the
+    first table."""
+    lines = text.splitlines()
+    if heading in lines:
+        start = lines.index(heading)
+        end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("#")), len(lines))
+        lines = [*lines[:start], *section, *lines[end:]]
+    else:
+        first_table_end = next(i for i, line in enumerate(lines) if line.startswith("|")) + 1
+        while first_table_end < len(lines) and lines[first_table_end].startswith("|"):
+            first_table_end += 1
+        lines = [*lines[:first_table_end], "", *section, *lines[first_table_end + 1 :]]
+    return "\n".join(lines) + "\n"
 
 
 def group_table(robots: list[int], k: int, timeout: float, optimum: dict, log) -> list[str]:
@@ -249,6 +316,8 @@ def main() -> None:
     parser.add_argument("--max-seconds", type=float, help="run no kernel case whose estimate is above this")
     parser.add_argument("--groups-max", type=int, default=16, help="largest team of the group planner's table")
     parser.add_argument("--groups-sizes", help="the group planner's team sizes, comma-separated (default 2 … max)")
+    parser.add_argument("--cli-runs", type=int, default=5, help="runs of each kernel per command-line case")
+    parser.add_argument("--cli-only", action="store_true", help="only the command-line table, into the results file")
     args = parser.parse_args()
     global MAX_SECONDS
     MAX_SECONDS = args.max_seconds
@@ -261,6 +330,9 @@ def main() -> None:
         log_lines.append(text)
 
     run_child("exact", "M1", 2, 3, "numba", args.timeout)  # compiles the kernel into numba's cache
+    if args.cli_only:
+        write_text_atomic(RESULTS, with_section(RESULTS.read_text(), CLI_HEADING, cli_section(args.cli_runs, log)))
+        return
     if args.cases:
         cases = [(c.split(":")[0], int(c.split(":")[1]), int(c.split(":")[2])) for c in args.cases.split(",")]
     else:
@@ -300,6 +372,7 @@ def main() -> None:
         "",
         *table,
         "",
+        *cli_section(args.cli_runs, log),
     ]
     if long_table:
         lines += ["### Larger teams (compiled kernel)", "", *long_table, ""]
