@@ -217,6 +217,10 @@ ERRORS = {
     "plot suffix before solving": ["solve", "M1", "--robots", "2", "--json", "--plot", "out.txt"],
     "plan guards not numbers": ["simulate", "M1", "--robots", "2", "--plan", "guards_text.json"],
     "max-transitions nan": ["solve", "M1", "--max-transitions", "nan"],
+    "kernel fortran": ["solve", "M1", "--kernel", "fortran"],
+    "kernel for groups": ["solve", "M1", "--method", "groups", "--kernel", "numpy"],
+    "groups of 1000 robots": ["solve", "M1", "--robots", "1000", "--groups", "64", "--method", "groups"],
+    "1,741,630 splits": ["solve", "M1", "--robots", "64", "--groups", "64", "--method", "groups"],
     "move outside horizon": ["solve", "M1", "--move", "100:25"],
     "max_steps not an integer": ["solve", "max_steps_float.toml"],
 }
@@ -251,11 +255,25 @@ def test_bad_input_is_one_line_and_status_2(error_folder, case):
     assert set(error_folder.iterdir()) == before  # nothing written, no partial file
     if case == "plot suffix before solving":
         assert out.stdout == ""  # refused before any result is printed
+    if case in ("too large", "groups of 1000 robots", "1,741,630 splits"):
+        assert "refused" in out.stderr and "solving" not in out.stderr
+        assert seconds < 10  # refused before any work (the start-up of Python included)
     if case == "too large":
         assert "states" in out.stderr and "GiB" in out.stderr
-        assert seconds < 10  # refused before any work (the start-up of Python included)
     if ERRORS[case][1].endswith(".toml"):
         assert ERRORS[case][1] in lines[0]  # the message names the file
+
+
+def test_the_json_says_which_kernel_ran(tmp_path):
+    """``--kernel auto`` (the default) runs the numpy sweep for the paper's size; ``--kernel numba`` the compiled
+    kernel; both give the same plan."""
+    runs = {}
+    for kernel in ("auto", "numba"):
+        proc = covermove("solve", "M2", "--method", "exact", "--kernel", kernel, "--json", cwd=tmp_path)
+        assert proc.returncode == 0, proc.stderr
+        runs[kernel] = json.loads(proc.stdout)
+    assert runs["auto"]["details"]["kernel"] == "numpy" and runs["numba"]["details"]["kernel"] == "numba"
+    assert runs["auto"]["trajectory"] == runs["numba"]["trajectory"] and runs["auto"]["cost"] == runs["numba"]["cost"]
 
 
 def test_solve_with_a_moving_adversary_replans(tmp_path):
