@@ -177,7 +177,7 @@ def test_cli_solve_with_minlp():
         text=True,
         timeout=120,
     )
-    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "warm_start" in proc.stderr
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "--warm-start" in proc.stderr
 
 
 def test_longer_crossing_bound_by_hand(make_scenario):
@@ -204,6 +204,6 @@ def test_time_limit_above_scips_maximum_is_refused_in_one_line():
             timeout=60,
         )
         assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
-        assert "at most 1e+20 seconds" in proc.stderr and "Traceback" not in proc.stderr
-    with pytest.raises(CovermoveError, match="at most 1e"):
+        assert "(0, 1e+20]" in proc.stderr and "Traceback" not in proc.stderr
+    with pytest.raises(CovermoveError, match=r"\(0, 1e\+20\]"):
         solve(load_scenario("M1"), "minlp", time_limit=1e21)

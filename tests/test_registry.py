@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-import covermove.methods as registry
 import covermove.solvers as registry_solvers
+from covermove import checks
 from covermove.cli import main
 from covermove.errors import CovermoveError, ProblemTooLarge
 from covermove.route.scenario import load_scenario
@@ -43,7 +43,7 @@ def plugin(tmp_path, monkeypatch):
     """Register two methods from a module on a temporary path, and remove them afterwards."""
     (tmp_path / "covermove_test_plugin.py").write_text(textwrap.dedent(PLUGIN))
     monkeypatch.syspath_prepend(str(tmp_path))
-    speed = Option("speed", registry.parse_float("--speed"), registry.positive_number("speed"), "a common speed")
+    speed = Option("speed", checks.POSITIVE, "a common speed")
     added = [
         register(Method("steady", "covermove_test_plugin", "a steady pace", options=(speed,))),
         register(

@@ -509,19 +509,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- parser
 
 
-def _option_type(option: Any):
-    """An argparse ``type`` from a registry option: parse and check, errors as argparse errors."""
-
-    def convert(text: str) -> Any:
-        from covermove.errors import CovermoveError
-
-        try:
-            return option.from_text(text)
-        except CovermoveError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
-
-    convert.__name__ = option.name
-    return convert
+def _option_type(option: Any) -> Callable[[str], Any]:
+    """An argparse ``type`` from a registry option: its rule reads the text."""
+    return _typed(option.rule, option.name)
 
 
 def _typed(check: Any, name: str) -> Callable[[str], Any]:

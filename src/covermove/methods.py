@@ -15,32 +15,33 @@ importing numpy or a solver (``covermove --help`` stays fast; ``benchmarks/cli_s
 from __future__ import annotations
 
 import importlib
-import math
-import numbers
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from types import ModuleType
 from typing import Any, Protocol, runtime_checkable
 
+from covermove import checks
 from covermove.errors import CovermoveError
 
 
 @dataclass(frozen=True)
 class Option:
-    """One option a method takes: a Python keyword, a CLI flag, a parser for command-line text and a check."""
+    """One option a method takes: a Python keyword, its CLI flag, its rule (:mod:`covermove.checks`) and help."""
 
     name: str  # the keyword, e.g. "speed_levels"; the flag is --speed-levels
-    parse: Callable[[str], Any]  # command-line text -> value (raises CovermoveError)
-    check: Callable[[Any], Any]  # a Python value -> the validated value (raises CovermoveError)
+    rule: checks.Check  # checks a Python value and reads command-line text
     help: str
     metavar: str = "VALUE"
+    label: str | None = None  # how messages name it (default: its keyword), e.g. "speed levels K"
 
     @property
     def flag(self) -> str:
         return "--" + self.name.replace("_", "-")
 
-    def from_text(self, text: str) -> Any:
-        return self.check(self.parse(text))
+    def check(self, value: Any) -> Any:
+        """The validated value, or a one-line error naming the option."""
+        return self.rule(value, self.label or self.name)
+
 
 
 @runtime_checkable
@@ -158,91 +159,43 @@ def all_options(methods: Iterable[Method] | None = None) -> dict[str, Option]:
     return out
 
 
-# --------------------------------------------------------------------------- option checks
-
-
-def positive_int(what: str, maximum: int = 10**9) -> Callable[[Any], int]:
-    def check(value: Any) -> int:
-        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not 1 <= value <= maximum:
-            raise CovermoveError(f"{what} must be an integer in 1..{maximum:,}, got {_shown(value)}")
-        return int(value)
-
-    return check
-
-
-def positive_number(what: str) -> Callable[[Any], float]:
-    def check(value: Any) -> float:
-        try:
-            number = float(value) if isinstance(value, numbers.Real) and not isinstance(value, bool) else math.nan
-        except OverflowError:
-            number = math.inf
-        if not (math.isfinite(number) and number > 0):
-            raise CovermoveError(f"{what} must be a positive finite number, got {_shown(value)}")
-        return number
-
-    return check
-
-
-def _shown(value: Any) -> str:
-    text = repr(value) if not isinstance(value, list | tuple | dict) else f"a {type(value).__name__}"
-    return text if len(text) <= 40 else text[:39] + "…"
-
-
-def parse_int(what: str) -> Callable[[str], int]:
-    def parse(text: str) -> int:
-        stripped = text.strip()
-        if not (stripped.isascii() and stripped.lstrip("+-").isdigit()):
-            raise CovermoveError(f"{what}: expected an integer, got {text!r}")
-        return int(stripped)
-
-    return parse
-
-
-def parse_float(what: str) -> Callable[[str], float]:
-    def parse(text: str) -> float:
-        try:
-            if not text.isascii():
-                raise ValueError
-            return float(text)
-        except ValueError:
-            raise CovermoveError(f"{what}: expected a number, got {text!r}") from None
-
-    return parse
+# --------------------------------------------------------------------------- the options
 
 
 SPEED_LEVELS = Option(
     "speed_levels",
-    parse_int("--speed-levels"),
-    positive_int("speed levels K", maximum=10**6),
+    checks.integer(1, 10**6),
     "speed lattice {0, vmax/K, …, vmax}: K intervals, K+1 speeds (default K = vmax)",
     "K",
+    "speed levels K",
 )
 MAX_TRANSITIONS = Option(
     "max_transitions",
-    parse_float("--max-transitions"),
-    positive_number("max_transitions"),
+    checks.POSITIVE,
     "refuse problems above T transitions (defaults: exact 1e11, groups 2e10 over all splits)",
     "T",
 )
 KERNEL_CHOICES = ("auto", "numba", "numpy")
 KERNEL = Option(
     "kernel",
-    str,
-    lambda value: _one_of("kernel", value, KERNEL_CHOICES),
+    checks.choice(*KERNEL_CHOICES),
     "the exact solver's sweep: auto (default: the numpy sweep where its estimate is below the compiled kernel's "
     "with its start-up, else the kernel), numba (the compiled kernel) or numpy (the reference)",
     "NAME",
 )
 GROUPS = Option(
     "groups",
-    parse_int("--groups"),
-    positive_int("groups K", maximum=64),
+    checks.integer(1, 64),
     "the group planner: robots move in at most K groups (default 3; docs/model.md §3.5)",
     "K",
+    "groups K",
 )
 
-check_memory_limit = positive_number("memory_limit")
-"""The lattice solvers' ``memory_limit`` (bytes; a Python keyword of their ``plan``, not a command-line flag)."""
+
+def check_memory_limit(value: Any) -> float:
+    """The lattice solvers' ``memory_limit`` (bytes; a Python keyword of their ``plan``, not a command-line flag)."""
+    return checks.POSITIVE(value, "memory_limit")
+
 
 DEFAULT_METHOD = "exact"
 COMPARED_BY_DEFAULT = ("exact", "baseline", "full-speed")
@@ -290,56 +243,34 @@ MAX_TIME_LIMIT = 1e20
 """The largest time limit (seconds): SCIP's ``limits/time`` takes no more."""
 
 
-def _time_limit(value: Any) -> float:
-    seconds = positive_number("time_limit")(value)
-    if seconds > MAX_TIME_LIMIT:
-        raise CovermoveError(f"time_limit must be at most {MAX_TIME_LIMIT:g} seconds (SCIP's largest), got {value!r}")
-    return seconds
-
-
 TIME_LIMIT = Option(
     "time_limit",
-    parse_float("--time-limit"),
-    _time_limit,
+    checks.number(0, MAX_TIME_LIMIT, open_low=True),
     "wall-clock limit of an optimiser in seconds (minlp default 600, the paper's protocol; surrogate 60, checked "
     "between trials)",
     "SECONDS",
 )
 WARM_START = Option(
     "warm_start",
-    str,
-    lambda value: _one_of("warm_start", value, ("none", "baseline", "exact")),
+    checks.choice("none", "baseline", "exact"),
     "start the MINLP from this method's plan: none, baseline or exact (default baseline; within the time limit)",
     "METHOD",
 )
 HORIZON = Option(
     "horizon",
-    parse_int("--horizon"),
-    positive_int("horizon T", maximum=10**5),
+    checks.integer(1, 10**5),
     "steps the open-loop optimisers plan over (minlp default: n × the fastest crossing, at least the warm start's "
     "length; surrogate default: max_steps)",
     "T",
+    "horizon T",
 )
 BUDGET = Option(
     "budget",
-    parse_int("--budget"),
-    positive_int("budget", maximum=10**6),
+    checks.integer(1, 10**6),
     "trials (cost evaluations) the surrogate optimiser may spend, the full-speed trial included (default 200)",
     "N",
 )
-SEED = Option("seed", parse_int("--seed"), lambda v: _seed(v), "random seed of a stochastic method (default 0)", "S")
-
-
-def _one_of(what: str, value: Any, choices: tuple[str, ...]) -> str:
-    if value not in choices:
-        raise CovermoveError(f"{what} must be one of {', '.join(choices)}, got {_shown(value)}")
-    return value
-
-
-def _seed(value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not 0 <= value < 2**32:
-        raise CovermoveError(f"seed must be an integer in 0..{2**32 - 1}, got {_shown(value)}")
-    return int(value)
+SEED = Option("seed", checks.SEED, "random seed of a stochastic method (default 0)", "S")
 
 
 register(
