@@ -38,12 +38,47 @@ def test_spaces():
     assert env.possible_agents == ["robot_0", "robot_1", "robot_2"]
     space = env.action_space("robot_1")
     assert space["speed"] == spaces.Box(0.0, 3.0, (1,), np.float32) and space["guard"] == spaces.Discrete(2)
-    assert env.observation_space("robot_0").shape == (5 * 71,)
+    assert env.observation_space("robot_0").shape == (5 * 71 + 3,)  # the team's codes, then the robot index
+    assert env.state_space.shape == (5 * 71,)
     env = parallel_env(scenario="M3", n_robots=4, action_mode="discrete", encoding="scalar")
     assert env.action_space("robot_3") == spaces.MultiDiscrete([4, 3])
-    assert env.observation_space("robot_3") == spaces.Box(0.0, 1.0, (7,), np.float32)
+    assert env.observation_space("robot_3") == spaces.Box(0.0, 1.0, (7 + 4,), np.float32)
+    assert parallel_env(scenario="M2", robot_index=False).observation_space("robot_0").shape == (5 * 71,)
     with pytest.raises(ValueError, match="unknown action_mode"):
         parallel_env(action_mode="joint")
+    with pytest.raises(ValueError, match="unknown agent_view 'mine'"):
+        parallel_env(agent_view="mine")
+    with pytest.raises(ValueError, match="robot_index must be True or False"):
+        parallel_env(robot_index="yes")
+
+
+def assert_agent_views(observations, team, n, m):
+    """Robot i observes its own code, its teammates' in index order, the adversaries', then the one-hot e_i."""
+    blocks = team.reshape(n + m, -1)
+    for i in range(n):
+        order = [i, *(k for k in range(n) if k != i), *range(n, n + m)]
+        np.testing.assert_array_equal(observations[f"robot_{i}"], np.concatenate([*blocks[order], np.eye(n)[i]]))
+
+
+def test_each_agent_knows_which_robot_it_is():
+    """At the start every robot stands at 0: only the robot index tells the agents apart. The "team" view without
+    the index is the centralised observation for every agent (the old, lockstep-prone view)."""
+    env = parallel_env(scenario="M3", n_robots=3, action_mode="discrete", encoding="scalar")
+    observations, _ = env.reset(seed=0)
+    rows = np.array([observations[a] for a in env.possible_agents])
+    assert len({row.tobytes() for row in rows}) == 3
+    np.testing.assert_array_equal(rows[:, -3:], np.eye(3))
+    observations, *_ = env.step({"robot_0": np.array([3, 0]), "robot_1": np.array([1, 1]), "robot_2": [0, 2]})
+    s = env.state()[:3]  # positions over L: 3/50, 1/50, 0
+    assert observations["robot_1"][:3].tolist() == [s[1], s[0], s[2]]
+    assert observations["robot_2"][:3].tolist() == [s[2], s[0], s[1]]
+    team = parallel_env(scenario="M3", n_robots=3, encoding="scalar", agent_view="team", robot_index=False)
+    observations, _ = team.reset(seed=0)
+    for agent in team.possible_agents:
+        np.testing.assert_array_equal(observations[agent], team.state())
+    indexed = parallel_env(scenario="M3", n_robots=3, encoding="scalar", agent_view="team")
+    observations, _ = indexed.reset(seed=0)
+    np.testing.assert_array_equal(observations["robot_2"], np.concatenate([indexed.state(), [0, 0, 1]]))
 
 
 def test_team_reward_and_observation_match_the_gym_env():
@@ -52,7 +87,8 @@ def test_team_reward_and_observation_match_the_gym_env():
     observations, infos = env.reset(seed=11)
     z = infos["robot_0"]["adversary_positions"]
     single_obs, _ = single.reset(options={"adversary_positions": z})
-    np.testing.assert_array_equal(observations["robot_2"], single_obs)
+    np.testing.assert_array_equal(env.state(), single_obs)
+    assert_agent_views(observations, single_obs, n=3, m=2)
     rng = np.random.default_rng(11)
     for _ in range(10):
         joint = np.concatenate([rng.integers(0, 4, 3), rng.integers(0, 2, 3)])
@@ -61,8 +97,8 @@ def test_team_reward_and_observation_match_the_gym_env():
         single_obs, single_reward, *_ = single.step(joint)
         assert set(rewards) == set(observations) == set(env.possible_agents)
         assert all(r == single_reward for r in rewards.values())
-        np.testing.assert_array_equal(observations["robot_1"], single_obs)
         np.testing.assert_array_equal(env.state(), single_obs)
+        assert_agent_views(observations, single_obs, n=3, m=2)
 
 
 def test_finished_robot_leaves_and_still_guards_at_the_end():

@@ -15,21 +15,94 @@ from covermove import cost
 from covermove.envs.route import RENDER_FPS, RENDER_MODES, RouteCore, ScenarioLike, check_options
 from covermove.errors import CovermoveError
 
+AGENT_VIEWS = ("own_first", "team")
+
+
+class AgentView:
+    """Each robot's observation, built from the team's (centralised) observation: ``(..., n+m)`` codes ``c``
+    values wide -> ``(..., n, size)``, one row per robot (see :class:`RouteParallelEnv`, Observation).
+
+    ``"own_first"``: robot ``i``'s row holds its own code, its teammates' in index order, then the adversaries';
+    ``"team"``: every row holds the team's observation as it is. ``robot_index`` appends the one-hot index
+    ``e_i``. The multi-agent environments (PettingZoo, TorchRL's batched ``RouteTorchEnv``) share it.
+    """
+
+    def __init__(self, core: RouteCore, agent_view: str = "own_first", robot_index: bool = True) -> None:
+        if agent_view not in AGENT_VIEWS:
+            raise CovermoveError(f"unknown agent_view {agent_view!r}: expected one of {', '.join(AGENT_VIEWS)}")
+        if not isinstance(robot_index, bool | np.bool_):
+            raise CovermoveError(f"robot_index must be True or False, got {robot_index!r}")
+        n, m = core.n, core.m
+        self.agent_view, self.robot_index, self.n = agent_view, bool(robot_index), n
+        self.team_size = core.observation_space.shape[0]
+        self.size = self.team_size + (n if robot_index else 0)
+        self.space = spaces.Box(0.0, 1.0, (self.size,), dtype=np.float32)
+        # Row i of the code order: robot i, its teammates in index order, the adversaries.
+        self._order = np.array([[i, *(k for k in range(n) if k != i), *range(n, n + m)] for i in range(n)])
+        self._blocks = n + m
+        self._eye = np.eye(n, dtype=np.float32)
+
+    def __call__(self, team: np.ndarray) -> np.ndarray:
+        """``(..., team_size)`` -> ``(..., n, size)`` float32."""
+        batch = team.shape[:-1]
+        if self.agent_view == "own_first":
+            blocks = team.reshape(*batch, self._blocks, -1)
+            views = blocks[..., self._order, :].reshape(*batch, self.n, self.team_size)
+        else:
+            views = np.broadcast_to(team[..., None, :], (*batch, self.n, self.team_size))
+        if self.robot_index:
+            views = np.concatenate([views, np.broadcast_to(self._eye, (*batch, self.n, self.n))], axis=-1)
+        return np.ascontiguousarray(views, dtype=np.float32)
+
 
 class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
     """The route of :class:`covermove.envs.route.RouteEnv` with one PettingZoo agent per robot.
 
-    - Agents ``robot_0 … robot_{n-1}``. Action of one robot: ``action_mode="hybrid"``
-      ``Dict(speed=Box(0, vmax, (1,)), guard=Discrete(m))``; ``"discrete"`` ``MultiDiscrete([vmax+1, m])``.
-    - Every agent observes the full, centralised observation (``encoding`` as in ``RouteEnv``); ``state()``
-      returns it too.
-    - Team reward: every agent acting in a step gets ``−cost`` of the step (docs/model.md §1, no shaping).
-    - A robot that reaches ``L`` is terminated on that step and leaves ``agents`` afterwards. It still sits at ``L``
-      and may still guard (if ``L`` lies in a zone): as in every environment (docs/model.md §2), a finished robot
-      stands at speed 0 (the strongest guard) with the guard that minimises the step cost given the live robots'
-      guards — the rule of :func:`covermove.cost.transition`, which the Gymnasium environments share.
-    - Every live agent is truncated when ``max_steps`` steps have been taken.
-    - Actions of agents that are no longer live are ignored; a live agent without an action is an error.
+    ## Observation
+
+    Each agent ``robot_i`` sees the whole team and the adversaries, and which robot it is (:class:`AgentView`):
+    with the defaults (``agent_view="own_first"``, ``robot_index=True``) a ``Box(0, 1, ((n+m)·c + n,), float32)``
+    of
+
+    1. robot ``i``'s own code, then its teammates' codes in index order (``0 … n−1`` without ``i``), then the
+       adversaries' codes: each code ``c`` values wide (``encoding="weighted_hot"``: the weighted-hot vector of the
+       position over ``L+1`` cells, docs/model.md §6.1; ``"scalar"``: the position over ``L``, ``c = 1``);
+    2. the one-hot robot index ``e_i`` (``n`` values).
+
+    The own code in a fixed place lets an agent read its own position without decoding its index; the index
+    tells apart robots that stand together (all of them at the start), so that a shared-parameter actor (the
+    default of TorchRL's and BenchMARL's MAPPO) can give them different roles. ``agent_view="team"`` keeps the
+    robots in index order for every agent (the centralised observation); ``robot_index=False`` drops the index:
+    ``agent_view="team", robot_index=False`` gives every agent the same observation, from which a shared actor
+    moves the team in lockstep. ``state()`` is always the centralised observation, the observation of
+    ``RouteEnv`` (``(n+m)·c`` values), for centralised critics.
+
+    ## Action
+
+    One robot's action: ``action_mode="hybrid"`` ``Dict(speed=Box(0, vmax, (1,)), guard=Discrete(m))``;
+    ``"discrete"`` ``MultiDiscrete([vmax+1, m])`` (a speed index and a guard target). Actions of agents that are
+    no longer live are ignored; a live agent without an action is an error.
+
+    ## Reward
+
+    The team reward: every agent acting in a step gets ``−cost`` of the step (docs/model.md §1, no shaping).
+
+    ## Episode end
+
+    A robot that reaches ``L`` is terminated on that step and leaves ``agents`` afterwards. It still sits at ``L``
+    and may still guard (if ``L`` lies in a zone): as in every environment (docs/model.md §2), a finished robot
+    stands at speed 0 (the strongest guard) with the guard that minimises the step cost given the live robots'
+    guards — the rule of :func:`covermove.cost.transition`, which the Gymnasium environments share. Every live
+    agent is truncated when ``max_steps`` steps have been taken. TorchRL's ``PettingZooWrapper`` therefore needs
+    ``use_mask=True`` (agents leave) and ``done_on_any=False`` (the team's episode ends when every robot has
+    arrived, not at the first arrival).
+
+    ## Arguments
+
+    - ``scenario``, ``n_robots``, ``action_mode``, ``encoding``, ``adversary_positions``, ``render_mode``: as in
+      :class:`~covermove.envs.route.RouteEnv`.
+    - ``agent_view``: ``"own_first"`` (default) or ``"team"``, the order of the robots' codes (see Observation).
+    - ``robot_index``: append the one-hot robot index (default ``True``).
 
     ``infos[agent]`` holds the same keys at reset and step: ``robot_positions``, ``adversary_positions``,
     ``risk`` and ``time_penalty`` (0 at reset) and ``guards`` (-1 where no guard counted; all -1 at reset).
@@ -52,18 +125,20 @@ class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
         encoding: str = "weighted_hot",
         adversary_positions: Sequence[float] | None = None,
         render_mode: str | None = None,
+        agent_view: str = "own_first",
+        robot_index: bool = True,
     ) -> None:
         self.core = RouteCore(scenario, n_robots, action_mode, encoding, adversary_positions, render_mode)
+        self.view = AgentView(self.core, agent_view, robot_index)
         self.scenario = self.core.scenario
         self.render_mode = render_mode
         self.possible_agents = [f"robot_{i}" for i in range(self.core.n)]
         self.agents: list[str] = []
         self._index = {agent: i for i, agent in enumerate(self.possible_agents)}
-        space = self.core.observation_space
-        self.observation_spaces = {agent: copy.deepcopy(space) for agent in self.possible_agents}
+        self.observation_spaces = {agent: copy.deepcopy(self.view.space) for agent in self.possible_agents}
         robot_space = self.core.robot_action_space()
         self.action_spaces = {agent: copy.deepcopy(robot_space) for agent in self.possible_agents}
-        self.state_space = copy.deepcopy(space)
+        self.state_space = copy.deepcopy(self.core.observation_space)
         self._np_random: np.random.Generator | None = None
         self._positions = self.core.start.copy()
         self._adversaries = self.core.draw_positions(np.random.default_rng(0), 1)[0]
@@ -99,8 +174,8 @@ class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
         self._steps = 0
         self._episode_cost = 0.0
         self.agents = list(self.possible_agents)
-        observation = self.state()
-        return {a: observation.copy() for a in self.agents}, {a: self._info() for a in self.agents}
+        views = self.view(self.state())
+        return {a: views[self._index[a]] for a in self.agents}, {a: self._info() for a in self.agents}
 
     def step(
         self, actions: dict[str, Any]
@@ -127,7 +202,7 @@ class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
         risk, time_penalty = float(out.risk[0]), float(out.time_penalty[0])
         self._episode_cost += risk + time_penalty
 
-        observation = self.state()
+        views = self.view(self.state())
         acting = self.agents
         done = self._positions >= self.core.length
         truncate = self._steps >= self.scenario.max_steps
@@ -135,12 +210,13 @@ class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
         truncations = {a: truncate and not terminations[a] for a in acting}
         rewards = {a: -(risk + time_penalty) for a in acting}
         infos = {a: self._info(risk, time_penalty) for a in acting}
-        observations = {a: observation.copy() for a in acting}
+        observations = {a: views[self._index[a]] for a in acting}
         self.agents = [a for a in acting if not (terminations[a] or truncations[a])]
         return observations, rewards, terminations, truncations, infos
 
     def state(self) -> np.ndarray:
-        """The centralised observation (what every agent observes)."""
+        """The centralised observation, the observation of ``RouteEnv``: every robot's code in index order, then
+        the adversaries' (for centralised critics; each agent observes its own :class:`AgentView` of it)."""
         return self.core.encode(self._positions, self._adversaries)
 
     def move_adversaries(self, positions: Sequence[float]) -> None:
@@ -209,6 +285,10 @@ def parallel_env(
     encoding: str = "weighted_hot",
     adversary_positions: Sequence[float] | None = None,
     render_mode: str | None = None,
+    agent_view: str = "own_first",
+    robot_index: bool = True,
 ) -> RouteParallelEnv:
     """The PettingZoo parallel environment ``covermove_route_v0`` (see :class:`RouteParallelEnv`)."""
-    return RouteParallelEnv(scenario, n_robots, action_mode, encoding, adversary_positions, render_mode)
+    return RouteParallelEnv(
+        scenario, n_robots, action_mode, encoding, adversary_positions, render_mode, agent_view, robot_index
+    )
