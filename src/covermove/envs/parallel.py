@@ -37,22 +37,28 @@ class AgentView:
         self.team_size = core.observation_space.shape[0]
         self.size = self.team_size + (n if robot_index else 0)
         self.space = spaces.Box(0.0, 1.0, (self.size,), dtype=np.float32)
-        # Row i of the code order: robot i, its teammates in index order, the adversaries.
-        self._order = np.array([[i, *(k for k in range(n) if k != i), *range(n, n + m)] for i in range(n)])
-        self._blocks = n + m
+        # Row i copies runs of the team's observation: (row, start in the row, start in the team's, length), the
+        # codes of robot i, its teammates and the adversaries (or the team's in order), merged where contiguous.
+        width = self.team_size // (n + m)
+        self._runs: list[tuple[int, int, int, int]] = []
+        for i in range(n):
+            order = [i, *(k for k in range(n) if k != i)] if agent_view == "own_first" else list(range(n))
+            for j, block in enumerate([*order, *range(n, n + m)]):
+                last = self._runs[-1] if self._runs else None
+                if last and last[0] == i and last[2] + last[3] == block * width:
+                    self._runs[-1] = (i, last[1], last[2], last[3] + width)
+                else:
+                    self._runs.append((i, j * width, block * width, width))
         self._eye = np.eye(n, dtype=np.float32)
 
     def __call__(self, team: np.ndarray) -> np.ndarray:
         """``(..., team_size)`` -> ``(..., n, size)`` float32."""
-        batch = team.shape[:-1]
-        if self.agent_view == "own_first":
-            blocks = team.reshape(*batch, self._blocks, -1)
-            views = blocks[..., self._order, :].reshape(*batch, self.n, self.team_size)
-        else:
-            views = np.broadcast_to(team[..., None, :], (*batch, self.n, self.team_size))
+        out = np.empty((*team.shape[:-1], self.n, self.size), dtype=np.float32)
+        for i, start, source, length in self._runs:
+            out[..., i, start : start + length] = team[..., source : source + length]
         if self.robot_index:
-            views = np.concatenate([views, np.broadcast_to(self._eye, (*batch, self.n, self.n))], axis=-1)
-        return np.ascontiguousarray(views, dtype=np.float32)
+            out[..., self.team_size :] = self._eye
+        return out
 
 
 class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
