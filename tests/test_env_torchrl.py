@@ -8,9 +8,11 @@ shared-parameter actor, a centralised critic, a collector, GAE, ``ClipPPOLoss``)
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -278,7 +280,9 @@ def test_bad_input_is_a_one_line_error():
     td = hybrid.reset()
     nan = TensorDict(speed=torch.full((2, 3, 1), float("nan")), guard=torch.zeros(2, 3, dtype=torch.long))
     with pytest.raises(CovermoveError, match="finite"):
-        hybrid.step(td.set(("robot", "action"), nan.auto_batch_size_(2)))
+        hybrid.step(td.clone().set(("robot", "action"), nan.auto_batch_size_(2)))
+    with pytest.raises(CovermoveError, match="holds 'speed' and 'guard'"):
+        hybrid.step(td.clone().set(("robot", "action"), torch.zeros(2, 3, 2)))
     with pytest.raises(CovermoveError, match="logits"):
         IndependentCategoricals(torch.zeros(3, 5), [4, 2])
 
@@ -383,3 +387,16 @@ def test_mappo_recipe_runs_on_the_pettingzoo_wrapper():
         assert data["robot", "action"].shape == (200, 3, 2)
         ppo_update(loss, optimiser, data, epochs=1, minibatch=100)
         collector.update_policy_weights_()
+
+
+def test_the_documented_torchrl_snippets_run():
+    """The Python blocks of the TorchRL section of docs/environments.md run as written, one after another, with
+    the recipe's budget cut to two batches."""
+    text = (Path(__file__).resolve().parents[1] / "docs" / "environments.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```python\n(.*?)```", text[text.index("## TorchRL and BenchMARL") :], re.S)
+    code = "\n".join(blocks)
+    assert len(blocks) == 4 and "total_frames=480_000" in code
+    namespace: dict = {}
+    exec(compile(code.replace("total_frames=480_000", "total_frames=3_200"), "environments.md", "exec"), namespace)
+    assert namespace["env"].group_map == {"robot": ["robot_0", "robot_1", "robot_2"]}
+    assert torch.isfinite(namespace["total"])

@@ -84,7 +84,8 @@ class RouteTorchEnv(EnvBase):
     - ``num_envs``: the number of worlds ``B``; ``max_episode_steps``: a shorter horizon than the scenario's.
     - ``device``: where the tensors live (the worlds are stepped on the CPU, in NumPy).
 
-    Adversary positions are drawn per world at every reset from the seed of :meth:`set_seed`.
+    Adversary positions are drawn per world at every reset, from the seed of :meth:`set_seed` (0 until it is
+    called).
     """
 
     batch_locked = True
@@ -189,6 +190,8 @@ class RouteTorchEnv(EnvBase):
                 raise CovermoveError(f"a speed index must lie in 0..{speeds - 1}")
             _check_guards(pair[..., 1], m)
             return np.concatenate([pair[..., 0], pair[..., 1]], axis=-1)
+        if not isinstance(action, TensorDictBase):
+            raise CovermoveError("a hybrid ('robot', 'action') holds 'speed' and 'guard'")
         speed = _array(action.get("speed", None), (b, n, 1), "('robot', 'action', 'speed')")[..., 0]
         guard = _array(action.get("guard", None), (b, n), "('robot', 'action', 'guard')")
         speed, guard = np.where(live, speed, 0.0), np.where(live, guard, cost.NO_GUARD)
