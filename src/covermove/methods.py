@@ -43,7 +43,6 @@ class Option:
         return self.rule(value, self.label or self.name)
 
 
-
 @runtime_checkable
 class WorkEstimate(Protocol):
     """What a method's ``estimate`` returns: the estimated wall time and a one-line description of the work."""
