@@ -220,7 +220,7 @@ def train_job(job: Job, out: str) -> str:
     )
     resume = (run_dir / "checkpoint.pt").exists()
     trainer = Trainer(config, run_dir, resume=resume, log=lambda line: None)
-    if resume and trainer._budget_spent(trainer.progress.wall_seconds):
+    if resume and trainer.budget_spent():
         trainer.close()
         return str(run_dir)
     trainer.train(progress_bar=False)

@@ -61,7 +61,7 @@ def worker(job: dict) -> dict:
         cpu_ends: list[float] = []
         rollout: list[float] = []
         update_seconds: list[float] = []
-        collect, update = trainer._collect, trainer_module.update
+        collect, update = trainer.collect, trainer_module.update
 
         def timed_collect(*args, **kwargs):  # type: ignore[no-untyped-def]
             start = time.perf_counter()
@@ -79,7 +79,7 @@ def worker(job: dict) -> dict:
             cpu_ends.append(time.process_time())
             return result
 
-        trainer._collect = timed_collect  # type: ignore[method-assign]
+        trainer.collect = timed_collect  # type: ignore[method-assign]
         trainer_module.update = timed_update  # type: ignore[assignment]
         trainer.train(progress_bar=False)
     finally:

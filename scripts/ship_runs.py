@@ -45,7 +45,7 @@ def train(job: dict) -> dict:
     run_dir = Path(job["work"]) / job["name"]
     resume = (run_dir / "checkpoint.pt").exists()
     trainer = Trainer(config, run_dir, resume=resume, log=lambda line: None)
-    if resume and trainer._budget_spent(trainer.progress.wall_seconds):  # trained already: keep it as it is
+    if resume and trainer.budget_spent():  # trained already: keep it as it is
         trainer.close()
         return {**job, "summary": {}}
     summary = trainer.train(progress_bar=False)

@@ -189,7 +189,7 @@ def test_closed_loop_replans_after_the_move():
 
 def test_registry_and_cli(capsys, tmp_path, monkeypatch):
     entry, _ = get_method("groups")
-    assert entry.closed_loop and not entry.certifies_optimum
+    assert entry.closed_loop
     assert set(entry.option_names) == {"groups", "speed_levels", "max_transitions"}
     assert main(["solve", "M1", "--robots", "3", "--method", "groups", "--groups", "2", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
@@ -204,7 +204,8 @@ def test_registry_and_cli(capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     rows = compare(["M1"], ["exact", "groups", "baseline"], out=tmp_path / "cmp", n_robots=3, figures=False)
     by = {r["method"]: r for r in rows}
-    assert by["exact"]["certifies_optimum"] and not by["groups"]["certifies_optimum"]
+    assert by["groups"]["reference"] == {"method": "exact", "cost": by["exact"]["cost"]}
+    assert by["groups"]["gap_to_reference"] == pytest.approx(0.0, abs=1e-12)
     table = (tmp_path / "cmp" / "costs.md").read_text()
     assert "| M1 | 3 | groups | 111.92 |" in table and "+0.0 %" in table
 

@@ -72,7 +72,7 @@ def test_huge_integers_in_the_api_and_on_the_command_line(capsys):
     with pytest.raises(CovermoveError, match="finite"):
         RouteEnv("M1", adversary_positions=[10**400])
     rc, _, err, _ = cli(capsys, "solve", "M1", "--speed-levels", str(10**400))
-    assert_clean_error(rc, err, "speed levels")
+    assert_clean_error(rc, err, "--speed-levels")
 
 
 @pytest.mark.parametrize(("peak", "p"), [(1e308, 1.0), (12, 1e307)])

@@ -97,7 +97,7 @@ def test_beta_density_integrates_to_one_and_entropy_matches_numerical_integratio
     head = BetaSpeeds(3.0, margin=0.1, atoms=False)
     speed, guard = _params(1, 1, 3, head.params, seed=4)
     dist = ActionDistribution(head, speed, guard)
-    a, b = dist.alpha.double().item(), dist.beta.double().item()
+    a, b = dist.speed.alpha.double().item(), dist.speed.beta.double().item()
     beta = Beta(torch.tensor(a, dtype=torch.float64), torch.tensor(b, dtype=torch.float64))
     span = head.high - head.low
     v = torch.linspace(head.low + 1e-6, head.high - 1e-6, 200_001, dtype=torch.float64)
@@ -144,7 +144,7 @@ def test_samples_stay_inside_the_open_interval_and_the_deterministic_action_is_t
         assert torch.all(sample.speed >= BETA_EPS) and torch.all(sample.speed <= 1 - BETA_EPS)
         assert torch.isfinite(dist.log_prob(sample)).all()
     mode = dist.deterministic()
-    a, b = dist.alpha, dist.beta
+    a, b = dist.speed.alpha, dist.speed.beta
     torch.testing.assert_close(mode.speed, ((a - 1) / (a + b - 2)).clamp(BETA_EPS, 1 - BETA_EPS))
     assert mode.guard.tolist() == [[1, 0]] and mode.mode.tolist() == [[STOP, BETA]]
 

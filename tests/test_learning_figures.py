@@ -18,7 +18,7 @@ from covermove.errors import CovermoveError
 from covermove.files import write_json
 from covermove.learning import runs
 from covermove.learning.config import TrainConfig
-from covermove.learning.trainer import METRIC_FIELDS
+from covermove.learning.runs import METRIC_FIELDS
 
 NAN = float("nan")
 
@@ -77,12 +77,7 @@ def legend_texts(fig):
 # --------------------------------------------------------------------------- reading
 
 
-def test_file_names_are_the_run_folder_layout():
-    assert (figures.METRICS_FILE, figures.CONFIG_FILE, figures.REFERENCES_FILE) == (
-        runs.METRICS,
-        runs.CONFIG,
-        runs.REFERENCES,
-    )
+def test_the_figures_read_columns_the_trainer_writes():
     assert set(figures.REQUIRED_COLUMNS) <= set(METRIC_FIELDS)
 
 

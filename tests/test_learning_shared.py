@@ -50,11 +50,11 @@ def states(scenario, rows: int, seed: int, distinct: bool = True) -> tuple[np.nd
 
 
 def outputs(agent: SharedAgent, robots: np.ndarray, adversaries: np.ndarray):
-    obs, context = agent.observe(robots, adversaries)
+    obs, _ = agent.observe(robots, adversaries)
     with torch.no_grad():
         _, value = agent(obs)
         speed, guard = agent.policy(obs.actor)
-    speeds, guards = agent.robot_actions(agent.act(obs), context)
+    speeds, guards = agent.decide(robots, adversaries)
     return speed, guard, speeds, guards, value
 
 
@@ -357,8 +357,7 @@ def test_onnxruntime_gives_the_same_guards_and_speeds_as_torch(exported, n):
     rng = np.random.default_rng(n)
     robots = rng.choice(np.concatenate([np.arange(0.0, 50.0, 0.25), [50.0]]), (10_000 // n + 1, n))
     adversaries = np.broadcast_to(np.array(scenario.reference_positions), (len(robots), 3)).copy()
-    obs, context = agent.observe(robots, adversaries)
-    speeds, guards = agent.robot_actions(agent.act(obs), context)
+    speeds, guards = agent.decide(robots, adversaries)
     speeds = np.where(robots < 50.0, speeds, 0.0)
     onnx_speeds, onnx_guards = OnnxPolicy(path)(robots, adversaries)
     assert onnx_speeds.shape == robots.shape and onnx_guards.dtype == np.int64
@@ -400,8 +399,7 @@ def test_export_builds_in_the_radius_it_is_given(exported, tmp_path):
     agent.observe_radius = 3.0
     scenario = load_scenario("M3", n_robots=4)
     robots, adversaries = states(scenario, 500, seed=4, distinct=False)
-    obs, context = agent.observe(robots, adversaries)
-    speeds, guards = agent.robot_actions(agent.act(obs), context)
+    speeds, guards = agent.decide(robots, adversaries)
     onnx_speeds, onnx_guards = near(robots, adversaries)
     np.testing.assert_array_equal(onnx_guards, guards)
     np.testing.assert_allclose(onnx_speeds, np.where(robots < scenario.route_length, speeds, 0.0), atol=1e-5)
@@ -468,7 +466,7 @@ def test_a_mixture_of_radii_gives_each_world_its_own(tmp_path):
         return observe(robots, adversaries, radius)
 
     trainer.agent.observe = spy
-    trainer._collect()
+    trainer.collect()
     assert len(seen) == 2 * 3 + 2 + 2  # each group: a call per step, the next value, the batch
     for rows, radius in seen:
         assert radius is not None and len(radius) == rows

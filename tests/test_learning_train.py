@@ -18,6 +18,7 @@ torch = pytest.importorskip("torch")
 from covermove.cli import main  # noqa: E402
 from covermove.errors import CovermoveError  # noqa: E402
 from covermove.learning.config import TrainConfig  # noqa: E402
+from covermove.learning.rollout import explore_starts  # noqa: E402
 from covermove.learning.trainer import Trainer  # noqa: E402
 from covermove.solvers import solve  # noqa: E402
 
@@ -107,21 +108,21 @@ def test_exploring_starts_begin_episodes_at_random_integer_positions(tiny, tmp_p
     envs = group.envs
     reset = np.zeros(256, dtype=bool)
     reset[:200] = True
-    trainer._explore_starts(group, reset, 1.0)
+    explore_starts(group, reset, 1.0, trainer.start_rng)
     moved = envs.robot_positions[:200]
     assert np.all(moved == np.floor(moved)) and moved.min() == 0 and moved.max() == 15
     assert len(np.unique(moved)) == 16  # every integer cell of [0, 16) is drawn
     np.testing.assert_array_equal(envs.robot_positions[200:], 0)
     np.testing.assert_array_equal(group.random_start, reset)
-    trainer._explore_starts(group, reset, 0.0)
+    explore_starts(group, reset, 0.0, trainer.start_rng)
     assert not group.random_start.any()
     # Half the resets start at random: the episodes a roll-out reports began at 0, so they cost at least the
     # cheapest crossing from 0 (the optimum), while random starts would often be far cheaper.
     optimum = min(solve(str(tiny), "exact", adversary_positions=[z]).cost for z in (7, 8, 9))
     group.random_start[:] = True  # the episodes under way count as random starts too
-    _, episodes = trainer._collect(0.5)
+    _, episodes = trainer.collect(0.5)
     for _ in range(3):
-        episodes += trainer._collect(0.5)[1]
+        episodes += trainer.collect(0.5)[1]
     trainer.close()
     finished = [c for c, done in episodes if done]
     assert finished and min(finished) >= optimum - 1e-9

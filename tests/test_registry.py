@@ -84,7 +84,7 @@ def test_a_new_method_plugs_in_with_its_options(plugin, capsys):
     assert rc == 0, err
     rows = json.loads(Path("cmp/costs.json").read_text())
     assert [r["method"] for r in rows] == ["exact", "steady"]
-    assert rows[1]["steps"] == 34 and "above optimum" in Path("cmp/costs.md").read_text()
+    assert rows[1]["steps"] == 34 and "above the optimum" in Path("cmp/costs.md").read_text()
     # A method with an argument (like a learned policy:RUN_DIR) and a closed-loop policy.
     rc, out, err = run(capsys, "solve", "M1", "--method", "steady-policy:runs/a", "--move", "3:22", "--json")
     assert rc == 0, err
@@ -109,12 +109,12 @@ def test_unknown_methods_and_options_are_clean_errors():
 
 
 def test_registry_declarations():
-    """Each shipped method says what it is: the exact optimum certifies and is closed-loop; the others are not."""
+    """Each shipped method says what it is: the exact optimum is closed-loop; the baseline is not."""
     exact, _ = get_method("exact")
-    assert exact.closed_loop and exact.certifies_optimum
+    assert exact.closed_loop
     assert set(exact.option_names) == {"speed_levels", "max_transitions", "kernel"}
     baseline, _ = get_method("baseline")
-    assert not baseline.closed_loop and not baseline.certifies_optimum and baseline.option_names == ("speed_levels",)
+    assert not baseline.closed_loop and baseline.option_names == ("speed_levels",)
     with pytest.raises(CovermoveError, match="open-loop"):
         baseline.policy(None)
     missing = Method("needs-extra", "covermove.solvers.full_speed", "x", requires=(("no_such_package_xyz", "minlp"),))

@@ -202,9 +202,9 @@ def test_references_that_would_dwarf_the_budget_fall_back_and_say_so():
     """M2 with 4 robots: the exact optimum at 36 placements takes far longer than half a minute of training, so
     the reference falls back (the group planner or the baseline), and the sentence says why."""
     scenario = load_scenario("M2", n_robots=4)
-    method, note = references.choose_method(scenario, 36, budget_seconds=30.0)
+    method, note = references.choose(scenario, 36, budget_seconds=30.0)
     assert method in ("groups", "baseline") and "the exact optimum would take about" in note
-    method, note = references.choose_method(load_scenario("M1", n_robots=2), 11, budget_seconds=30.0)
+    method, note = references.choose(load_scenario("M1", n_robots=2), 11, budget_seconds=30.0)
     assert method == "exact" and note.startswith("the exact optimum at 11 placement(s)")
     assert references.describe("baseline") == "the baseline (not the optimum)"
 

@@ -51,14 +51,14 @@ def test_the_critic_learns_normalised_returns_and_gae_uses_denormalised_values(t
     trainer = Trainer(shared(tiny), tmp_path / "run")
     trainer._start_run(progress_bar=False)
     assert trainer.value_norm is not None
-    batches, _ = trainer._collect()
+    batches, _ = trainer.collect()
     returns = torch.cat([b.ret for b in batches])
     # After the first roll-out the statistics are that roll-out's: its returns are normalised to mean 0, std 1.
     assert float(returns.mean()) == pytest.approx(0.0, abs=1e-5)
     assert float(returns.std(unbiased=False)) == pytest.approx(1.0, abs=1e-4)
     before = ValueNorm()
     before.load_state_dict(trainer.value_norm.state_dict())
-    batches, _ = trainer._collect()
+    batches, _ = trainer.collect()
     for b in batches:
         # advantage = return − value in the returns' own scale: the values denormalised by the statistics they
         # were computed under, the return by the ones after this roll-out was folded in.

@@ -297,7 +297,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         if args.out is None:
             raise CovermoveError("--resume needs --out RUN_DIR, the run to continue")
         out = Path(args.out)
-        stored = Trainer.stored_config(out)
+        from covermove.learning.runs import stored_config
+
+        stored = stored_config(out)
         _check_resume(args, given, stored, out)
         budget = {k: given[k] for k in ("total_steps", "minutes") if k in given}
         if budget:
@@ -312,7 +314,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         shared = "-shared" if config.policy == "shared" else ""
         out = Path(args.out or f"runs/{Path(args.scenario).stem}-{config.algo}{shared}-seed{config.seed}")
     trainer = Trainer(config, out, resume=args.resume)
-    if args.resume and trainer._budget_spent(trainer.progress.wall_seconds):
+    if args.resume and trainer.budget_spent():
         trainer.close()
         done = trainer.progress
         raise CovermoveError(
@@ -417,12 +419,16 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     require_torch()
     import numpy as np
 
-    from covermove import ruler as references
+    from covermove import ruler
     from covermove.errors import CovermoveError
     from covermove.learning import evaluation
-    from covermove.learning.runs import check_device, load_agent
+    from covermove.learning.devices import check_device
+    from covermove.learning.runs import load_agent
 
     check_device(args.device)
+    if args.reference not in ("auto", *ruler.PREFERENCE):
+        known = ", ".join(("auto", *ruler.PREFERENCE))
+        raise CovermoveError(f"--reference must be one of {known}, got {_quote(args.reference)}")
     agent, config = load_agent(args.run_dir, args.device)
     scenario = agent.scenario
     if args.observe_radius is not None:
@@ -431,27 +437,21 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         agent.observe_radius = args.observe_radius if args.observe_radius != float("inf") else None
     sizes = args.robots if args.robots is not None else (config.team_sizes or (scenario.n_robots,))
     sizes = (sizes,) if isinstance(sizes, int) else sizes
-    summaries = []
-    for n in sizes:
-        each = scenario if n == scenario.n_robots else scenario.with_overrides(n_robots=n)
+    scenarios = [scenario if n == scenario.n_robots else scenario.with_overrides(n_robots=n) for n in sizes]
+    for each in scenarios:
         why = agent.accepts(each)
         if why is not None:
-            raise CovermoveError(f"{args.run_dir}: cannot act on {each.name} with {n} robots: {why}")
-        if args.all_positions:
-            rows = evaluation.placements(each, args.max_placements, seed=0)
-        else:
-            rows = np.array([each.reference_positions], dtype=np.float64)
-        method = args.reference
-        if method not in ("auto", *references.PREFERENCE):
-            known = ", ".join(("auto", *references.PREFERENCE))
-            raise CovermoveError(f"--reference must be one of {known}, got {_quote(method)}")
-        if method == "auto":
-            method, note = references.choose_method(each, rows, references.EVALUATE_SECONDS)
-            print(f"references for {n} robots: {note}", file=sys.stderr)
-        say = lambda line: print(line, file=sys.stderr)  # noqa: E731
-        refs = references.compute(each, rows, method, progress=not args.json, log=say)
-        summaries.append(evaluation.summarise(evaluation.roll_out(agent, each, rows), refs, n))
-    summary = evaluation.combine(summaries)
+            raise CovermoveError(f"{args.run_dir}: cannot act on {each.name} with {each.n_robots} robots: {why}")
+    if args.all_positions:
+        rows = evaluation.placements(scenario, args.max_placements, seed=0)
+    else:
+        rows = np.array([scenario.reference_positions], dtype=np.float64)
+    say = lambda line: print(line, file=sys.stderr)  # noqa: E731
+    references = {
+        each.n_robots: ruler.references(each, rows, args.reference, ruler.EVALUATE_SECONDS, not args.json, say)
+        for each in scenarios
+    }
+    summary = evaluation.evaluate(agent, scenarios, rows, references)
     summary.update(run_dir=str(args.run_dir), algo=config.algo, policy=config.policy, scenario=scenario.name)
     if args.json:
         print(json.dumps(summary, allow_nan=False))

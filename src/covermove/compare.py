@@ -12,6 +12,7 @@ from typing import Any
 from covermove.errors import CovermoveError
 from covermove.files import write_text_atomic
 from covermove.route.scenario import load_scenario
+from covermove.ruler import certifies, describe, reference, remember
 
 
 def notice(line: str) -> None:
@@ -68,7 +69,7 @@ def compare(
                 print(f"{scenario.name} {spec}: refused ({exc})", file=sys.stderr)
                 continue
             row.update({k: v for k, v in result.to_json().items() if k != "trajectory"})
-            row["certifies_optimum"] = entries[spec].certifies_optimum
+            remember(result, per_method[spec])  # a reference method's solve serves as the ruler's reference
             rows.append(row)
             outcome = f"cost {result.cost:.4f}" if result.finished else "unfinished"
             print(f"{scenario.name} {spec}: {outcome} in {result.solve_seconds:.2f} s", file=sys.stderr)
@@ -78,6 +79,7 @@ def compare(
                 fig = plot_trajectory(scenario, result.trajectory, method=spec)
                 save_figure(fig, out / f"{stem}_{label}.png")
             write_text_atomic(out / f"{stem}_{label}.json", json.dumps(result.to_json()) + "\n")
+        _measure(scenario, [r for r in rows if r["scenario"] == scenario.name and r["n_robots"] == scenario.n_robots])
     table = cost_table(rows)
     write_text_atomic(out / "costs.md", table)
     write_text_atomic(out / "costs.json", json.dumps(rows, indent=1) + "\n")
@@ -97,21 +99,31 @@ def _file_stems(names: Sequence[str]) -> list[str]:
     return stems
 
 
-def cost_table(rows: Sequence[dict[str, Any]]) -> str:
-    """A markdown table: cost, risk, time, steps, solve time and the gap to the certified optimum per run.
-
-    The ruler is the row of a method that certifies the optimum (``certifies_optimum``) for the same scenario
-    and team size; unfinished episodes are not crossings and get no cost (docs/model.md §2.7).
-    """
-    best: dict[tuple[str, int], float] = {}
+def _measure(scenario: Any, rows: list[dict[str, Any]]) -> None:
+    """Give every crossing of ``rows`` (one scenario, one team size) its reference and gap, as
+    :mod:`covermove.ruler` decides them."""
+    if not any(r.get("cost") is not None for r in rows):
+        return
+    try:
+        found = reference(scenario, log=notice)
+    except CovermoveError as exc:
+        notice(f"{scenario.name}: no reference ({exc}); costs are shown without gaps")
+        return
     for r in rows:
-        if r.get("certifies_optimum") and r.get("cost") is not None:
-            key = (r["scenario"], r["n_robots"])
-            best[key] = min(best.get(key, r["cost"]), r["cost"])
+        if r.get("cost") is not None:
+            r["reference"] = found.to_json()
+            r["gap_to_reference"] = found.gap(r["cost"])
+
+
+def cost_table(rows: Sequence[dict[str, Any]]) -> str:
+    """A markdown table: cost, risk, time, steps, solve time and the gap to the reference per run (each row's
+    ``reference``, from :mod:`covermove.ruler`); unfinished episodes are not crossings and get no cost
+    (docs/model.md §2.7). A note under the table says what the gaps are measured against."""
     lines = [
-        "| scenario | robots | method | cost J | risk | time penalty | steps | above optimum | solve s |",
+        "| scenario | robots | method | cost J | risk | time penalty | steps | above the optimum | solve s |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
+    rulers: dict[tuple[str, int], str] = {}
     for r in rows:
         if "refused" in r:
             lines.append(f"| {r['scenario']} | {r['n_robots']} | {r['method']} | refused | | | | | |")
@@ -122,10 +134,16 @@ def cost_table(rows: Sequence[dict[str, Any]]) -> str:
                 f"{r['solve_seconds']:.2f} |"
             )
             continue
-        ruler = best.get((r["scenario"], r["n_robots"]))
-        above = f"{100 * (r['cost'] - ruler) / ruler:+.1f} %" if ruler else "–"
+        gap_value = r.get("gap_to_reference")
+        above = f"{100 * gap_value:+.1f} %" if gap_value is not None else "–"
+        if "reference" in r:
+            rulers[(r["scenario"], r["n_robots"])] = r["reference"]["method"]
         lines.append(
             f"| {r['scenario']} | {r['n_robots']} | {r['method']} | {r['cost']:.2f} | {r['risk']:.2f} | "
             f"{r['time_penalty']:.2f} | {r['steps']} | {above} | {r['solve_seconds']:.2f} |"
         )
+    if not all(certifies(m) for m in rulers.values()):  # the column says "the optimum": say where it is not
+        lines[0] = lines[0].replace("above the optimum", "above the reference")
+        notes = [f"{s} with {n} robots: gaps are to {describe(m)}" for (s, n), m in rulers.items()]
+        lines.append("\n" + "; ".join(notes) + ".")
     return "\n".join(lines) + "\n"

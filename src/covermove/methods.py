@@ -4,9 +4,9 @@ A method is one module with ``plan(scenario, adversary_positions, **options) -> 
 has ``policy(scenario, **options) -> Policy``, and a method that knows its work up front has
 ``estimate(scenario, **options) -> WorkEstimate``, which refuses (:class:`~covermove.errors.ProblemTooLarge`) what
 its ``plan`` would refuse. Its :class:`Method` entry declares its options (the CLI builds its flags and their
-validation from them), whether it is closed-loop, whether its cost certifies the optimum (the ruler that reports
-measure gaps against) and the optional packages it needs. Adding a method is adding a module and a
-:func:`register` call; nothing else changes.
+validation from them), whether it is closed-loop and the optional packages it needs; what gaps are measured against
+is :mod:`covermove.ruler`'s to say. Adding a method is adding a module and a :func:`register` call; nothing else
+changes.
 
 The options are declared here, not in the solver modules, so that the command line builds its parser without
 importing numpy or a solver (``covermove --help`` stays fast; ``benchmarks/cli_startup.py``).
@@ -62,7 +62,6 @@ class Method:
     summary: str
     options: tuple[Option, ...] = ()
     closed_loop: bool = False  # the module also defines policy(scenario, **options) -> Policy
-    certifies_optimum: bool = False  # its plan is optimal (over its lattice): gaps are measured against it
     requires: tuple[tuple[str, str], ...] = ()  # optional packages: (import name, pip extra)
     argument: str | None = None  # "name:ARG" passes ARG as this option (e.g. "run_dir" for policy:RUN_DIR)
 
@@ -206,7 +205,6 @@ register(
         "the certified optimum over the speed lattice (dynamic programming); closed-loop",
         options=(SPEED_LEVELS, MAX_TRANSITIONS, KERNEL),
         closed_loop=True,
-        certifies_optimum=True,
     )
 )
 register(

@@ -11,7 +11,6 @@ as a hollow marker at the top of the gap panel, and the group's mean gap is unde
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -23,7 +22,8 @@ import numpy as np
 
 from covermove.drawing.style import STYLE, matplotlib, text_label
 from covermove.errors import CovermoveError
-from covermove.files import read_json, read_text
+from covermove.files import read_json
+from covermove.learning import runs as run_folders
 from covermove.learning.config import TrainConfig
 
 if TYPE_CHECKING:
@@ -32,8 +32,6 @@ if TYPE_CHECKING:
 
 RunDir = str | os.PathLike[str]
 
-METRICS_FILE, CONFIG_FILE, REFERENCES_FILE = "metrics.csv", "config.json", "references.json"
-SCENARIO_FILE = "scenario.toml"
 REQUIRED_COLUMNS = (
     "update", "env_steps", "wall_seconds", "episodes", "episode_cost", "episodes_finished",
     "eval_mean_gap", "eval_finished",
@@ -54,67 +52,16 @@ _STRIP = 0.05  # height of one row of unfinished markers, as a fraction of the g
 # --------------------------------------------------------------------------- reading run folders
 
 
-def _one_line(text: object) -> str:
-    return " ".join(str(text).split())
-
-
 def read_metrics(run_dir: RunDir) -> dict[str, np.ndarray]:
-    """The columns of ``run_dir/metrics.csv`` as float arrays (one entry per update, NaN for an empty cell).
-
-    A last line without its newline and with too few cells (a row being written) is ignored.
-    """
-    path = Path(run_dir) / METRICS_FILE
-    text = read_text(path)
-    try:
-        rows = list(csv.reader(text.splitlines()))
-    except csv.Error as exc:
-        raise CovermoveError(f"{path}: not a CSV file ({_one_line(exc)})") from None
-    if not rows or not any(cell.strip() for cell in rows[0]):
-        raise CovermoveError(f"{path}: empty (no header line)")
-    header = [cell.strip() for cell in rows[0]]
-    duplicates = sorted({name for name in header if header.count(name) > 1})
-    if duplicates:
-        raise CovermoveError(f"{path}: column {duplicates[0]!r} appears twice in the header")
-    missing = [name for name in REQUIRED_COLUMNS if name not in header]
-    if missing:
-        raise CovermoveError(f"{path}: not a covermove metrics file (the header has no column {missing[0]!r})")
-    body = rows[1:]
-    if body and not text.endswith("\n") and len(body[-1]) < len(header):
-        body = body[:-1]  # the trainer is appending this row right now
-    values = []
-    for line, row in enumerate(body, start=2):
-        if not row:
-            continue  # a blank line
-        if len(row) != len(header):
-            raise CovermoveError(f"{path}: line {line}: {len(row)} cells where the header has {len(header)}")
-        parsed = []
-        for name, cell in zip(header, row, strict=True):
-            cell = cell.strip()
-            try:
-                parsed.append(float(cell) if cell else np.nan)
-            except ValueError:
-                raise CovermoveError(f"{path}: line {line}: {name}: not a number: {_one_line(cell)[:30]!r}") from None
-        values.append(parsed)
-    table = np.array(values, dtype=np.float64).reshape(len(values), len(header))
-    return {name: table[:, k].copy() for k, name in enumerate(header)}
-
-
-def read_config(run_dir: RunDir) -> TrainConfig:
-    """The :class:`TrainConfig` of ``run_dir/config.json``."""
-    path = Path(run_dir) / CONFIG_FILE
-    try:
-        return TrainConfig.load(path)
-    except CovermoveError as exc:
-        message = _one_line(exc)
-        raise CovermoveError(message if str(path) in message else f"{path}: {message}") from None
-    except TypeError as exc:  # e.g. a setting of the wrong JSON type that the dataclass cannot take
-        raise CovermoveError(f"{path}: {_one_line(exc)}") from None
+    """The columns of ``run_dir/metrics.csv`` (:func:`covermove.learning.runs.read_metrics`) with the ones these
+    figures read."""
+    return run_folders.read_metrics(run_dir, REQUIRED_COLUMNS)
 
 
 def run_label(run_dir: RunDir) -> str:
     """A name for a run from its config: ``H-PPO`` or ``D-PPO``, plus ``no shaping`` and the encoding where it is not
     the default (``scalar encoding``, ``weighted-hot encoding``)."""
-    config = read_config(run_dir)
+    config = run_folders.read_config(run_dir)
     parts = [("shared " if config.policy == "shared" else "") + ALGO_NAMES.get(config.algo, config.algo)]
     if config.policy == "shared" and isinstance(config.n_robots, tuple):
         parts.append(f"{'/'.join(map(str, config.n_robots))} robots")
@@ -146,9 +93,9 @@ class _Setting:
 
 
 def _setting(run_dir: Path) -> _Setting:
-    config = read_config(run_dir)
+    config = run_folders.read_config(run_dir)
     data = config.to_json()
-    saved = run_dir / SCENARIO_FILE
+    saved = run_dir / run_folders.SCENARIO
     if saved.is_file():
         from covermove.route.scenario import loads
 
@@ -223,7 +170,7 @@ def reference_cost(run_dir: RunDir) -> float:
     """The mean reference cost over the run's evaluation placements and team sizes (``references.json``: the
     certified optimum, or the reference that stood in for it, docs/model.md §6.8) — a level for the ``optimum``
     line of the cost panel."""
-    path = Path(run_dir) / REFERENCES_FILE
+    path = Path(run_dir) / run_folders.REFERENCES
     data = read_json(path)
     try:
         rows = [row for entries in data["references"].values() for row in entries]
@@ -281,13 +228,13 @@ def _x_column(path: Path, metrics: dict[str, np.ndarray], x: str) -> np.ndarray:
     """The x column of a run's metrics: rows, every value given and none below the one before it."""
     column = metrics[x]
     if not len(column):
-        raise CovermoveError(f"{path / METRICS_FILE}: no rows yet")
+        raise CovermoveError(f"{path / run_folders.METRICS}: no rows yet")
     if not np.all(np.isfinite(column)):
         line = int(np.flatnonzero(~np.isfinite(column))[0]) + 2
-        raise CovermoveError(f"{path / METRICS_FILE}: line {line}: {x} is empty or not finite")
+        raise CovermoveError(f"{path / run_folders.METRICS}: line {line}: {x} is empty or not finite")
     if np.any(np.diff(column) < 0):
         line = int(np.flatnonzero(np.diff(column) < 0)[0]) + 3
-        raise CovermoveError(f"{path / METRICS_FILE}: line {line}: {x} decreases")
+        raise CovermoveError(f"{path / run_folders.METRICS}: line {line}: {x} decreases")
     return column
 
 
@@ -295,7 +242,7 @@ def check_run(run_dir: RunDir) -> None:
     """Raise the one-line error the figures would raise on this run folder (its config, its metrics on either x
     axis, its references); return quietly where every figure can draw it."""
     path = Path(run_dir)
-    read_config(path)
+    run_folders.read_config(path)
     metrics = read_metrics(path)
     for x in X_AXES:
         _x_column(path, metrics, x)
@@ -655,7 +602,6 @@ __all__ = [
     "group_runs",
     "plot_ablation",
     "plot_training_curves",
-    "read_config",
     "read_metrics",
     "reference_cost",
     "run_label",

@@ -115,23 +115,41 @@ class TeamAgent(nn.Module):
         speed, guard = dist.head_log_probs(action)
         return action, speed, guard
 
-    @torch.no_grad()
-    def act(self, obs: Any, deterministic: bool = True) -> Action:
-        dist, _ = self(obs, critic=False)
-        return dist.deterministic() if deterministic else dist.sample()
-
     def evaluate_actions(self, obs: Any, action: Action) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``(log_prob (B, n), entropy (B, n), value)`` of given actions: the PPO update's forward pass."""
         dist, value = self(obs)
         log_prob, entropy = dist.score(action)
-        assert log_prob is not None and value is not None
+        assert value is not None
         return log_prob, entropy, value
 
     def robot_actions(self, action: Action, context: Context) -> tuple[np.ndarray, np.ndarray]:
-        """Speeds (float64) and guards ``(B, n)`` per robot, in robot order, for the environment."""
+        """Speeds (float64) and guards ``(B, n)`` per robot of sampled actions, for the environment."""
         action = Action(*(None if x is None else x.detach().cpu() for x in (action.speed, action.guard, action.mode)))
         speeds = self.head.speeds(action, context.edge_speed)
         return speeds.numpy(), action.guard.numpy().astype(np.int64)
+
+    # ------------------------------------------------------------------ the deterministic policy
+
+    def deterministic(
+        self, obs: Any, edge_speed: torch.Tensor | None, unfinished: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The deterministic action of every robot — each head's most likely choice — as speeds (float64, 0 for a
+        finished robot) and guards ``(B, n)``: the one path of evaluation, the closed-loop policy and the ONNX
+        export (:meth:`decide` from positions; :mod:`covermove.learning.export` in torch)."""
+        dist, _ = self(obs, critic=False)
+        action = dist.deterministic()
+        speeds = self.head.speeds(action, None if edge_speed is None else edge_speed.to(action.speed.device))
+        speeds = torch.where(unfinished.to(speeds.device), speeds, torch.zeros_like(speeds))
+        return speeds, action.guard
+
+    @torch.no_grad()
+    def decide(self, robots: np.ndarray, adversaries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`deterministic` from robot positions ``(B, n)`` and adversary positions ``(B, m)``: speeds
+        (float64) and guards (int64), on the CPU."""
+        obs, context = self.observe(robots, adversaries)
+        unfinished = torch.from_numpy(np.asarray(robots, dtype=np.float64) < self.scenario.route_length)
+        speeds, guards = self.deterministic(obs, context.edge_speed, unfinished)
+        return speeds.cpu().numpy(), guards.cpu().numpy().astype(np.int64)
 
 
 def zone_edge_speeds(

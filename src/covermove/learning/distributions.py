@@ -1,16 +1,16 @@
 """The action distribution of every learner, in one place: per robot a speed head and a guard head.
 
-A network outputs, per robot, the parameters of its speed head and one logit per adversary for its guard. This
-module turns them into samples, log-probabilities, entropies, the deterministic action and the speeds the
-environment gets:
+A network outputs, per robot, the parameters of its speed head and one logit per adversary for its guard. Each
+speed head owns its distribution — sampling, log-probability, entropy and the deterministic choice — and the speeds
+the environment gets:
 
-* :class:`LevelSpeeds` (D-PPO): a categorical over the speed lattice ``{0, vmax/K, …, vmax}``.
-* :class:`BetaSpeeds` (H-PPO): a Beta on ``u ∈ (0, 1)``, the speed ``lo + (hi − lo)·u`` clipped to ``[0, vmax]``.
-  The span ``[lo, hi]`` is a little wider than ``[0, vmax]`` so that the clipped ends are reached exactly. With
-  ``atoms`` the head is a mixture: a categorical *mode* picks the Beta, **stop** (speed exactly 0) or **edge**
-  (the speed that lands exactly on the next zone edge ahead, at most ``vmax``): waiting at a zone's edge — where a
-  robot is safe and guards at full strength — is then an action, not a point of a continuum that sampling noise
-  pushes off (docs/model.md §6.3).
+* :class:`LevelSpeeds` (D-PPO): a categorical over the speed lattice ``{0, vmax/K, …, vmax}`` (:class:`Levels`).
+* :class:`BetaSpeeds` (H-PPO): a Beta on ``u ∈ (0, 1)``, the speed ``lo + (hi − lo)·u`` clipped to ``[0, vmax]``
+  (:class:`MixedBeta`). The span ``[lo, hi]`` is a little wider than ``[0, vmax]`` so that the clipped ends are
+  reached exactly. With ``atoms`` the head is a mixture: a categorical *mode* picks the Beta, **stop** (speed
+  exactly 0) or **edge** (the speed that lands exactly on the next zone edge ahead, at most ``vmax``): waiting at a
+  zone's edge — where a robot is safe and guards at full strength — is then an action, not a point of a continuum
+  that sampling noise pushes off (docs/model.md §6.3).
 
 The log-probability of a robot's action is the sum over its heads; a team's is the sum over its robots (the
 centralised learners) or each robot's alone (the shared per-robot policy). For a Beta the log-density is that of
@@ -49,10 +49,11 @@ class Action:
         return Action(self.speed[rows], self.guard[rows], None if self.mode is None else self.mode[rows])
 
 
+# --------------------------------------------------------------------------- D-PPO: speed levels
+
+
 class LevelSpeeds:
     """D-PPO's speed head: a categorical over ``levels`` speeds ``0, vmax/(levels − 1), …, vmax``."""
-
-    continuous = False
 
     def __init__(self, max_speed: float, levels: int) -> None:
         self.max_speed, self.levels = float(max_speed), int(levels)
@@ -64,9 +65,38 @@ class LevelSpeeds:
     def init_bias(self) -> torch.Tensor:
         return torch.zeros(self.levels)
 
+    def distribution(self, params: torch.Tensor) -> Levels:
+        return Levels(params)
+
     def speeds(self, action: Action, edge_speed: torch.Tensor | None = None) -> torch.Tensor:
         """The speed of each robot's action, float64 ``(..., n)``."""
         return action.speed.double() * (self.max_speed / (self.levels - 1))
+
+
+class Levels:
+    """The categorical over speed levels of a batch ``(..., n, levels)``."""
+
+    def __init__(self, logits: torch.Tensor) -> None:
+        self.logits = _normalised(logits)
+
+    def sample(self) -> tuple[torch.Tensor, None]:
+        return Categorical(logits=self.logits).sample(), None
+
+    def mode(self) -> tuple[torch.Tensor, None]:
+        return self.logits.argmax(dim=-1), None
+
+    def log_prob(self, speed: torch.Tensor, mode: torch.Tensor | None) -> torch.Tensor:
+        return _pick(self.logits, speed)
+
+    def entropy(self) -> torch.Tensor:
+        return _categorical_entropy(self.logits)
+
+    def score(self, speed: torch.Tensor, mode: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(log_prob, entropy)`` in one pass."""
+        return self.log_prob(speed, mode), self.entropy()
+
+
+# --------------------------------------------------------------------------- H-PPO: a Beta with atoms
 
 
 class BetaSpeeds:
@@ -74,8 +104,6 @@ class BetaSpeeds:
 
     Without atoms the span is ``[−margin·vmax, (1 + margin)·vmax]``; with them it is ``[0, (1 + margin)·vmax]``
     (speed 0 is the stop atom)."""
-
-    continuous = True
 
     def __init__(self, max_speed: float, margin: float, atoms: bool) -> None:
         self.max_speed, self.margin, self.atoms = float(max_speed), float(margin), bool(atoms)
@@ -97,6 +125,9 @@ class BetaSpeeds:
             bias[2 + BETA] = ATOM_BIAS
         return bias
 
+    def distribution(self, params: torch.Tensor) -> MixedBeta:
+        return MixedBeta(params, self.log_span, self.atoms)
+
     def speeds(self, action: Action, edge_speed: torch.Tensor | None = None) -> torch.Tensor:
         """The speed of each robot's action, float64 ``(..., n)``; an edge atom needs ``edge_speed`` (float64, see
         :func:`covermove.learning.agent.zone_edge_speeds`)."""
@@ -108,100 +139,64 @@ class BetaSpeeds:
         return speed
 
 
-SpeedHead = LevelSpeeds | BetaSpeeds
+class MixedBeta:
+    """A Beta(α, β) with α, β > 1 (unimodal) over ``u`` per robot, mixed with the stop and edge atoms by a
+    categorical mode where the head has atoms: ``params (..., n, 2)`` or ``(..., n, 5)``."""
 
+    def __init__(self, params: torch.Tensor, log_span: float, atoms: bool) -> None:
+        self.alpha = 1.0 + torch.nn.functional.softplus(params[..., 0])
+        self.beta = 1.0 + torch.nn.functional.softplus(params[..., 1])
+        self.log_span = log_span
+        self.mode_logits = _normalised(params[..., 2:]) if atoms else None
 
-def speed_head(algo: str, max_speed: float, margin: float, atoms: bool) -> SpeedHead:
-    """The speed head of a learner: ``dppo`` the integer speeds ``0..vmax``; ``hppo`` a (mixed) Beta."""
-    if algo == "dppo":
-        return LevelSpeeds(max_speed, int(max_speed) + 1)
-    return BetaSpeeds(max_speed, margin, atoms)
-
-
-class ActionDistribution:
-    """The per-robot distribution of a batch: ``speed_params (..., n, P)`` of ``head`` and ``guard_logits (..., n, m)``.
-
-    Every method returns per-robot values ``(..., n)``; sums over robots are the caller's.
-    """
-
-    def __init__(self, head: SpeedHead, speed_params: torch.Tensor, guard_logits: torch.Tensor) -> None:
-        self.head = head
-        self.guard_logits = guard_logits - guard_logits.logsumexp(dim=-1, keepdim=True)
-        if head.continuous:
-            self.alpha = 1.0 + torch.nn.functional.softplus(speed_params[..., 0])
-            self.beta = 1.0 + torch.nn.functional.softplus(speed_params[..., 1])  # α, β > 1: a unimodal Beta
-            raw = speed_params[..., 2:] if head.atoms else None
-            self.mode_logits = None if raw is None else raw - raw.logsumexp(dim=-1, keepdim=True)
-        else:
-            self.level_logits = speed_params - speed_params.logsumexp(dim=-1, keepdim=True)
-
-    # ------------------------------------------------------------------ actions
-
-    @torch.no_grad()
-    def sample(self) -> Action:
-        guard = Categorical(logits=self.guard_logits).sample()
-        if not self.head.continuous:
-            return Action(Categorical(logits=self.level_logits).sample(), guard)
+    def sample(self) -> tuple[torch.Tensor, torch.Tensor | None]:
         u = Beta(self.alpha, self.beta).sample().clamp(BETA_EPS, 1.0 - BETA_EPS)
         mode = None if self.mode_logits is None else Categorical(logits=self.mode_logits).sample()
-        return Action(u, guard, mode)
+        return u, mode
 
-    @torch.no_grad()
-    def deterministic(self) -> Action:
-        """The most likely action: categorical argmax, the Beta's mode (its mean where the mode is not unique)."""
-        guard = self.guard_logits.argmax(dim=-1)
-        if not self.head.continuous:
-            return Action(self.level_logits.argmax(dim=-1), guard)
-        return Action(
-            beta_mode(self.alpha, self.beta), guard, None if self.mode_logits is None else self.mode_logits.argmax(-1)
-        )
+    def mode(self) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The most likely action: the Beta's mode (its mean where the mode is not unique), the likeliest mode."""
+        mode = None if self.mode_logits is None else self.mode_logits.argmax(-1)
+        return beta_mode(self.alpha, self.beta), mode
 
-    # ------------------------------------------------------------------ probabilities
-
-    def head_log_probs(self, action: Action) -> tuple[torch.Tensor, torch.Tensor]:
-        """Per-robot log-probabilities of the speed (its density for a Beta) and of the guard, ``(..., n)`` each."""
-        guard = _pick(self.guard_logits, action.guard)
-        if not self.head.continuous:
-            return _pick(self.level_logits, action.speed), guard
-        speed = _beta_log_prob(self.alpha, self.beta, action.speed) - self.head.log_span
-        if self.mode_logits is not None:
-            speed = _pick(self.mode_logits, action.mode) + torch.where(action.mode == BETA, speed, 0.0)
-        return speed, guard
-
-    def log_prob(self, action: Action) -> torch.Tensor:
-        speed, guard = self.head_log_probs(action)
-        return speed + guard
+    def log_prob(self, u: torch.Tensor, mode: torch.Tensor | None) -> torch.Tensor:
+        return self.score(u, mode)[0]
 
     def entropy(self) -> torch.Tensor:
-        return self.score(None)[1]
+        return self._entropy(self._log_norm())
 
-    def score(self, action: Action | None) -> tuple[torch.Tensor | None, torch.Tensor]:
-        """``(log_prob, entropy)`` per robot in one pass, sharing the terms they have in common (the PPO update
-        needs both for every minibatch); ``log_prob`` is ``None`` without an action."""
-        guard_entropy = _categorical_entropy(self.guard_logits)
-        if not self.head.continuous:
-            entropy = _categorical_entropy(self.level_logits) + guard_entropy
-            if action is None:
-                return None, entropy
-            return _pick(self.level_logits, action.speed) + _pick(self.guard_logits, action.guard), entropy
-        # Beta(α, β) is Dirichlet([α, β]) at [u, 1 − u]: log p = Σ (c − 1)·log x + lgamma(Σ c) − Σ lgamma(c) and
-        # H = Σ lgamma(c) − lgamma(Σ c) − (2 − Σ c)·ψ(Σ c) − Σ (c − 1)·ψ(c).
+    def score(self, u: torch.Tensor, mode: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(log_prob, entropy)`` in one pass, sharing the Beta's normaliser."""
+        log_norm = self._log_norm()
+        speed = beta_log_density(self.alpha, self.beta, u, log_norm) - self.log_span
+        if self.mode_logits is not None:
+            assert mode is not None, "a head with atoms needs the mode of each action"
+            speed = _pick(self.mode_logits, mode) + torch.where(mode == BETA, speed, 0.0)
+        return speed, self._entropy(log_norm)
+
+    def _log_norm(self) -> torch.Tensor:
+        a, b = self.alpha, self.beta
+        return torch.lgamma(a + b) - torch.lgamma(a) - torch.lgamma(b)
+
+    def _entropy(self, log_norm: torch.Tensor) -> torch.Tensor:
+        # Beta(α, β) is Dirichlet([α, β]) at [u, 1 − u]: H = Σ lgamma(c) − lgamma(Σ c) − (2 − Σ c)·ψ(Σ c)
+        # − Σ (c − 1)·ψ(c), plus log(hi − lo) for the speed.
         a, b = self.alpha, self.beta
         total = a + b
-        log_norm = torch.lgamma(total) - torch.lgamma(a) - torch.lgamma(b)
-        beta_entropy = (
-            -log_norm - (2 - total) * torch.digamma(total) - (a - 1) * torch.digamma(a) - (b - 1) * torch.digamma(b)
-        ) + self.head.log_span
-        log_prob = None
-        if action is not None:
-            u = action.speed
-            speed = torch.xlogy(a - 1, u) + torch.xlogy(b - 1, 1 - u) + log_norm - self.head.log_span
-            if self.mode_logits is not None:
-                speed = _pick(self.mode_logits, action.mode) + torch.where(action.mode == BETA, speed, 0.0)
-            log_prob = speed + _pick(self.guard_logits, action.guard)
+        entropy = -log_norm - (2 - total) * torch.digamma(total) - (a - 1) * torch.digamma(a)
+        entropy = entropy - (b - 1) * torch.digamma(b) + self.log_span
         if self.mode_logits is not None:
-            beta_entropy = _categorical_entropy(self.mode_logits) + self.mode_logits[..., BETA].exp() * beta_entropy
-        return log_prob, beta_entropy + guard_entropy
+            entropy = _categorical_entropy(self.mode_logits) + self.mode_logits[..., BETA].exp() * entropy
+        return entropy
+
+
+def beta_log_density(
+    alpha: torch.Tensor, beta: torch.Tensor, u: torch.Tensor, log_norm: torch.Tensor | None = None
+) -> torch.Tensor:
+    """``log p(u)`` of Beta(α, β): ``(α − 1)·log u + (β − 1)·log(1 − u) + log Γ(α + β) − log Γ(α) − log Γ(β)``."""
+    if log_norm is None:
+        log_norm = torch.lgamma(alpha + beta) - torch.lgamma(alpha) - torch.lgamma(beta)
+    return torch.xlogy(alpha - 1, u) + torch.xlogy(beta - 1, 1 - u) + log_norm
 
 
 def beta_mode(alpha: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
@@ -211,9 +206,62 @@ def beta_mode(alpha: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
     return mode.clamp(BETA_EPS, 1.0 - BETA_EPS)
 
 
-def _beta_log_prob(alpha: torch.Tensor, beta: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-    log_norm = torch.lgamma(alpha + beta) - torch.lgamma(alpha) - torch.lgamma(beta)
-    return torch.xlogy(alpha - 1, u) + torch.xlogy(beta - 1, 1 - u) + log_norm
+SpeedHead = LevelSpeeds | BetaSpeeds
+SpeedDistribution = Levels | MixedBeta
+
+
+def speed_head(algo: str, max_speed: float, margin: float, atoms: bool) -> SpeedHead:
+    """The speed head of a learner: ``dppo`` the integer speeds ``0..vmax``; ``hppo`` a (mixed) Beta."""
+    if algo == "dppo":
+        return LevelSpeeds(max_speed, int(max_speed) + 1)
+    return BetaSpeeds(max_speed, margin, atoms)
+
+
+# --------------------------------------------------------------------------- the whole action
+
+
+class ActionDistribution:
+    """The per-robot distribution of a batch: the speed head's distribution of ``speed_params (..., n, P)`` and a
+    categorical guard over ``guard_logits (..., n, m)``. Every method returns per-robot values ``(..., n)``; sums
+    over robots are the caller's."""
+
+    def __init__(self, head: SpeedHead, speed_params: torch.Tensor, guard_logits: torch.Tensor) -> None:
+        self.head = head
+        self.speed: SpeedDistribution = head.distribution(speed_params)
+        self.guard_logits = _normalised(guard_logits)
+
+    @torch.no_grad()
+    def sample(self) -> Action:
+        speed, mode = self.speed.sample()
+        return Action(speed, Categorical(logits=self.guard_logits).sample(), mode)
+
+    @torch.no_grad()
+    def deterministic(self) -> Action:
+        """The most likely action: each head's deterministic choice, the guard of the highest score."""
+        speed, mode = self.speed.mode()
+        return Action(speed, self.guard_logits.argmax(dim=-1), mode)
+
+    def head_log_probs(self, action: Action) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-robot log-probabilities of the speed (its density for a Beta) and of the guard, ``(..., n)`` each."""
+        return self.speed.log_prob(action.speed, action.mode), _pick(self.guard_logits, action.guard)
+
+    def log_prob(self, action: Action) -> torch.Tensor:
+        speed, guard = self.head_log_probs(action)
+        return speed + guard
+
+    def entropy(self) -> torch.Tensor:
+        return self.speed.entropy() + _categorical_entropy(self.guard_logits)
+
+    def score(self, action: Action) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(log_prob, entropy)`` per robot in one pass, sharing the terms they have in common (the PPO update
+        needs both for every minibatch)."""
+        speed_lp, speed_entropy = self.speed.score(action.speed, action.mode)
+        guard_lp = _pick(self.guard_logits, action.guard)
+        return speed_lp + guard_lp, speed_entropy + _categorical_entropy(self.guard_logits)
+
+
+def _normalised(logits: torch.Tensor) -> torch.Tensor:
+    return logits - logits.logsumexp(dim=-1, keepdim=True)
 
 
 def _pick(log_probs: torch.Tensor, value: torch.Tensor) -> torch.Tensor:

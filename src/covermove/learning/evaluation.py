@@ -1,15 +1,18 @@
 """Deterministic roll-outs of a trained team at every placement of ``D``, measured against a reference.
 
-All placements are rolled out at once in one native vector environment (one row per placement). An episode in
+:func:`evaluate` is the one evaluation of a learner — the trainer's every ``eval_every`` updates and ``covermove
+evaluate``'s: every team size, all placements at once in one native vector environment per size (one row per
+placement), the team's deterministic action (:meth:`~covermove.learning.agent.TeamAgent.decide`). An episode in
 which some robot does not reach ``L`` is reported as unfinished, never by its cost (docs/model.md §2.7). The
-reference of each placement is the certified optimum where it can be computed (:mod:`~covermove.ruler`
-says what it is otherwise), and every row names it.
+reference of each placement comes from :mod:`covermove.ruler` (the certified optimum where it can be computed),
+and every row names it.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,6 +22,7 @@ import torch
 from covermove.envs.route import RouteVectorEnv
 from covermove.learning.agent import TeamAgent
 from covermove.route.scenario import Scenario
+from covermove.ruler import Reference
 
 
 def placements(scenario: Scenario, limit: int, seed: int = 0) -> np.ndarray:
@@ -58,8 +62,7 @@ def roll_out(agent: TeamAgent, scenario: Scenario, rows: np.ndarray) -> Rollouts
     finished = np.zeros(len(rows), dtype=bool)
     final = np.zeros((len(rows), scenario.n_robots))
     for _ in range(scenario.max_steps):
-        obs, context = agent.observe(envs.robot_positions, envs.adversary_positions)
-        speeds, guards = agent.robot_actions(agent.act(obs), context)
+        speeds, guards = agent.decide(envs.robot_positions, envs.adversary_positions)
         _, reward, terminated, truncated, info = envs.step({"speed": speeds, "guard": guards})
         live = ~done
         cost[live] -= reward[live]
@@ -74,14 +77,29 @@ def roll_out(agent: TeamAgent, scenario: Scenario, rows: np.ndarray) -> Rollouts
     return Rollouts(rows, cost, finished, steps, final)
 
 
-def summarise(rollouts: Rollouts, references: list[dict[str, Any]], n_robots: int) -> dict[str, Any]:
+def evaluate(
+    agent: TeamAgent,
+    scenarios: Sequence[Scenario],
+    placements: np.ndarray,
+    references: Mapping[int, Sequence[Reference]],
+) -> dict[str, Any]:
+    """The deterministic team on every scenario (one per team size) at every placement ``(P, m)``, each measured
+    against its reference (``references[n]``, one per placement): one summary (:func:`combine`)."""
+    summaries = []
+    for scenario in scenarios:
+        result = roll_out(agent, scenario, placements)
+        summaries.append(summarise(result, references[scenario.n_robots], scenario.n_robots))
+    return combine(summaries)
+
+
+def summarise(rollouts: Rollouts, references: Sequence[Reference], n_robots: int) -> dict[str, Any]:
     """Per placement: cost (``None`` if unfinished), the reference and the gap; and mean / worst gap.
 
     ``mean_gap`` and ``worst_gap`` are over all placements and only defined when every episode finished.
     """
     rows = []
     for k, z in enumerate(rollouts.placements):
-        best = references[k]["cost"]
+        ruler = references[k]
         done = bool(rollouts.finished[k])
         cost = float(rollouts.cost[k]) if done else None
         rows.append(
@@ -93,10 +111,10 @@ def summarise(rollouts: Rollouts, references: list[dict[str, Any]], n_robots: in
                 "accumulated_cost": float(rollouts.cost[k]),
                 "steps": int(rollouts.steps[k]),
                 "robot_final_positions": [float(s) for s in rollouts.final_positions[k]],
-                "reference": references[k]["method"],
-                "optimum": best if references[k]["method"] == "exact" else None,
-                "reference_cost": best,
-                "gap": (cost - best) / abs(best) if done and best else None,
+                "reference": ruler.method,
+                "optimum": ruler.cost if ruler.certified else None,
+                "reference_cost": ruler.cost,
+                "gap": ruler.gap(cost),
             }
         )
     return _totals(rows)
@@ -115,7 +133,7 @@ def combine(summaries: list[dict[str, Any]]) -> dict[str, Any]:
 def _totals(rows: list[dict[str, Any]]) -> dict[str, Any]:
     gaps = [r["gap"] for r in rows if r["gap"] is not None]
     all_done = all(r["finished"] for r in rows)
-    methods = sorted({r["reference"] for r in rows})
+    methods = sorted({r["reference"] for r in rows})  # one method, or "mixed" (covermove.ruler.describe)
     return {
         "placements": len(rows),
         "finished": sum(r["finished"] for r in rows),

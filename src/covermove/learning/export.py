@@ -1,11 +1,12 @@
 """A shared policy's deterministic actor as an ONNX file: positions in, each robot's speed and guard out.
 
 The graph takes ``robots`` ``(B, n)`` and ``adversaries`` ``(B, m)`` (float64; ``B`` and ``n`` dynamic) and gives
-``speeds`` ``(B, n)`` (float64) and ``guards`` ``(B, n)`` (int64): the speed head's deterministic choice (an atom,
-or the Beta's mode; a categorical's argmax for D-PPO) and the guard of the highest score. Only that path is
-exported — sampling and the log-gamma of the densities are training-time operations. Each robot's outputs depend on
-its own observation only, so a robot can run the file on its own view. onnxruntime alone runs it
-(:class:`covermove.learning.deploy.OnnxPolicy`), without torch.
+``speeds`` ``(B, n)`` (float64) and ``guards`` ``(B, n)`` (int64): :meth:`TeamAgent.deterministic
+<covermove.learning.agent.TeamAgent.deterministic>`, the one deterministic path of every learner (the speed head's
+likeliest choice, the guard of the highest score). Only that path is exported — sampling and the log-gamma of the
+densities are training-time operations. Each robot's outputs depend on its own observation only, so a robot can
+run the file on its own view. onnxruntime alone runs it (:class:`covermove.learning.deploy.OnnxPolicy`), without
+torch.
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ from torch import nn
 
 from covermove.errors import CovermoveError
 from covermove.learning.agent import zone_edge_speeds
-from covermove.learning.distributions import ActionDistribution
 from covermove.learning.shared import SharedAgent
 
 INPUTS, OUTPUTS = ("robots", "adversaries"), ("speeds", "guards")
@@ -34,16 +34,12 @@ class DeterministicActor(nn.Module):
 
     def forward(self, robots: torch.Tensor, adversaries: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         agent, scenario = self.agent, self.agent.scenario
-        view = agent.actor_encoder.view(robots, adversaries, agent.observe_radius)
-        speed_params, guard_scores = agent.policy(view)
-        action = ActionDistribution(agent.head, speed_params, guard_scores).deterministic()
         edge = None
         if getattr(agent.head, "atoms", False):
             edge = zone_edge_speeds(robots, adversaries, agent.zone_offsets, scenario.route_length,
                                     scenario.max_speed, scenario.dt)  # fmt: skip
-        speeds = agent.head.speeds(action, edge)
-        speeds = torch.where(robots < scenario.route_length, speeds, torch.zeros_like(speeds))
-        return speeds, action.guard
+        obs = agent.views(robots, adversaries, critic=False)
+        return agent.deterministic(obs, edge, robots < scenario.route_length)
 
 
 def export_onnx(run_dir: str | Path, path: str | Path, observe_radius: float | None = None) -> Path:

@@ -1,11 +1,12 @@
-"""A run folder: what a training run writes, and how a trained team is loaded back (never by unpickling objects).
+"""A run folder: what a training run writes, how it is resumed, and how a trained team is loaded back (never by
+unpickling objects).
 
 ::
 
     RUN_DIR/config.json       the TrainConfig
     RUN_DIR/scenario.toml     the scenario trained on
-    RUN_DIR/references.json   the evaluation placements, the scenario's digest, and per team size the reference cost
-                              (the certified optimum where it can be computed) at each placement
+    RUN_DIR/references.json   the evaluation placements, the scenario's digest, and per team size the reference at
+                              each placement (covermove.ruler: the certified optimum where it can be computed)
     RUN_DIR/metrics.csv       one row per update: steps, wall time, losses, episode costs, evaluation gaps
     RUN_DIR/evaluation.json   the latest evaluation, per team size and placement
     RUN_DIR/checkpoint.pt     model, optimiser, random states and the worlds' state (written atomically)
@@ -15,25 +16,35 @@
     RUN_DIR/.covermove.lock   held by the process that trains into the folder
 
 Everything in a run folder is input when it is read back: each file is validated on load, and a file that breaks
-a rule is refused in one line naming the file, the key and the rule.
+a rule is refused in one line naming the file, the key and the rule. The module imports torch only where a file
+of tensors is read or written, so the figures read run folders without it.
 """
 
 from __future__ import annotations
 
+import csv
 import hashlib
 import io
 import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import torch
+import numpy as np
 
+from covermove import checks
 from covermove.errors import CovermoveError
-from covermove.files import read_json, regular_file, write_bytes_atomic
-from covermove.learning.agent import TeamAgent
+from covermove.files import read_json, read_text, regular_file, write_bytes_atomic, write_json, write_text_atomic
 from covermove.learning.config import TrainConfig
-from covermove.learning.distributions import speed_head
+from covermove.locks import LOCK_NAME
 from covermove.route.scenario import Scenario, load_scenario
+from covermove.ruler import Reference
+
+if TYPE_CHECKING:
+    import torch
+
+    from covermove.learning.agent import TeamAgent
 
 CONFIG, SCENARIO, REFERENCES = "config.json", "scenario.toml", "references.json"
 METRICS, EVALUATION, CHECKPOINT, MODEL = "metrics.csv", "evaluation.json", "checkpoint.pt", "model.pt"
@@ -44,10 +55,54 @@ MEMORY_LIMIT_BYTES = 8 * 2**30
 MAX_FILE_BYTES = 2 * 2**30
 """A checkpoint or model file larger than this is not read."""
 
+METRIC_FIELDS = (
+    "update", "env_steps", "wall_seconds", "steps_per_second", "learning_rate", "entropy_coef",
+    "episodes", "episode_cost", "episodes_finished", "policy_loss", "value_loss", "entropy", "approx_kl",
+    "clip_fraction", "kl_speed", "kl_guard", "eval_mean_gap", "eval_worst_gap", "eval_finished",
+)  # fmt: skip
+"""The columns of ``metrics.csv``, one row per update."""
+
+
+# --------------------------------------------------------------------------- the folder
+
+
+def check_new_folder(folder: Path) -> None:
+    """A new run needs a missing or empty folder: a run is resumed, another folder is never written into."""
+    if folder.exists() and not folder.is_dir():
+        raise CovermoveError(f"{folder}: exists and is not a folder; use another --out")
+    if not folder.exists():
+        return
+    present = [p.name for p in folder.iterdir() if p.name != LOCK_NAME]
+    if any(name in RUN_FILES for name in present):
+        raise CovermoveError(f"{folder}: already holds a run; continue it with --resume or use another --out")
+    if present:
+        raise CovermoveError(f"{folder}: not empty and not a run folder; use another --out")
+
+
+def stored_config(run_dir: Path) -> TrainConfig:
+    """The config of the run in ``run_dir`` (validated), or a one-line error saying why it cannot resume."""
+    if not (Path(run_dir) / CHECKPOINT).is_file():
+        raise CovermoveError(f"{run_dir}: nothing to resume (no {CHECKPOINT})")
+    return TrainConfig.load(Path(run_dir) / CONFIG)
+
+
+def read_config(run_dir: str | Path) -> TrainConfig:
+    """The :class:`TrainConfig` of ``run_dir/config.json`` (every error names the file)."""
+    path = Path(run_dir) / CONFIG
+    try:
+        return TrainConfig.load(path)
+    except CovermoveError as exc:
+        message = " ".join(str(exc).split())
+        raise CovermoveError(message if str(path) in message else f"{path}: {message}") from None
+
+
+# --------------------------------------------------------------------------- the network
+
 
 def build(config: TrainConfig, scenario: Scenario) -> TeamAgent:
     """The network of a config for a scenario (after :func:`check_size`)."""
     from covermove.learning.central import CentralAgent
+    from covermove.learning.distributions import speed_head
     from covermove.learning.shared import SharedAgent
 
     if config.algo == "dppo" and not float(scenario.max_speed).is_integer():
@@ -98,6 +153,8 @@ def check_size(config: TrainConfig, scenario: Scenario, sizes: tuple[int, ...], 
 
 def save_torch(path: Path, data: dict[str, Any]) -> None:
     """``torch.save`` through a temporary file and an atomic rename."""
+    import torch
+
     buffer = io.BytesIO()
     torch.save(data, buffer)
     write_bytes_atomic(path, buffer.getvalue())
@@ -106,6 +163,8 @@ def save_torch(path: Path, data: dict[str, Any]) -> None:
 def load_torch(path: Path) -> Any:
     """Tensors and plain containers only (``weights_only=True``): a run folder cannot run code when loaded. Only a
     regular file is opened (a FIFO would block forever)."""
+    import torch
+
     regular_file(path, MAX_FILE_BYTES)
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
@@ -115,6 +174,8 @@ def load_torch(path: Path) -> Any:
 
 def check_state_dict(path: Path, state: Any) -> dict[str, torch.Tensor]:
     """A state dict: names to finite tensors."""
+    import torch
+
     if not isinstance(state, dict) or not all(
         isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()
     ):
@@ -163,23 +224,227 @@ def scenario_digest(path: Path) -> str:
 
 
 def run_scenario(run_dir: Path) -> Scenario:
-    """The scenario a run was trained on; a ``scenario.toml`` edited after training is refused."""
+    """The scenario a run was trained on; a ``scenario.toml`` edited after training is refused, and so is a run
+    without the ``references.json`` that records its digest."""
     path = Path(run_dir) / SCENARIO
     scenario = load_scenario(path)
-    references = Path(run_dir) / REFERENCES
-    if references.exists():
-        recorded = read_json(references)
-        digest = recorded.get("scenario_sha256") if isinstance(recorded, dict) else None
-        if digest is not None and digest != scenario_digest(path):
-            raise CovermoveError(
-                f"{path}: changed after training (its SHA-256 is not the one in {REFERENCES}); the run's references "
-                "no longer measure it: restore the file, or train a new run on the new scenario"
-            )
+    recorded = read_json(Path(run_dir) / REFERENCES)
+    digest = recorded.get("scenario_sha256") if isinstance(recorded, dict) else None
+    if not isinstance(digest, str):
+        raise CovermoveError(f"{Path(run_dir) / REFERENCES}: scenario_sha256: missing (the digest of {SCENARIO})")
+    if digest != scenario_digest(path):
+        raise CovermoveError(
+            f"{path}: changed after training (its SHA-256 is not the one in {REFERENCES}); the run's references "
+            "no longer measure it: restore the file, or train a new run on the new scenario"
+        )
     return scenario
+
+
+# --------------------------------------------------------------------------- references
+
+
+def write_references(
+    run_dir: Path, placements: np.ndarray, references: Mapping[int, Sequence[Reference]]
+) -> dict[str, Any]:
+    """``references.json``: the scenario's digest, the evaluation placements and each team size's references."""
+    data = {
+        "scenario_sha256": scenario_digest(Path(run_dir) / SCENARIO),
+        "placements": np.asarray(placements, dtype=np.float64).tolist(),
+        "references": {str(n): [r.to_json() for r in refs] for n, refs in references.items()},
+    }
+    write_json(Path(run_dir) / REFERENCES, data)
+    return data
+
+
+def read_references(
+    run_dir: Path, scenario: Scenario, sizes: Sequence[int]
+) -> tuple[np.ndarray, dict[int, list[Reference]]]:
+    """The evaluation placements ``(P, m)`` and each team size's references of a run, validated."""
+    path = Path(run_dir) / REFERENCES
+    data = read_json(path)
+    shape = (
+        f"{{placements: [[z, …], …], references: {{team size: [{{method, cost}}, …]}}}} with one reference per "
+        f"placement for the team sizes {', '.join(map(str, sizes))}"
+    )
+    if not isinstance(data, dict) or not isinstance(data.get("placements"), list):
+        raise CovermoveError(f"{path}: expected {shape}")
+    m = scenario.n_adversaries
+    rows = data["placements"]
+    if not all(isinstance(r, list) and len(r) == m and all(checks.finite(v) for v in r) for r in rows):
+        raise CovermoveError(f"{path}: expected {shape}")
+    placements = np.array(rows, dtype=np.float64).reshape(-1, m)
+    for row in placements:
+        scenario.check_adversary_positions(row, source=str(path))
+    table = data.get("references")
+    out: dict[int, list[Reference]] = {}
+    for n in sizes:
+        entries = table.get(str(n)) if isinstance(table, dict) else None
+        if not isinstance(entries, list) or len(entries) != len(placements):
+            raise CovermoveError(f"{path}: expected {shape}")
+        try:
+            out[n] = [Reference.from_json(e) for e in entries]
+        except CovermoveError as exc:
+            raise CovermoveError(f"{path}: references: {exc}") from None
+    return placements, out
+
+
+# --------------------------------------------------------------------------- metrics
+
+
+class MetricsLog:
+    """``metrics.csv`` (and, where TensorBoard is installed, ``tb/``): one row per update, appended."""
+
+    def __init__(self, run_dir: Path) -> None:
+        self.path, self.run_dir = Path(run_dir) / METRICS, Path(run_dir)
+        self._writer: Any = None
+
+    def start(self) -> None:
+        """A new run's file: the header alone."""
+        write_text_atomic(self.path, ",".join(METRIC_FIELDS) + "\n")
+
+    def append(self, row: dict[str, Any]) -> None:
+        with self.path.open("a", newline="") as handle:
+            csv.writer(handle).writerow([row.get(k, "") for k in METRIC_FIELDS])
+        writer = self._tensorboard(row["env_steps"])
+        if writer is not None:
+            step = row["env_steps"]
+            for key in ("episode_cost", "episodes_finished", "steps_per_second"):
+                if row.get(key) not in ("", None):
+                    writer.add_scalar(f"charts/{key}", row[key], step)
+            for key in ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "kl_speed", "kl_guard"):
+                writer.add_scalar(f"losses/{key}", row[key], step)
+            for key in ("eval_mean_gap", "eval_worst_gap", "eval_finished"):
+                if row.get(key) not in ("", None):
+                    writer.add_scalar(f"eval/{key[5:]}", row[key], step)
+
+    def trim(self, update: int) -> None:
+        """Keep the rows up to a checkpoint's update (the later ones will be written again). A partial last row (a
+        run killed while appending) is dropped; any other malformed row is refused."""
+        text = read_text(self.path)
+        lines = text.split("\n")
+        if lines[0].split(",") != list(METRIC_FIELDS):
+            raise CovermoveError(f"{self.path}: line 1: expected the header {','.join(METRIC_FIELDS)}")
+        kept, last = [lines[0]], len(lines) - 1
+        for number, line in enumerate(lines[1:], start=2):
+            if not line:
+                continue
+            cells = next(csv.reader([line]))
+            good = len(cells) == len(METRIC_FIELDS) and cells[0].isdigit() and number <= last
+            if not good:
+                if number >= last:  # the final line, unterminated or cut short: written by a run that was killed
+                    continue
+                raise CovermoveError(f"{self.path}: line {number}: not a row of {len(METRIC_FIELDS)} metrics")
+            if int(cells[0]) <= update:
+                kept.append(line)
+        write_text_atomic(self.path, "\n".join(kept) + "\n")
+
+    def close(self) -> None:
+        if self._writer:
+            self._writer.close()
+        self._writer = None
+
+    def _tensorboard(self, env_steps: int) -> Any:
+        if self._writer is None:
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+            except ImportError:  # TensorBoard is optional: the CSV log is always written
+                self._writer = False
+                return None
+            self._writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=env_steps or None)
+        return self._writer or None
+
+
+def read_metrics(run_dir: str | Path, required: Sequence[str] = ()) -> dict[str, np.ndarray]:
+    """The columns of ``run_dir/metrics.csv`` as float arrays (one entry per update, NaN for an empty cell); the
+    header must hold the ``required`` columns. A last line without its newline and with too few cells (a row being
+    written) is ignored."""
+    path = Path(run_dir) / METRICS
+    text = read_text(path)
+    try:
+        rows = list(csv.reader(text.splitlines()))
+    except csv.Error as exc:
+        raise CovermoveError(f"{path}: not a CSV file ({' '.join(str(exc).split())})") from None
+    if not rows or not any(cell.strip() for cell in rows[0]):
+        raise CovermoveError(f"{path}: empty (no header line)")
+    header = [cell.strip() for cell in rows[0]]
+    duplicates = sorted({name for name in header if header.count(name) > 1})
+    if duplicates:
+        raise CovermoveError(f"{path}: column {duplicates[0]!r} appears twice in the header")
+    missing = [name for name in required if name not in header]
+    if missing:
+        raise CovermoveError(f"{path}: not a covermove metrics file (the header has no column {missing[0]!r})")
+    body = rows[1:]
+    if body and not text.endswith("\n") and len(body[-1]) < len(header):
+        body = body[:-1]  # the trainer is appending this row right now
+    values = []
+    for line, row in enumerate(body, start=2):
+        if not row:
+            continue  # a blank line
+        if len(row) != len(header):
+            raise CovermoveError(f"{path}: line {line}: {len(row)} cells where the header has {len(header)}")
+        parsed = []
+        for name, cell in zip(header, row, strict=True):
+            cell = cell.strip()
+            try:
+                parsed.append(float(cell) if cell else np.nan)
+            except ValueError:
+                shown = " ".join(cell.split())[:30]
+                raise CovermoveError(f"{path}: line {line}: {name}: not a number: {shown!r}") from None
+        values.append(parsed)
+    table = np.array(values, dtype=np.float64).reshape(len(values), len(header))
+    return {name: table[:, k].copy() for k, name in enumerate(header)}
+
+
+# --------------------------------------------------------------------------- checkpoints
+
+
+@dataclass
+class Progress:
+    """The counters a checkpoint carries."""
+
+    update: int = 0
+    env_steps: int = 0
+    wall_seconds: float = 0.0
+    last_eval: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"update": self.update, "env_steps": self.env_steps, "wall_seconds": self.wall_seconds,
+                "last_eval": self.last_eval}  # fmt: skip
+
+
+def save_checkpoint(run_dir: Path, state: dict[str, Any], model: dict[str, Any]) -> None:
+    """``checkpoint.pt`` (the whole state of a run: ``state`` holds ``model`` and ``progress`` among the rest) and
+    ``model.pt`` (the weights alone), each written atomically."""
+    save_torch(Path(run_dir) / CHECKPOINT, state)
+    save_torch(Path(run_dir) / MODEL, model)
+
+
+def load_checkpoint(run_dir: Path) -> tuple[dict[str, Any], Progress]:
+    """A run's checkpoint, read as tensors and plain containers, and its progress counters (validated); the
+    caller restores the rest, each key naming the file in its errors."""
+    path = Path(run_dir) / CHECKPOINT
+    state = load_torch(path)
+    if not isinstance(state, dict):
+        raise CovermoveError(f"{path}: not a covermove checkpoint")
+    p = state.get("progress")
+    counters = ("update", "env_steps", "wall_seconds")
+    if not isinstance(p, dict) or not all(checks.NON_NEGATIVE.problem(p.get(c)) is None for c in counters):
+        raise CovermoveError(f"{path}: progress: update, env_steps and wall_seconds must be non-negative numbers")
+    if not isinstance(p.get("update"), int) or not isinstance(p.get("env_steps"), int):
+        raise CovermoveError(f"{path}: progress: update and env_steps must be integers")
+    progress = Progress(p["update"], p["env_steps"], float(p["wall_seconds"]), dict(p.get("last_eval") or {}))
+    return state, progress
+
+
+# --------------------------------------------------------------------------- a trained team
 
 
 def load_agent(run_dir: str | Path, device: str = "cpu") -> tuple[TeamAgent, TrainConfig]:
     """The trained team of a run folder, ready to act."""
+    import torch
+
+    from covermove.learning.devices import check_device
+
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise CovermoveError(f"{run_dir}: no such run folder")
@@ -201,11 +466,3 @@ def save_policy(agent: TeamAgent, path: Path) -> None:
     """The actor's weights alone, in half precision (``policy.pt``): a small file that acts as the run does, up to
     the rounding of its weights."""
     save_torch(path, {k: v.half() if v.is_floating_point() else v for k, v in agent.actor_state_dict().items()})
-
-
-def check_device(device: str) -> None:
-    """A torch device that exists here; ``cuda`` without a GPU is a one-line error."""
-    if device not in ("cpu", "cuda"):
-        raise CovermoveError(f"--device must be cpu or cuda, got {device!r}")
-    if device == "cuda" and not torch.cuda.is_available():
-        raise CovermoveError("--device cuda: torch sees no CUDA device here (use --device cpu)")

@@ -237,12 +237,15 @@ class SharedAgent(TeamAgent):
         each = None if radius is None else torch.as_tensor(np.asarray(radius, dtype=np.float64), device=device)
         return self.views(r, z, each), Context(edge)
 
-    def views(self, robots: torch.Tensor, adversaries: torch.Tensor, radius: torch.Tensor | None = None) -> SharedObs:
-        """The actor's and the critic's views of positions (the critic sees everyone unless it is per robot);
-        ``radius`` ``(B,)``: each state's own observation radius instead of the agent's."""
+    def views(
+        self, robots: torch.Tensor, adversaries: torch.Tensor, radius: torch.Tensor | None = None, critic: bool = True
+    ) -> SharedObs:
+        """The actor's and the critic's views of positions (the critic sees everyone unless it is per robot;
+        ``critic=False``: acting only, the critic's view is the actor's); ``radius`` ``(B,)``: each state's own
+        observation radius instead of the agent's."""
         seen = self.observe_radius if radius is None else radius
         actor = self.actor_encoder.view(robots, adversaries, seen)
-        central = self.critic_kind == "central" and seen is not None
+        central = critic and self.critic_kind == "central" and seen is not None
         critic = self.actor_encoder.view(robots, adversaries, None) if central else actor
         unfinished = torch.log1p((robots < self.scenario.route_length).sum(-1, keepdim=True).float())
         return SharedObs(actor, critic, unfinished)

@@ -42,6 +42,7 @@ from covermove.reproduction.protocol import (
 )
 from covermove.reproduction.records import missing_output, read_record, record_path
 from covermove.reproduction.table import Cell, cells, scenario_table, summary_table, to_csv
+from covermove.ruler import Reference, reference
 
 
 @dataclass(frozen=True)
@@ -122,7 +123,7 @@ def reproduce(
         seconds = time.perf_counter() - start
 
         ordered = [records[job.id] for job in jobs]
-        table = cells(ordered, keys)
+        table = cells(ordered, keys, {key: _reference(s, say) for key, s in scenarios.values()})
         _write_tables(out, table, ordered, keys)
         from covermove.reproduction.page import draw_figures, write_report
 
@@ -130,6 +131,15 @@ def reproduce(
         figures = draw_figures(out, ordered, by_key)
         write_report(out, protocol, table, ordered, by_key, figures, place.description, seconds)
     return Reproduction(out, table, ordered, ran=len(todo), failed=failed)
+
+
+def _reference(scenario: Any, say: Callable[[str], None]) -> Reference | None:
+    """What the table's gaps on ``scenario`` are measured against (the ``exact`` job's solve, cached)."""
+    try:
+        return reference(scenario, log=say)
+    except CovermoveError as exc:
+        say(f"{scenario.name}: no reference for the gaps ({exc})")
+        return None
 
 
 def _protocol(protocol: Protocol | str) -> Protocol:

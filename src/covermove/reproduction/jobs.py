@@ -50,11 +50,13 @@ def run_job(job_data: dict[str, Any], out: str) -> dict[str, Any]:
 
 def _solve(job: Job, out: Path) -> dict[str, Any]:
     from covermove.route.scenario import load_scenario
+    from covermove.ruler import remember
     from covermove.solvers import solve
 
     scenario = load_scenario(job.scenario, n_robots=job.n_robots)
     assert job.method is not None
     result = solve(scenario, job.method, **job.options)
+    remember(result, job.options)  # the exact row's solve is the table's reference: not solved again
     _write_solution(out, job, scenario, result)
     return _result_fields(result)
 
@@ -108,11 +110,11 @@ def shipped_runs() -> Path:
 
 def _shipped(job: Job, out: Path) -> dict[str, Any]:
     """A shipped run: copied into the reproduction's folder and evaluated here — at the reference placement (the
-    table's cell) and at every placement of ``D`` against its references — not retrained."""
+    table's cell) and at every evaluation placement of its config, against this covermove's references
+    (:mod:`covermove.ruler`; never the run's own ``references.json``) — not retrained."""
     import shutil
 
-    import numpy as np
-
+    from covermove import ruler
     from covermove.files import read_json
     from covermove.learning import evaluation
     from covermove.learning.runs import load_agent
@@ -133,12 +135,10 @@ def _shipped(job: Job, out: Path) -> dict[str, Any]:
     scenario = load_scenario(job.scenario, n_robots=job.n_robots)
     result = solve(scenario, f"policy:{run_dir}")
     _write_solution(out, job, scenario, result)
-    agent, _ = load_agent(run_dir)
-    refs = read_json(run_dir / "references.json")
-    rows = np.array(refs["placements"], dtype=np.float64).reshape(-1, scenario.n_adversaries)
-    summary = evaluation.summarise(
-        evaluation.roll_out(agent, scenario, rows), refs["references"][str(scenario.n_robots)], scenario.n_robots
-    )
+    agent, config = load_agent(run_dir)
+    rows = evaluation.placements(scenario, config.eval_placements, config.seed)
+    references = {scenario.n_robots: ruler.references(scenario, rows, budget_seconds=ruler.EVALUATE_SECONDS)}
+    summary = evaluation.evaluate(agent, [scenario], rows, references)
     record = _run_record(out, run_dir, result, summary)
     return {**record, "source": "shipped", "provenance": read_json(run_dir / "provenance.json")}
 

@@ -68,9 +68,6 @@ TABLE_I: tuple[TableRow, ...] = (
 """The rows in the table's order. The exact rows are what the paper could not report: the certified optimum over
 integer speeds (the ruler of every gap) and over half-integer speeds."""
 
-RULER = "exact"
-"""The row every gap is measured against: the certified optimum over integer speeds."""
-
 LEARNERS: tuple[TableRow, ...] = tuple(row for row in TABLE_I if row.algo is not None)
 SOLVERS: tuple[TableRow, ...] = tuple(row for row in TABLE_I if row.method is not None)
 ROWS: tuple[str, ...] = tuple(row.label for row in TABLE_I)

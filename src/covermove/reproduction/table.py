@@ -1,6 +1,7 @@
 """Table I from the job records: one row per method and preset, seeds aggregated, the paper's number beside ours.
 
-Gaps are measured against the certified optimum over integer speeds (the ``exact`` row): ``(J − J*)/J*``. A
+Gaps are measured against each preset's reference from :mod:`covermove.ruler` — the certified optimum over integer
+speeds wherever it can be computed (the ``exact`` row's cost): ``(J − J*)/J*``. A
 learner's row is the mean ± standard deviation over its seeds' crossings; a seed whose episode did not finish is
 counted apart, never averaged in (docs/model.md §2.7).
 """
@@ -10,13 +11,14 @@ from __future__ import annotations
 import csv
 import io
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
-from covermove.reproduction.rows import PAPER_SCALE, PAPER_TABLE, PRESETS, ROWS, RULER
+from covermove.reproduction.rows import PAPER_SCALE, PAPER_TABLE, PRESETS, ROWS
+from covermove.ruler import Reference, certifies, describe
 
 
 @dataclass(frozen=True)
@@ -29,11 +31,12 @@ class Cell:
     finished: int  # runs that were crossings
     cost: float | None  # mean team cost J over the crossings
     cost_std: float | None  # over seeds (None for one run)
-    gap: float | None  # (J − J*)/J*, J* the exact optimum over integer speeds
+    gap: float | None  # (J − J*)/J*, J* the reference (the exact optimum over integer speeds where it reaches)
     lower_bound: float | None
     wall_seconds: float | None  # mean per run
     paper: tuple[float, float | None] | None  # the paper's −J/20 (and its ± over seeds)
     note: str = ""  # refused / failed / unfinished
+    reference: str | None = None  # what the gap is measured against (a method of covermove.ruler.PREFERENCE)
 
     @property
     def reward(self) -> float | None:
@@ -49,27 +52,29 @@ class Cell:
         return data
 
 
-def cells(records: Sequence[dict[str, Any]], scenarios: Sequence[str]) -> list[Cell]:
-    """Table I's cells, in row order per scenario, from the records of the table's jobs."""
+def cells(
+    records: Sequence[dict[str, Any]], scenarios: Sequence[str], references: Mapping[str, Reference | None]
+) -> list[Cell]:
+    """Table I's cells, in row order per scenario, from the records of the table's jobs; each scenario's gaps are
+    measured against its reference (:mod:`covermove.ruler`, ``None``: no gaps)."""
     out: list[Cell] = []
     for scenario in scenarios:
         mine = [r for r in records if r["scenario"] == scenario and r.get("table", True)]
-        ruler = next((r.get("cost") for r in mine if r["row"] == RULER and r.get("cost") is not None), None)
         for row in ROWS:
             group = [r for r in mine if r["row"] == row]
             if group:
-                out.append(_cell(row, scenario, group, ruler))
+                out.append(_cell(row, scenario, group, references.get(scenario)))
     return out
 
 
-def _cell(row: str, scenario: str, group: list[dict[str, Any]], ruler: float | None) -> Cell:
+def _cell(row: str, scenario: str, group: list[dict[str, Any]], ruler: Reference | None) -> Cell:
     crossings = [r["cost"] for r in group if r.get("cost") is not None]
     notes = sorted({_note(r) for r in group if r.get("cost") is None})
     cost = float(np.mean(crossings)) if crossings else None
     std = float(np.std(crossings, ddof=1)) if len(crossings) > 1 else None
     bounds = [r["lower_bound"] for r in group if r.get("lower_bound") is not None]
     walls = [r.get("wall_seconds") for r in group if r.get("wall_seconds") is not None]
-    gap = (cost - ruler) / abs(ruler) if cost is not None and ruler else None
+    gap = None if ruler is None else ruler.gap(cost)
     if len(group) > 1 and len(crossings) < len(group):
         notes = [f"{len(group) - len(crossings)} of {len(group)} runs unfinished"]
     return Cell(
@@ -80,6 +85,7 @@ def _cell(row: str, scenario: str, group: list[dict[str, Any]], ruler: float | N
         cost=cost,
         cost_std=std,
         gap=gap,
+        reference=None if ruler is None else ruler.method,
         lower_bound=max(bounds) if bounds else None,
         wall_seconds=float(np.mean(walls)) if walls else None,
         paper=PAPER_TABLE.get(row, {}).get(_preset(scenario)),
@@ -145,7 +151,7 @@ def _wall(cell: Cell) -> str:
 def scenario_table(table: Sequence[Cell], scenario: str) -> str:
     """The detailed Markdown table of one preset."""
     lines = [
-        "| method | runs | team cost J | −J/20 | paper (−J/20) | above exact optimum | lower bound | wall time |",
+        "| method | runs | team cost J | −J/20 | paper (−J/20) | above the optimum | lower bound | wall time |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for c in (c for c in table if c.scenario == scenario):
@@ -154,6 +160,10 @@ def scenario_table(table: Sequence[Cell], scenario: str) -> str:
             f"| {c.row} | {runs} | {_cost(c)} | {_reward(c)} | {_paper(c)} | {_gap(c)} | {_num(c.lower_bound)} | "
             f"{_wall(c)} |"
         )
+    rulers = {c.reference for c in table if c.scenario == scenario and c.reference is not None}
+    if not all(certifies(m) for m in rulers):  # the column is headed "the optimum": say where it is not
+        lines[0] = lines[0].replace("above the optimum", "above the reference")
+        lines.append(f"\nGaps are to {describe(rulers.pop()) if len(rulers) == 1 else describe('mixed')}.")
     notes = [f"- {c.row}: {c.note}" for c in table if c.scenario == scenario and c.note]
     return "\n".join(lines) + "\n" + ("\n" + "\n".join(notes) + "\n" if notes else "")
 
