@@ -29,6 +29,8 @@ def test_schedule_rejects_bad_moves(m1_two):
         schedule(m1_two, [(100, [22])])
     with pytest.raises(CovermoveError, match="outside the route"):
         schedule(m1_two, [(3, [5])])
+    with pytest.raises(CovermoveError, match=r"step 5 is given twice \(22 and 28\)"):  # not "the last wins"
+        schedule(m1_two, [(5, [22]), (9, [27]), (5, [28])])
 
 
 def test_closed_loop_exact_replans_optimally_after_the_move(m1_two):

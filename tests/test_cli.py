@@ -218,6 +218,7 @@ ERRORS = {
     "plan guards not numbers": ["simulate", "M1", "--robots", "2", "--plan", "guards_text.json"],
     "max-transitions nan": ["solve", "M1", "--max-transitions", "nan"],
     "move outside horizon": ["solve", "M1", "--move", "100:25"],
+    "two moves at one step": ["solve", "M1", "--method", "exact", "--move", "5:22", "--move", "5:28"],
     "max_steps not an integer": ["solve", "max_steps_float.toml"],
 }
 
@@ -254,6 +255,9 @@ def test_bad_input_is_one_line_and_status_2(error_folder, case):
     if case == "too large":
         assert "states" in out.stderr and "GiB" in out.stderr
         assert seconds < 10  # refused before any work (the start-up of Python included)
+    if case == "two moves at one step":
+        assert "--move: step 5 is given twice (22 and 28)" in lines[0]
+        assert seconds < 10  # refused before solving
     if ERRORS[case][1].endswith(".toml"):
         assert ERRORS[case][1] in lines[0]  # the message names the file
 

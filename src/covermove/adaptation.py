@@ -19,8 +19,15 @@ from covermove.solvers import SolveResult, check_crossable, get_method, solve
 
 
 def schedule(scenario: Scenario, moves: Sequence[tuple[int, Sequence[float]]]) -> np.ndarray:
-    """Adversary positions per step ``(max_steps, m)``: the reference, then each ``(step, positions)`` move."""
+    """Adversary positions per step ``(max_steps, m)``: the reference, then each ``(step, positions)`` move (one
+    per step: two at the same step are an error)."""
     rows = np.tile(np.array(scenario.reference_positions), (scenario.max_steps, 1))
+    seen: dict[int, Sequence[float]] = {}
+    for step, positions in moves:  # two moves at one step: which one is meant?
+        if step in seen:
+            given = " and ".join(",".join(f"{float(v):g}" for v in zs) for zs in (seen[step], positions))
+            raise CovermoveError(f"--move: step {step} is given twice ({given}); give one move per step")
+        seen[step] = positions
     for step, positions in sorted(moves, key=lambda move: move[0]):
         if not 0 <= step < scenario.max_steps:
             raise CovermoveError(f"--move: step {step} lies outside 0..{scenario.max_steps - 1}")

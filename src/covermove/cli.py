@@ -672,7 +672,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--move",
         action="append",
         metavar="STEP:Z1,…",
-        help="move the adversaries at STEP (repeatable): closed-loop methods re-plan, others keep their plan",
+        help="move the adversaries at STEP (repeatable, one move per step): closed-loop methods re-plan, others keep "
+        "their plan",
     )
     output_args(p)
     p.set_defaults(func=cmd_solve)
