@@ -123,6 +123,41 @@ def test_a_bad_suffix_is_refused_before_solving(tmp_path, capsys, monkeypatch, n
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("flag", ["--animate", "--plot"])
+def test_an_empty_file_name_is_refused_before_solving(tmp_path, capsys, monkeypatch, flag):
+    import covermove.solvers
+
+    def never(*args, **kwargs):
+        raise AssertionError("solved before the path was checked")
+
+    monkeypatch.setattr(covermove.solvers, "solve", never)
+    monkeypatch.chdir(tmp_path)
+    assert main(["solve", "M1", "--method", "full-speed", flag, ""]) == 2
+    assert capsys.readouterr().err == f"covermove: error: {flag}: an empty file name\n"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_file_that_cannot_be_created_is_one_error_and_no_warning(short, tmp_path, monkeypatch):
+    """Where the temporary file cannot be made, the error is all: no animation was built, so matplotlib has none to
+    warn about ("Animation was deleted without rendering anything")."""
+    import gc
+    import tempfile
+    import warnings
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    scenario, trajectory = short
+    monkeypatch.setattr(tempfile, "mkstemp", refuse)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with pytest.raises(OSError, match="Permission denied"):
+            animation.save_animation(scenario, trajectory, tmp_path / "crossing.gif")
+        gc.collect()
+    assert [str(w.message) for w in caught] == []
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_mp4_without_ffmpeg_is_one_clear_error(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(animation, "_ffmpeg_available", lambda: False)
     out = tmp_path / "crossing.mp4"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -218,6 +219,20 @@ ERRORS = {
     "plan guards not numbers": ["simulate", "M1", "--robots", "2", "--plan", "guards_text.json"],
     "max-transitions nan": ["solve", "M1", "--max-transitions", "nan"],
     "move outside horizon": ["solve", "M1", "--move", "100:25"],
+    "empty file name: --animate": ["solve", "M1", "--robots", "2", "--method", "full-speed", "--animate", ""],
+    "empty file name: --plot": ["solve", "M1", "--robots", "2", "--method", "full-speed", "--plot", ""],
+    "empty file name: plot --out": ["plot", "M1", "--out", ""],
+    "--animate in a file's folder": [
+        "solve",
+        "M1",
+        "--robots",
+        "2",
+        "--method",
+        "full-speed",
+        "--animate",
+        "bad.json/x.gif",
+    ],
+    "--plot in a file's folder": ["simulate", "M1", "--robots", "2", "--speeds", "3,3", "--plot", "bad.json/a/x.png"],
     "two moves at one step": ["solve", "M1", "--method", "exact", "--move", "5:22", "--move", "5:28"],
     "max_steps not an integer": ["solve", "max_steps_float.toml"],
 }
@@ -250,8 +265,12 @@ def test_bad_input_is_one_line_and_status_2(error_folder, case):
     assert lines[0].startswith("covermove"), out.stderr
     assert "Traceback" not in out.stderr
     assert set(error_folder.iterdir()) == before  # nothing written, no partial file
-    if case == "plot suffix before solving":
+    if case == "plot suffix before solving" or case.startswith("empty file name") or "folder" in case:
         assert out.stdout == ""  # refused before any result is printed
+    if case.startswith("empty file name"):
+        assert lines[0].endswith(": an empty file name"), lines[0]
+    if "folder" in case:
+        assert lines[0].endswith(": bad.json is not a folder"), lines[0]
     if case == "too large":
         assert "states" in out.stderr and "GiB" in out.stderr
         assert seconds < 10  # refused before any work (the start-up of Python included)
@@ -260,6 +279,24 @@ def test_bad_input_is_one_line_and_status_2(error_folder, case):
         assert seconds < 10  # refused before solving
     if ERRORS[case][1].endswith(".toml"):
         assert ERRORS[case][1] in lines[0]  # the message names the file
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_a_read_only_folder_is_one_line_before_solving(tmp_path):
+    folder = tmp_path / "read-only"
+    folder.mkdir()
+    folder.chmod(0o555)
+    try:
+        for flag, name in (("--animate", "x.gif"), ("--plot", "x.png")):
+            out = covermove(
+                "solve", "M1", "--robots", "2", "--method", "full-speed", flag, str(folder / name), cwd=tmp_path
+            )
+            assert out.returncode == 2 and out.stdout == "", out.stderr
+            why = f"cannot write into {folder} (no permission, or a read-only file system)"
+            assert out.stderr == f"covermove: error: {flag}: {folder / name}: {why}\n"
+    finally:
+        folder.chmod(0o755)
+    assert list(folder.iterdir()) == []
 
 
 def test_solve_with_a_moving_adversary_replans(tmp_path):

@@ -140,12 +140,12 @@ def _report(result: Any, args: argparse.Namespace) -> None:
             )
         if result.lower_bound is not None and result.finished:
             print(f"  lower bound {result.lower_bound:.4f}, gap {result.gap:.2e}")
-    if args.plot:
+    if args.plot is not None:
         from covermove.drawing.plots import plot_trajectory
 
         label = result.method + (f" ({result.details['mode']})" if "mode" in result.details else "")
         _save_plot(plot_trajectory(result.scenario, result.trajectory, method=label), args.plot)
-    if getattr(args, "animate", None):
+    if getattr(args, "animate", None) is not None:
         from covermove.drawing.animation import save_animation
 
         save_animation(result.scenario, result.trajectory, args.animate, method=result.method)
@@ -155,25 +155,36 @@ def _report(result: Any, args: argparse.Namespace) -> None:
 def _check_plot_path(args: argparse.Namespace) -> None:
     """Refuse a --plot or --animate file that cannot be written, before any work is done."""
     from covermove.errors import CovermoveError
+    from covermove.files import check_writable
 
-    if getattr(args, "plot", None):
+    if getattr(args, "plot", None) is not None:
         _check_figure_path(args.plot, "--plot")
-    if getattr(args, "animate", None):
+    if getattr(args, "animate", None) is not None:
         from covermove.drawing.animation import check_animation_path
 
         try:
-            check_animation_path(args.animate)
+            if not args.animate:
+                raise CovermoveError("an empty file name")
+            check_writable(check_animation_path(args.animate))
         except CovermoveError as exc:
             raise CovermoveError(f"--animate: {exc}") from None
 
 
 def _check_figure_path(path: str, flag: str) -> None:
-    """A figure file's name must end in a format matplotlib writes; the error names the flag that gave it."""
+    """A figure file's name must end in a format matplotlib writes, in a folder that can be written; the error
+    names the flag that gave it."""
     from covermove.drawing.plots import SAVE_FORMATS
     from covermove.errors import CovermoveError
+    from covermove.files import check_writable
 
+    if not path:
+        raise CovermoveError(f"{flag}: an empty file name")
     if Path(path).suffix.lower() not in SAVE_FORMATS:
         raise CovermoveError(f"{flag}: {path}: unsupported figure format (use {', '.join(SAVE_FORMATS)})")
+    try:
+        check_writable(path)
+    except CovermoveError as exc:
+        raise CovermoveError(f"{flag}: {exc}") from None
 
 
 def _method_options(args: argparse.Namespace, spec: str) -> dict[str, Any]:
@@ -287,6 +298,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_plot(args: argparse.Namespace) -> int:
     from covermove.drawing import plots
 
+    _check_figure_path(args.out, "--out/-o")
     if args.plan:
         scenario, trajectory = _plan_trajectory(args, _load_plan(args.plan))
         fig = plots.plot_trajectory(scenario, trajectory)

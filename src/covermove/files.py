@@ -7,11 +7,30 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
+from covermove.errors import CovermoveError
+
 
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def check_writable(path: str | Path) -> Path:
+    """Refuse a file that cannot be written, before any work: the nearest folder above it that exists must be a
+    folder this process may write into (the missing ones are created when the file is written), and the file must
+    not be a folder. Returns the path."""
+    path = Path(path)
+    if path.is_dir():
+        raise CovermoveError(f"{path}: is a folder")
+    folder = path.parent
+    while not folder.exists():
+        folder = folder.parent
+    if not folder.is_dir():
+        raise CovermoveError(f"{path}: {folder} is not a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise CovermoveError(f"{path}: cannot write into {folder} (no permission, or a read-only file system)")
+    return path
 
 
 def write_atomic(path: str | Path, write: Callable[[str], None], suffix: str = ".tmp") -> None:

@@ -180,16 +180,17 @@ def save_animation(
     """
     path = check_animation_path(path)
     gif = path.suffix.lower() == ".gif"
-    animation = animate_trajectory(scenario, trajectory, method, fps=fps, hold_seconds=0.0 if gif else HOLD_SECONDS)
-    from matplotlib.animation import FFMpegWriter
 
-    if gif:
-        colours = adversary_colours(scenario)
-        writer = _gif_writer(fps, HOLD_SECONDS, [*TEXT_COLOURS, *colours, *_fill_colours(colours)])
-    else:
-        writer = FFMpegWriter(fps=fps, codec="h264")
+    def save(tmp: str) -> None:  # the animation is built once its temporary file exists: a folder that cannot be
+        # written is then one error, without matplotlib's warning about an animation deleted unsaved
+        animation = animate_trajectory(scenario, trajectory, method, fps=fps, hold_seconds=0.0 if gif else HOLD_SECONDS)
+        if gif:
+            colours = adversary_colours(scenario)
+            writer = _gif_writer(fps, HOLD_SECONDS, [*TEXT_COLOURS, *colours, *_fill_colours(colours)])
+        else:
+            from matplotlib.animation import FFMpegWriter
 
-    def save(tmp: str) -> None:
+            writer = FFMpegWriter(fps=fps, codec="h264")
         with warnings.catch_warnings():  # missing glyphs in odd names: draw anyway
             warnings.simplefilter("ignore", UserWarning)
             animation.save(tmp, writer=writer, dpi=DPI)
