@@ -325,3 +325,28 @@ def test_compare_keeps_outputs_inside_the_folder_and_reports_methods_that_do_not
     odd_exact = next(r for r in rows if r["scenario"] == "../escape" and r["method"] == "exact")
     assert "speed-levels" in odd_exact["refused"]  # non-integer vmax: exact needs a lattice, the run goes on
     assert (out / "escape_full-speed.json").is_file() and (out / "M1_exact.json").is_file()
+
+
+def test_compare_keeps_a_result_per_method_where_their_names_flatten_to_one(tmp_path):
+    """``policy:runs/a`` and ``policy:runs_a`` both flatten to ``policy_runs_a``: each keeps its own plan and figure
+    (the second used to overwrite the first), and ``costs.json`` names each row's file."""
+    import shutil
+
+    from covermove import reproduction
+
+    shipped = Path(reproduction.__file__).parent / "shipped"
+    (tmp_path / "runs").mkdir()
+    shutil.copytree(shipped / "M1-dppo-seed0", tmp_path / "runs" / "a")
+    shutil.copytree(shipped / "M1-hppo-seed0", tmp_path / "runs_a")
+    proc = covermove("compare", "M1", "--methods", "policy:runs/a,policy:runs_a", "--out", "R", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    rows = json.loads((tmp_path / "R" / "costs.json").read_text())
+    assert [r["file"] for r in rows] == ["M1_policy_runs_a.json", "M1_policy_runs_a-2.json"]
+    for row in rows:
+        result = json.loads((tmp_path / "R" / row["file"]).read_text())
+        assert result["method"] == row["method"] and result["details"]["run_dir"] == row["method"][len("policy:") :]
+        assert result["cost"] == row["cost"]
+        assert complete_png(tmp_path / "R" / row["file"].replace(".json", ".png"))
+    assert rows[0]["cost"] != rows[1]["cost"]  # two different teams: a lost result would show
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["R", "runs", "runs_a"]
+    assert leftovers(tmp_path / "R") == []

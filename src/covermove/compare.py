@@ -28,7 +28,8 @@ def compare(
     **options: Any,
 ) -> list[dict[str, Any]]:
     """Solve every scenario (at its reference placement) with every method; write ``costs.md``, ``costs.json``,
-    one trajectory figure per run and one environment figure per scenario. Returns the table rows.
+    one trajectory figure per run and one environment figure per scenario. Returns the table rows; a solved row's
+    ``file`` names its result (file names are distinct for distinct scenarios and methods).
 
     ``options`` (e.g. ``speed_levels=6``) go to every method that takes them; an option that no listed method
     takes is an error. Everything is validated before any work starts.
@@ -49,16 +50,16 @@ def compare(
         for spec, entry in entries.items()
     }
     loaded = [load_scenario(name, n_robots=n_robots) for name in scenarios]
-    stems = _file_stems([s.name for s in loaded])
+    names = _result_names([s.name for s in loaded], methods)
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
-    for scenario, stem in zip(loaded, stems, strict=True):
+    for k, scenario in enumerate(loaded):
         if figures:
             from covermove.drawing.plots import plot_environment, save_figure
 
-            save_figure(plot_environment(scenario), out / f"{stem}_environment.png")
+            save_figure(plot_environment(scenario), out / f"{names[k, None]}.png")
         for spec in methods:
-            label = _file_stems([spec])[0]
+            name = names[k, spec]
             row: dict[str, Any] = {"scenario": scenario.name, "n_robots": scenario.n_robots, "method": spec}
             try:
                 result = solve(scenario, spec, notify=notice, **per_method[spec])
@@ -67,8 +68,9 @@ def compare(
                 rows.append(row)
                 print(f"{scenario.name} {spec}: refused ({exc})", file=sys.stderr)
                 continue
-            row.update({k: v for k, v in result.to_json().items() if k != "trajectory"})
+            row.update({key: v for key, v in result.to_json().items() if key != "trajectory"})
             row["certifies_optimum"] = entries[spec].certifies_optimum
+            row["file"] = f"{name}.json"
             rows.append(row)
             outcome = f"cost {result.cost:.4f}" if result.finished else "unfinished"
             print(f"{scenario.name} {spec}: {outcome} in {result.solve_seconds:.2f} s", file=sys.stderr)
@@ -76,8 +78,8 @@ def compare(
                 from covermove.drawing.plots import plot_trajectory, save_figure
 
                 fig = plot_trajectory(scenario, result.trajectory, method=spec)
-                save_figure(fig, out / f"{stem}_{label}.png")
-            write_text_atomic(out / f"{stem}_{label}.json", json.dumps(result.to_json()) + "\n")
+                save_figure(fig, out / f"{name}.png")
+            write_text_atomic(out / f"{name}.json", json.dumps(result.to_json()) + "\n")
     table = cost_table(rows)
     write_text_atomic(out / "costs.md", table)
     write_text_atomic(out / "costs.json", json.dumps(rows, indent=1) + "\n")
@@ -86,7 +88,8 @@ def compare(
 
 
 def _file_stems(names: Sequence[str]) -> list[str]:
-    """Safe, distinct file-name stems for scenario names (``../x`` must not leave the output folder)."""
+    """Safe, distinct file-name stems for names (``../x`` must not leave the output folder); a name that flattens
+    to one given before gets ``-2``, ``-3``, …"""
     stems: list[str] = []
     for name in names:
         stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._") or "scenario"
@@ -95,6 +98,22 @@ def _file_stems(names: Sequence[str]) -> list[str]:
             candidate, k = f"{stem}-{k}", k + 1
         stems.append(candidate)
     return stems
+
+
+def _result_names(scenarios: Sequence[str], methods: Sequence[str]) -> dict[tuple[int, str | None], str]:
+    """The file stem of every output of a comparison: ``(k, None)`` scenario ``k``'s environment figure, ``(k,
+    spec)`` its result with method ``spec``. Distinct over the whole folder (``policy:runs/a`` and ``policy:runs_a``
+    flatten to one name, and so may a scenario and a method: ``A_b`` + ``c``, ``A`` + ``b_c``), and safe: no name
+    leaves the output folder."""
+    keys: list[tuple[int, str | None]] = []
+    wanted: list[str] = []
+    for k, stem in enumerate(_file_stems(scenarios)):
+        keys.append((k, None))
+        wanted.append(f"{stem}_environment")
+        for spec, label in zip(methods, _file_stems(methods), strict=True):
+            keys.append((k, spec))
+            wanted.append(f"{stem}_{label}")
+    return dict(zip(keys, _file_stems(wanted), strict=True))
 
 
 def cost_table(rows: Sequence[dict[str, Any]]) -> str:
