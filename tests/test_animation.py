@@ -12,6 +12,11 @@ while robot 2 crosses. Its numbers are worked out by hand below (docs/model.md Â
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
+import time
+
 import pytest
 from PIL import Image  # Pillow ships with matplotlib
 
@@ -246,16 +251,116 @@ def test_mp4_where_ffmpeg_is(short, tmp_path):
     assert leftovers(tmp_path) == []
 
 
-def test_a_failing_ffmpeg_is_one_error_and_leaves_no_file(short, tmp_path, monkeypatch):
+@pytest.mark.parametrize("script", ["cat > /dev/null\nexit 1", "exit 1"])  # at the end, or before reading a frame
+def test_a_failing_ffmpeg_is_one_error_and_leaves_no_file(short, tmp_path, monkeypatch, script):
     import matplotlib
 
     scenario, trajectory = short
     fake = tmp_path / "bin" / "ffmpeg"
     fake.parent.mkdir()
-    fake.write_text("#!/bin/sh\ncat > /dev/null\nexit 1\n")
+    fake.write_text(f"#!/bin/sh\n{script}\n")
     fake.chmod(0o755)
     monkeypatch.setitem(matplotlib.rcParams, "animation.ffmpeg_path", str(fake))
     out = tmp_path / "crossing.mp4"
     with pytest.raises(CovermoveError, match="ffmpeg failed"):
         animation.save_animation(scenario, trajectory, out)
     assert leftovers(tmp_path) == [] and not out.exists()
+
+
+def test_an_animation_too_large_to_draw_is_refused_at_once_with_the_estimate(tmp_path):
+    """1,000 robots over M1's 22 frames would take minutes and gigabytes to draw: refused before any drawing."""
+    scenario = load_scenario("M1", n_robots=1000)
+    trajectory = replay(scenario, [25], [[3] * 1000] * 17)
+    assert animation.drawing_seconds(trajectory.steps + 1, 1000) > animation.MAX_DRAWING_SECONDS
+    start = time.perf_counter()
+    with pytest.raises(CovermoveError, match=r"1,000 robots over 18 frames would take about 3 minutes to draw"):
+        animation.save_animation(scenario, trajectory, tmp_path / "crossing.gif")
+    assert time.perf_counter() - start < 1.0
+    assert list(tmp_path.iterdir()) == []
+    animation.check_animation_size(22, 200)  # the sizes people animate pass
+
+
+def test_cli_refuses_a_huge_animation_in_one_line_before_any_output(tmp_path):
+    out = tmp_path / "crossing.gif"
+    proc = subprocess.run(
+        [sys.executable, "-m", "covermove.cli", "solve", "M1", "--robots", "1000", "--method", "baseline"]
+        + ["--animate", str(out)],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 2 and proc.stdout == "", proc.stderr
+    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("covermove: error: --animate: an animation of 1,000")
+    assert "the limit is 60 s" in proc.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("at", [0, 2])
+def test_ctrl_c_while_drawing_stops_at_once_and_leaves_no_file(short, tmp_path, monkeypatch, at):
+    """Ctrl-C in the first frame (before any frame was kept, matplotlib's writer raised an IndexError over the
+    interrupt) or in the last (it encoded every frame drawn first): the interrupt itself comes out, nothing is
+    encoded, the old file stays and no temporary file is left."""
+    scenario, trajectory = short
+    out = tmp_path / "crossing.gif"
+    out.write_bytes(b"the previous animation")
+    original = animation._Drawing.frame
+
+    def interrupt(self, t):
+        if t == at:
+            raise KeyboardInterrupt
+        original(self, t)
+
+    encoded = []
+    monkeypatch.setattr(animation._Drawing, "frame", interrupt)
+    monkeypatch.setattr(Image.Image, "save", lambda self, *args, **kwargs: encoded.append(args))
+    with pytest.raises(KeyboardInterrupt):
+        animation.save_animation(scenario, trajectory, out)
+    assert encoded == []
+    assert out.read_bytes() == b"the previous animation"
+    assert leftovers(tmp_path) == []
+
+
+def test_ctrl_c_as_the_temporary_file_is_made_still_removes_it(tmp_path, monkeypatch):
+    """A Ctrl-C between the temporary file's creation and the return of its name waits until the name is known."""
+    import tempfile
+
+    from covermove.files import write_text_atomic
+
+    made = tempfile.mkstemp
+
+    def interrupted(*args, **kwargs):
+        fd, name = made(*args, **kwargs)
+        signal.raise_signal(signal.SIGINT)
+        return fd, name
+
+    monkeypatch.setattr(tempfile, "mkstemp", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        write_text_atomic(tmp_path / "result.txt", "text")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_an_interrupted_animation_leaves_no_file_and_keeps_the_old_one(tmp_path, signum):
+    """``covermove solve --animate`` interrupted while drawing: one line, exit 128 + the signal, the old file as it
+    was and no temporary file (SIGTERM, as ``timeout`` sends, used to leave the 0-byte temporary file: the GIF
+    writer keeps its frames in memory until the end)."""
+    out = tmp_path / "crossing.gif"
+    out.write_bytes(b"the previous animation")
+    argv = [sys.executable, "-m", "covermove.cli", "solve", "M1", "--robots", "60", "--method", "baseline"]
+    proc = subprocess.Popen([*argv, "--animate", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not any(p.name.startswith(".crossing.gif.") for p in tmp_path.iterdir()):  # drawing has begun
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+            time.sleep(0.02)
+        time.sleep(2.0)
+        proc.send_signal(signum)
+        try:
+            _, err = proc.communicate(timeout=5)
+        except subprocess.TimeoutExpired:  # Python loses an interrupt that lands where C code clears errors (rare)
+            proc.send_signal(signum)
+            _, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 128 + signum, err
+    assert err == f"covermove: interrupted ({signal.Signals(signum).name})\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["crossing.gif"]
+    assert out.read_bytes() == b"the previous animation"

@@ -7,12 +7,14 @@ Methods and their options come from the method registry (:mod:`covermove.methods
 from __future__ import annotations
 
 import argparse
+import contextlib
 import itertools
 import json
 import os
 import signal
 import sys
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -115,6 +117,13 @@ def _set(values: tuple[float, ...]) -> str:
 def _report(result: Any, args: argparse.Namespace) -> None:
     from covermove.errors import CovermoveError
 
+    if getattr(args, "animate", None) is not None:  # before any output: too large to draw is refused at once
+        from covermove.drawing.animation import animation_frames, check_animation_size
+
+        try:
+            check_animation_size(animation_frames(result.trajectory, args.animate), result.scenario.n_robots)
+        except CovermoveError as exc:
+            raise CovermoveError(f"--animate: {exc}") from None
     if args.json:
         try:
             text = json.dumps(result.to_json(), allow_nan=False)
@@ -148,8 +157,32 @@ def _report(result: Any, args: argparse.Namespace) -> None:
     if getattr(args, "animate", None) is not None:
         from covermove.drawing.animation import save_animation
 
-        save_animation(result.scenario, result.trajectory, args.animate, method=result.method)
+        with _terminate_as_interrupt():  # SIGTERM (timeout, kill) too removes the half-drawn file
+            save_animation(result.scenario, result.trajectory, args.animate, method=result.method)
         print(f"wrote {args.animate}", file=sys.stderr)
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread as Ctrl-C raises ``KeyboardInterrupt`` (``signum`` says which)."""
+
+    signum = signal.SIGTERM
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt() -> Iterator[None]:
+    """SIGTERM interrupts the block as Ctrl-C does, so that its files are cleaned up (exit status 143)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum: int, frame: Any) -> None:
+        raise _Terminated
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _check_plot_path(args: argparse.Namespace) -> None:
@@ -817,7 +850,7 @@ def _main(argv: list[str] | None) -> int:
     except (RecursionError, MemoryError) as exc:
         print(f"covermove: error: input too large or nested too deeply ({type(exc).__name__})", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM where a command turns it into this (reproduce)
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM where a command turns it into this (reproduce, --animate)
         signum = getattr(exc, "signum", signal.SIGINT)
         print(f"covermove: interrupted ({signal.Signals(signum).name})", file=sys.stderr)
         return 128 + signum

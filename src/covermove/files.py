@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import tempfile
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from covermove.errors import CovermoveError
@@ -35,24 +38,45 @@ def check_writable(path: str | Path) -> Path:
 
 def write_atomic(path: str | Path, write: Callable[[str], None], suffix: str = ".tmp") -> None:
     """Call ``write(tmp)`` on a temporary file next to ``path`` (ending in ``suffix``, for writers that read the
-    format from the name), then rename it to ``path``: the file is written whole or not at all."""
+    format from the name), then rename it to ``path``: the file is written whole or not at all. Whatever stops it
+    (an error, Ctrl-C), the temporary file is removed."""
     path = Path(path)
+    tmp: str | None = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
-        os.close(fd)
-    except OSError as exc:
-        raise OSError(exc.errno, exc.strerror, str(path)) from None
-    try:
+        with _signals_held():  # an interrupt between creating the file and knowing its name would leave it behind
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+            os.close(fd)
         write(tmp)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 would hide results from other users
         os.replace(tmp, path)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
-        raise OSError(exc.errno, exc.strerror, str(path)) from None
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+    except BaseException as exc:
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise OSError(exc.errno, exc.strerror, str(path)) from None
         raise
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM that arrive during the block are delivered as it ends, to the handlers they had.
+
+    Python runs signal handlers in the main thread only (elsewhere nothing is held); a handler that was not set
+    from Python cannot be put back, and its signal is not held."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    arrived: list[int] = []
+    held = [sig for sig in (signal.SIGINT, signal.SIGTERM) if signal.getsignal(sig) is not None]
+    previous = {sig: signal.signal(sig, lambda signum, frame: arrived.append(signum)) for sig in held}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        for signum in arrived:
+            signal.raise_signal(signum)
 
 
 def write_bytes_atomic(path: str | Path, data: bytes) -> None:

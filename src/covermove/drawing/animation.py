@@ -14,6 +14,7 @@ atomically: to a temporary file in the same folder, then renamed.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import warnings
@@ -42,6 +43,13 @@ FILL_ALPHA = 0.45  # the risk panel's fills
 TEXT_COLOURS = ("white", "black", "0.1", "0.15", "0.25", "0.35", "0.45", "0.75", "0.9")  # kept exact in a GIF
 TOP_INCHES = 0.72  # title and key above the panels
 BOTTOM_INCHES = 0.68  # axis label and caption below them
+SECONDS_PER_FRAME = 0.06
+SECONDS_PER_ROBOT_FRAME = 0.010
+"""Drawing and writing a GIF costs about 0.06 s per frame and 0.010 s more per robot and frame (measured on one
+core: baseline crossings of M1, 2–200 robots, 19–23 frames; 200 robots took 45 s and 1.4 GB)."""
+MAX_DRAWING_SECONDS = 60.0
+"""An animation whose estimated drawing time exceeds this is refused before it is drawn (about 260 robots over
+the 22 frames of an M1 crossing)."""
 
 
 def guard_discounts(scenario: Scenario, trajectory: Trajectory) -> np.ndarray:
@@ -82,6 +90,29 @@ def check_animation_path(path: str | os.PathLike[str]) -> Path:
     if suffix == ".mp4" and not _ffmpeg_available():
         raise CovermoveError(f"{path}: writing MP4 needs ffmpeg, which is not installed here (install it, or use .gif)")
     return path
+
+
+def drawing_seconds(frames: int, n_robots: int) -> float:
+    """The estimated time to draw and write an animation of ``frames`` frames of ``n_robots`` robots."""
+    return frames * (SECONDS_PER_FRAME + SECONDS_PER_ROBOT_FRAME * n_robots)
+
+
+def check_animation_size(frames: int, n_robots: int) -> None:
+    """Refuse, with the estimate, an animation that would take longer than :data:`MAX_DRAWING_SECONDS` to draw."""
+    seconds = drawing_seconds(frames, n_robots)
+    if seconds > MAX_DRAWING_SECONDS:
+        took = f"{seconds / 60:.0f} minutes" if seconds >= 90 else f"{seconds:.0f} s"
+        raise CovermoveError(
+            f"an animation of {n_robots:,} robots over {frames:,} frames would take about {took} to draw "
+            f"({SECONDS_PER_ROBOT_FRAME * 1000:.0f} ms per robot and frame; the limit is {MAX_DRAWING_SECONDS:.0f} s): "
+            "animate fewer robots or a shorter episode, or draw the trajectory figure (--plot)"
+        )
+
+
+def animation_frames(trajectory: Trajectory, path: str | os.PathLike[str]) -> int:
+    """The frames :func:`save_animation` draws: the start and one per step, and for an MP4 the held last frame."""
+    held = 0 if Path(path).suffix.lower() == ".gif" else round(HOLD_SECONDS * FPS)
+    return trajectory.steps + 1 + held
 
 
 def _ffmpeg_available() -> bool:
@@ -176,10 +207,13 @@ def save_animation(
     """Write the crossing as GIF (or MP4 with ffmpeg) to ``path``, atomically; returns the path.
 
     A GIF holds ``T + 1`` frames, the start and one per step; its last frame is shown for :data:`HOLD_SECONDS`
-    more before it loops. An MP4 repeats the last frame for as long.
+    more before it loops. An MP4 repeats the last frame for as long. An animation that would take too long to draw
+    is refused first (:func:`check_animation_size`). Interrupted (Ctrl-C), it stops at once and leaves no file.
     """
     path = check_animation_path(path)
+    check_animation_size(animation_frames(trajectory, path), trajectory.robot_positions.shape[1])
     gif = path.suffix.lower() == ".gif"
+    _import_writers()
 
     def save(tmp: str) -> None:  # the animation is built once its temporary file exists: a folder that cannot be
         # written is then one error, without matplotlib's warning about an animation deleted unsaved
@@ -188,9 +222,7 @@ def save_animation(
             colours = adversary_colours(scenario)
             writer = _gif_writer(fps, HOLD_SECONDS, [*TEXT_COLOURS, *colours, *_fill_colours(colours)])
         else:
-            from matplotlib.animation import FFMpegWriter
-
-            writer = FFMpegWriter(fps=fps, codec="h264")
+            writer = _ffmpeg_writer(fps)
         with warnings.catch_warnings():  # missing glyphs in odd names: draw anyway
             warnings.simplefilter("ignore", UserWarning)
             animation.save(tmp, writer=writer, dpi=DPI)
@@ -202,6 +234,17 @@ def save_animation(
     return path
 
 
+def _import_writers() -> None:
+    """Import what drawing and writing need before the temporary file exists: a Ctrl-C that lands in an import's
+    clean-up is lost (Python reports it as "Exception ignored" and goes on), and the imports take half a second."""
+    matplotlib()
+    from matplotlib import animation  # noqa: F401
+    from matplotlib.backends import backend_agg  # noqa: F401
+    from PIL import Image
+
+    Image.init()  # the GIF and PNG plugins, which Pillow imports on first save
+
+
 def _fill_colours(colours: list[str]) -> list[tuple[float, float, float]]:
     """The colours of the risk panel's fills on white, alone and where two overlap (later over earlier)."""
     from matplotlib.colors import to_rgb
@@ -210,6 +253,44 @@ def _fill_colours(colours: list[str]) -> list[tuple[float, float, float]]:
     alone = [FILL_ALPHA * c + (1 - FILL_ALPHA) for c in rgb]
     pairs = [FILL_ALPHA * rgb[k] + (1 - FILL_ALPHA) * alone[j] for j in range(len(rgb)) for k in range(j + 1, len(rgb))]
     return [tuple(float(v) for v in c) for c in alone + pairs]
+
+
+class _Abandoning:
+    """A movie writer that drops its file when the drawing stops on an exception (Ctrl-C included).
+
+    Matplotlib's own ``saving`` finishes the file in a ``finally``: on an interrupt it first encodes every frame
+    drawn so far (seconds to minutes for a large team) and, before the first frame, fails with an IndexError that
+    hides the interrupt. Here ``finish`` runs only when every frame is drawn; otherwise :meth:`abandon`, and the
+    exception goes on (the atomic writer then removes the temporary file)."""
+
+    @contextlib.contextmanager
+    def saving(self, fig: Any, outfile: Any, dpi: Any, *args: Any, **kwargs: Any) -> Any:
+        self.setup(fig, outfile, dpi, *args, **kwargs)
+        try:
+            with matplotlib().rc_context({"savefig.bbox": None}):
+                yield self
+        except BaseException as cause:
+            self.abandon(cause)
+            raise
+        self.finish()
+
+    def abandon(self, cause: BaseException) -> None:
+        """Drop what was written so far (``cause``: what stopped the drawing)."""
+
+
+def _ffmpeg_writer(fps: float) -> Any:
+    """Matplotlib's ffmpeg writer, whose ffmpeg is stopped (not waited for) when the drawing stops."""
+    from matplotlib.animation import FFMpegWriter
+
+    class AbandoningFFMpegWriter(_Abandoning, FFMpegWriter):
+        def abandon(self, cause: BaseException) -> None:
+            failed = self._proc.poll()  # ffmpeg stopped first: the pipe to it broke because it failed
+            self._proc.kill()
+            self._proc.communicate()
+            if failed and isinstance(cause, Exception):
+                raise subprocess.CalledProcessError(failed, self._proc.args)
+
+    return AbandoningFFMpegWriter(fps=fps, codec="h264")
 
 
 def _gif_writer(fps: float, hold_seconds: float, key_colours: list[Any]) -> Any:
@@ -225,7 +306,10 @@ def _gif_writer(fps: float, hold_seconds: float, key_colours: list[Any]) -> Any:
 
     keys = [round(255 * c) for colour in key_colours[:64] for c in to_rgb(colour)]
 
-    class HoldingPillowWriter(PillowWriter):
+    class HoldingPillowWriter(_Abandoning, PillowWriter):
+        def abandon(self, cause: BaseException) -> None:
+            self._frames = []
+
         def finish(self) -> None:
             frames = [frame.convert("RGB") for frame in self._frames]
             sample = [frames[0], frames[len(frames) // 2], frames[-1]]
