@@ -414,6 +414,134 @@ def test_export_builds_in_the_radius_it_is_given(exported, tmp_path):
     assert not all(np.array_equal(a[:, 0], b[:, 0]) for a, b in zip(in_team, by_itself, strict=True))
 
 
+def foreign(
+    path: Path,
+    *,
+    names=("robots", "adversaries", "speeds", "guards"),
+    element=None,
+    adversaries=3,
+    rank=2,
+    team="robots",
+    speed=1.0,
+    guard=0.0,
+    guard_type=None,
+    metadata=None,
+) -> Path:
+    """An ONNX model that is not an export: ``speeds = 0·robots + speed``, ``guards = 0·robots + guard``, with the
+    names, element type of ``robots``, adversary dimension, rank, team dimension and metadata given."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    from covermove.learning.deploy import MAX_SPEED_KEY
+
+    element = TensorProto.DOUBLE if element is None else element
+    guard_type = TensorProto.INT64 if guard_type is None else guard_type
+    dims = ["batch", team][:rank]
+    robots, zs, speeds, guards = names
+    dtype = np.float32 if element == TensorProto.FLOAT else np.float64
+    consts = [numpy_helper.from_array(np.array(v, dtype=dtype), f"c_{name}") for name, v in
+              (("zero", 0.0), ("speed", speed), ("guard", guard))]  # fmt: skip
+    nodes = [helper.make_node("Mul", [robots, "c_zero"], ["nothing"]),
+             helper.make_node("Add", ["nothing", "c_speed"], [speeds]),
+             helper.make_node("Add", ["nothing", "c_guard"], ["guard_value"]),
+             helper.make_node("Cast", ["guard_value"], [guards], to=guard_type)]  # fmt: skip
+    graph = helper.make_graph(
+        nodes, "foreign",
+        [helper.make_tensor_value_info(robots, element, dims),
+         helper.make_tensor_value_info(zs, TensorProto.DOUBLE, ["batch", adversaries])],
+        [helper.make_tensor_value_info(speeds, element, dims), helper.make_tensor_value_info(guards, guard_type, dims)],
+        consts,
+    )  # fmt: skip
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    helper.set_model_props(model, {MAX_SPEED_KEY: "3.0"} if metadata is None else metadata)
+    path.write_bytes(model.SerializeToString())
+    return path
+
+
+def test_onnx_policy_refuses_a_model_that_is_not_an_export(tmp_path):
+    """The inputs and outputs are exactly an export's (names, element types, ranks, a fixed adversary count, any batch
+    and team size), and the speed bound is known; anything else is one line on load."""
+    from onnx import TensorProto
+
+    from covermove.errors import CovermoveError
+    from covermove.learning.deploy import OnnxPolicy
+
+    assert OnnxPolicy(foreign(tmp_path / "ok.onnx")).n_adversaries == 3  # the shape of an export is accepted
+    cases = [
+        (
+            {"names": ("x", "adversaries", "speeds", "guards")},
+            "expected the inputs robots, adversaries, got x, adversaries",
+        ),
+        (
+            {"names": ("robots", "adversaries", "speeds", "guard")},
+            "expected the outputs speeds, guards, got speeds, guard",
+        ),
+        (
+            {"element": TensorProto.FLOAT},
+            r"robots must be a tensor\(double\) of rank 2 \(batch, …\), got tensor\(float\)",
+        ),
+        ({"rank": 1}, "of rank 2"),
+        ({"guard_type": TensorProto.INT32}, r"guards must be a tensor\(int64\)"),
+        ({"adversaries": "m"}, "adversaries must have a fixed count"),
+        ({"team": 4}, r"takes any batch and team size, but robots has the fixed shape \['batch', 4\]"),
+        ({"metadata": {}}, "records no covermove.max_speed"),
+        ({"metadata": {"covermove.max_speed": "fast"}}, "covermove.max_speed: expected a positive number, got 'fast'"),
+    ]
+    for k, (change, words) in enumerate(cases):
+        with pytest.raises(CovermoveError, match=words):
+            OnnxPolicy(foreign(tmp_path / f"{k}.onnx", **change))
+    assert OnnxPolicy(foreign(tmp_path / "given.onnx", metadata={}), max_speed=2.0).max_speed == 2.0
+
+
+@pytest.mark.parametrize(("change", "words"), [
+    ({"speed": 1e9}, r"returned the speed 1000000000\.0, outside \[0, max_speed = 3\]"),
+    ({"speed": float("nan")}, "returned the speed nan"),
+    ({"speed": -0.5}, "returned the speed -0.5"),
+    ({"guard": 3.0}, r"returned the guard 3, outside -1\.\.2"),
+    ({"guard": -2.0}, "returned the guard -2"),
+])  # fmt: skip
+def test_onnx_policy_refuses_outputs_outside_the_model(tmp_path, change, words):
+    """A foreign model's speed of 1e9 (or NaN, or a guard of an adversary that is not there) is an error, not an
+    action; a speed of exactly max_speed and no guard (-1) are actions."""
+    from covermove.errors import CovermoveError
+    from covermove.learning.deploy import OnnxPolicy
+
+    robots, adversaries = np.zeros((2, 4)), np.full((2, 3), 25.0)
+    speeds, guards = OnnxPolicy(foreign(tmp_path / "edge.onnx", speed=3.0, guard=-1.0))(robots, adversaries)
+    assert speeds.tolist() == [[3.0] * 4] * 2 and guards.tolist() == [[-1] * 4] * 2
+    with pytest.raises(CovermoveError, match=words):
+        OnnxPolicy(foreign(tmp_path / "bad.onnx", **change))(robots, adversaries)
+
+
+def test_onnx_policy_checks_the_positions_it_is_given(exported):
+    """NaN, infinite, empty or mis-shaped positions, and the wrong adversary count, are one-line errors (they were
+    onnxruntime's own errors, or garbage out); one state may be given as (n,) and (m,)."""
+    from covermove.errors import CovermoveError
+    from covermove.learning.deploy import OnnxPolicy
+
+    policy = OnnxPolicy(exported[1])
+    assert policy.max_speed == load_scenario("M3").max_speed and policy.n_adversaries == 3
+    z = np.array([25.0, 20.0, 30.0])
+    one = policy(np.array([0.0, 5.0]), z)
+    np.testing.assert_array_equal(one[1], policy(np.array([[0.0, 5.0]]), z[None])[1])
+    cases = [
+        (np.array([np.nan, 1.0]), z, "robots: positions must be finite, got nan"),
+        (np.array([np.inf, 1.0]), z, "robots: positions must be finite, got inf"),
+        (np.array([1.0, 2.0]), np.array([25.0, -np.inf, 30.0]), "adversaries: positions must be finite"),
+        (np.zeros((0, 3)), np.zeros((0, 3)), r"robots: no positions \(shape \(0, 3\)\)"),
+        (np.zeros((1, 0)), z[None], "robots: no positions"),
+        (np.zeros((2, 3, 4)), z, r"robots: expected positions \(k,\) or \(B, k\), got shape \(2, 3, 4\)"),
+        (np.zeros((1, 3)), np.zeros((1, 2)), "exported for 3 adversaries, got 2 position"),
+        (np.zeros((2, 3)), np.zeros((3, 3)), "2 state.s. of robots, 3 of adversaries"),
+        ("robots", z, "robots: expected numbers, got str"),
+    ]
+    for robots, adversaries, words in cases:
+        with pytest.raises(CovermoveError, match=words):
+            policy(robots, adversaries)
+    with pytest.raises(CovermoveError, match="exported for 3 adversaries and max_speed 3; M1 has 1 and 3"):
+        policy.closed_loop(load_scenario("M1"))
+
+
 def test_export_refuses_a_central_run_and_a_bad_suffix(tmp_path):
     from covermove.errors import CovermoveError
     from covermove.learning.export import export_onnx

@@ -3,9 +3,10 @@
 The graph takes ``robots`` ``(B, n)`` and ``adversaries`` ``(B, m)`` (float64; ``B`` and ``n`` dynamic) and gives
 ``speeds`` ``(B, n)`` (float64) and ``guards`` ``(B, n)`` (int64): the speed head's deterministic choice (an atom,
 or the Beta's mode; a categorical's argmax for D-PPO) and the guard of the highest score. Only that path is
-exported — sampling and the log-gamma of the densities are training-time operations. Each robot's outputs depend on
-its own observation only, so a robot can run the file on its own view. onnxruntime alone runs it
-(:class:`covermove.learning.deploy.OnnxPolicy`), without torch.
+exported — sampling and the log-gamma of the densities are training-time operations. Each robot's outputs depend
+on its own observation only, so a robot can run the file on its own view. onnxruntime alone runs it
+(:class:`covermove.learning.deploy.OnnxPolicy`), without torch. The file records the scenario's ``max_speed``
+(metadata ``covermove.max_speed``), the bound its speeds are checked against.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from torch import nn
 
 from covermove.errors import CovermoveError
 from covermove.learning.agent import zone_edge_speeds
+from covermove.learning.deploy import MAX_SPEED_KEY
 from covermove.learning.distributions import ActionDistribution
 from covermove.learning.shared import SharedAgent
 
@@ -70,9 +72,19 @@ def export_onnx(run_dir: str | Path, path: str | Path, observe_radius: float | N
     actor = DeterministicActor(agent).eval()
     n, m = max(2, agent.scenario.n_robots), agent.scenario.n_adversaries
     example = (torch.zeros((2, n), dtype=torch.float64), torch.zeros((2, m), dtype=torch.float64))
-    buffer = _export_bytes(actor, example)
+    buffer = _with_metadata(_export_bytes(actor, example), {MAX_SPEED_KEY: repr(float(agent.scenario.max_speed))})
     write_bytes_atomic(path, buffer)
     return path
+
+
+def _with_metadata(model: bytes, entries: dict[str, str]) -> bytes:
+    """The ONNX model with ``entries`` in its metadata (what :class:`~covermove.learning.deploy.OnnxPolicy` checks
+    the outputs against)."""
+    import onnx
+
+    proto = onnx.load_from_string(model)
+    onnx.helper.set_model_props(proto, entries)
+    return proto.SerializeToString()
 
 
 def _export_bytes(actor: nn.Module, example: tuple[torch.Tensor, torch.Tensor]) -> bytes:
