@@ -542,6 +542,38 @@ def test_onnx_policy_checks_the_positions_it_is_given(exported):
         policy.closed_loop(load_scenario("M1"))
 
 
+def test_a_team_too_large_for_the_shared_encoder_is_refused_at_once(exported):
+    """The encoder's (B, n, n) teammate tensors grow with the square of the team: 10,000 robots would need about 30
+    GiB on M3 and are refused with the estimate before any tensor is built, by the policy, by ``observe`` and on the
+    command line; the sizes people use (hundreds of robots, 64 in a batch of 256 placements) pass."""
+    import time
+
+    from covermove.errors import CovermoveError
+    from covermove.learning.policy import LearnedPolicy
+    from covermove.learning.runs import load_agent
+    from covermove.learning.shared import ACTING_MEMORY_LIMIT_BYTES, acting_bytes
+
+    run, _ = exported
+    assert acting_bytes(1, 10_000, 3) / 2**30 == pytest.approx(29.8, abs=0.05)
+    assert acting_bytes(1, 500, 3) < acting_bytes(256, 64, 3) < ACTING_MEMORY_LIMIT_BYTES
+    start = time.perf_counter()
+    with pytest.raises(CovermoveError, match=r"acting for 10,000 robots needs about 29\.8 GiB .* the limit is 4 GiB"):
+        LearnedPolicy(run, load_scenario("M3", n_robots=10_000))
+    agent, _ = load_agent(run)
+    with pytest.raises(CovermoveError, match=r"acting for 256 states of 300 robots needs about 6\.9 GiB"):
+        agent.observe(np.zeros((256, 300)), np.tile(load_scenario("M3").reference_positions, (256, 1)))
+    assert time.perf_counter() - start < 5
+    LearnedPolicy(run, load_scenario("M3", n_robots=300))
+    agent.check_acting_size(256, 64)
+    out = subprocess.run([sys.executable, "-m", "covermove.cli", "solve", "M3", "--robots", "10000", "--method",
+                          f"policy:{run}"], capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert out.returncode == 2 and out.stdout == "", out.stderr
+    assert out.stderr.count("\n") == 1 and "needs about 29.8 GiB" in out.stderr, out.stderr
+    out = subprocess.run([sys.executable, "-m", "covermove.cli", "evaluate", str(run), "--robots", "10000"],
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr  # team sizes 1..64 (before any work)
+
+
 def test_export_refuses_a_central_run_and_a_bad_suffix(tmp_path):
     from covermove.errors import CovermoveError
     from covermove.learning.export import export_onnx

@@ -481,6 +481,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from covermove.errors import CovermoveError
     from covermove.learning import evaluation
     from covermove.learning.runs import check_device, load_agent
+    from covermove.learning.shared import SharedAgent
 
     check_device(args.device)
     agent, config = load_agent(args.run_dir, args.device)
@@ -491,7 +492,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         agent.observe_radius = args.observe_radius if args.observe_radius != float("inf") else None
     sizes = args.robots if args.robots is not None else (config.team_sizes or (scenario.n_robots,))
     sizes = (sizes,) if isinstance(sizes, int) else sizes
-    summaries = []
+    worlds = []  # every size is checked before any reference is computed
     for n in sizes:
         each = scenario if n == scenario.n_robots else scenario.with_overrides(n_robots=n)
         why = agent.accepts(each)
@@ -501,6 +502,15 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             rows = evaluation.placements(each, args.max_placements, seed=0)
         else:
             rows = np.array([each.reference_positions], dtype=np.float64)
+        if isinstance(agent, SharedAgent):
+            try:
+                agent.check_acting_size(len(rows), n)
+            except CovermoveError as exc:
+                more = " (or --max-placements)" if len(rows) > 1 else ""
+                raise CovermoveError(f"{args.run_dir}: {exc}{more}") from None
+        worlds.append((n, each, rows))
+    summaries = []
+    for n, each, rows in worlds:
         method = args.reference
         if method not in ("auto", *references.PREFERENCE):
             known = ", ".join(("auto", *references.PREFERENCE))

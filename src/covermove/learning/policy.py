@@ -15,6 +15,7 @@ import numpy as np
 
 from covermove.errors import CovermoveError
 from covermove.learning.runs import load_agent
+from covermove.learning.shared import SharedAgent
 from covermove.route import cost
 from covermove.route.scenario import Scenario
 from covermove.route.trajectory import simulate
@@ -31,6 +32,11 @@ class LearnedPolicy:
         if scenario is not None:
             self.check_scenario(scenario)
             self.scenario = scenario
+        if isinstance(self.agent, SharedAgent):  # a huge team: refused now, not in torch at the first step
+            try:
+                self.agent.check_acting_size(1, self.scenario.n_robots)
+            except CovermoveError as exc:
+                raise CovermoveError(f"{self.run_dir}: {exc}") from None
 
     def check_scenario(self, scenario: Scenario) -> None:
         """The policy acts only on the problem it was trained for: the same route, adversaries and speeds (and, for a

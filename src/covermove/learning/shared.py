@@ -38,11 +38,25 @@ import numpy as np
 import torch
 from torch import nn
 
+from covermove.errors import CovermoveError
 from covermove.learning.agent import Context, TeamAgent
 from covermove.learning.config import CRITIC_ENCODERS, CRITICS, TEAMMATE_POOLS
 from covermove.learning.distributions import ActionDistribution, SpeedHead
 from covermove.learning.networks import Activation, SparseLinear, SparseObs, activate, linear, pool, weighted_hot_cells
 from covermove.route.scenario import Scenario
+
+ACTING_MEMORY_LIMIT_BYTES = 4 * 2**30
+"""A shared policy refuses at once to act for teams whose encoder would need more memory than this."""
+
+
+def acting_bytes(batch: int, n_robots: int, n_adversaries: int, views: int = 1) -> int:
+    """The estimated peak memory of one act of the shared policy on ``batch`` states of ``n_robots`` robots.
+
+    Its encoder builds ``(B, n, n)`` teammate tensors (offsets, weights, their cells) and ``(B, n, m, 2n)`` pair
+    entries: about ``140 + 60·m`` bytes per state, robot and teammate for each view it builds (the actor's, and the
+    critic's where a central critic sees more). Measured peaks (``ru_maxrss``, B = 1–64, n = 200–2,000): one view
+    195–203 bytes at m = 1 (estimate 200) and 307–319 at m = 3 (320); two views 292–323 (400) and 476–499 (640)."""
+    return views * batch * n_robots * n_robots * (140 + 60 * n_adversaries)
 
 
 def adversary_descriptors(scenario: Scenario) -> torch.Tensor:
@@ -227,9 +241,25 @@ class SharedAgent(TeamAgent):
         team = 2 * hidden + 1 if critic == "central" else hidden
         self.value_out = nn.Sequential(linear(team, hidden), Activation(), linear(hidden, 1, 1.0))
 
+    def check_acting_size(self, batch: int, n_robots: int, radius: bool = False) -> None:
+        """Refuse, with the estimate, to act for ``batch`` states of ``n_robots`` robots where the encoder's
+        teammate tensors would exceed :data:`ACTING_MEMORY_LIMIT_BYTES` (``radius``: each state has its own)."""
+        views = 2 if self.critic_kind == "central" and (radius or self.observe_radius is not None) else 1
+        need = acting_bytes(batch, n_robots, self.scenario.n_adversaries, views)
+        if need > ACTING_MEMORY_LIMIT_BYTES:
+            states = f"{batch:,} states of " if batch > 1 else ""
+            raise CovermoveError(
+                f"a shared policy acting for {states}{n_robots:,} robots needs about {need / 2**30:,.1f} GiB (each "
+                f"robot sees every teammate: memory grows with the square of the team); the limit is "
+                f"{ACTING_MEMORY_LIMIT_BYTES / 2**30:.0f} GiB: use fewer robots" + (" or states" if batch > 1 else "")
+            )
+
     def observe(
         self, robots: np.ndarray, adversaries: np.ndarray, radius: np.ndarray | None = None
     ) -> tuple[Any, Context]:
+        shape = np.shape(robots)
+        if len(shape) == 2:  # before any (B, n, n) tensor is built
+            self.check_acting_size(shape[0], shape[1], radius is not None)
         device = self.device
         r = torch.as_tensor(np.asarray(robots, dtype=np.float64), device=device)
         z = torch.as_tensor(np.asarray(adversaries, dtype=np.float64), device=device)
