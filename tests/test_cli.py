@@ -219,10 +219,11 @@ ERRORS = {
     "plan guards not numbers": ["simulate", "M1", "--robots", "2", "--plan", "guards_text.json"],
     "max-transitions nan": ["solve", "M1", "--max-transitions", "nan"],
     "move outside horizon": ["solve", "M1", "--move", "100:25"],
-    "empty file name: --animate": ["solve", "M1", "--robots", "2", "--method", "full-speed", "--animate", ""],
-    "empty file name: --plot": ["solve", "M1", "--robots", "2", "--method", "full-speed", "--plot", ""],
-    "empty file name: plot --out": ["plot", "M1", "--out", ""],
-    "--animate in a file's folder": [
+    "empty name: --animate": ["solve", "M1", "--robots", "2", "--method", "full-speed", "--animate", ""],
+    "empty name: --plot": ["solve", "M1", "--robots", "2", "--method", "full-speed", "--plot", ""],
+    "empty name: plot --out": ["plot", "M1", "--out", ""],
+    "empty name: compare --out": ["compare", "M1", "--methods", "full-speed", "--out", ""],
+    "--animate under a file": [
         "solve",
         "M1",
         "--robots",
@@ -232,7 +233,7 @@ ERRORS = {
         "--animate",
         "bad.json/x.gif",
     ],
-    "--plot in a file's folder": ["simulate", "M1", "--robots", "2", "--speeds", "3,3", "--plot", "bad.json/a/x.png"],
+    "--plot under a file": ["simulate", "M1", "--robots", "2", "--speeds", "3,3", "--plot", "bad.json/a/x.png"],
     "two moves at one step": ["solve", "M1", "--method", "exact", "--move", "5:22", "--move", "5:28"],
     "max_steps not an integer": ["solve", "max_steps_float.toml"],
 }
@@ -265,11 +266,11 @@ def test_bad_input_is_one_line_and_status_2(error_folder, case):
     assert lines[0].startswith("covermove"), out.stderr
     assert "Traceback" not in out.stderr
     assert set(error_folder.iterdir()) == before  # nothing written, no partial file
-    if case == "plot suffix before solving" or case.startswith("empty file name") or "folder" in case:
+    if case == "plot suffix before solving" or case.startswith("empty name") or "under a file" in case:
         assert out.stdout == ""  # refused before any result is printed
-    if case.startswith("empty file name"):
-        assert lines[0].endswith(": an empty file name"), lines[0]
-    if "folder" in case:
+    if case.startswith("empty name"):
+        assert lines[0].endswith((": an empty file name", ": an empty folder name")), lines[0]
+    if "under a file" in case:
         assert lines[0].endswith(": bad.json is not a folder"), lines[0]
     if case == "too large":
         assert "states" in out.stderr and "GiB" in out.stderr

@@ -568,8 +568,11 @@ def cmd_curves(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from covermove.compare import compare
+    from covermove.errors import CovermoveError
     from covermove.methods import all_options
 
+    if not args.out.strip():
+        raise CovermoveError("--out: an empty folder name")
     methods = [m for m in args.methods.split(",") if m]
     options = {name: getattr(args, name) for name in all_options() if getattr(args, name, None) is not None}
     compare(args.scenarios, methods, out=Path(args.out), n_robots=args.robots, **options)
