@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -222,6 +223,22 @@ ERRORS = {
     "groups of 1000 robots": ["solve", "M1", "--robots", "1000", "--groups", "64", "--method", "groups"],
     "1,741,630 splits": ["solve", "M1", "--robots", "64", "--groups", "64", "--method", "groups"],
     "move outside horizon": ["solve", "M1", "--move", "100:25"],
+    "empty name: --animate": ["solve", "M1", "--robots", "2", "--method", "full-speed", "--animate", ""],
+    "empty name: --plot": ["solve", "M1", "--robots", "2", "--method", "full-speed", "--plot", ""],
+    "empty name: plot --out": ["plot", "M1", "--out", ""],
+    "empty name: compare --out": ["compare", "M1", "--methods", "full-speed", "--out", ""],
+    "--animate under a file": [
+        "solve",
+        "M1",
+        "--robots",
+        "2",
+        "--method",
+        "full-speed",
+        "--animate",
+        "bad.json/x.gif",
+    ],
+    "--plot under a file": ["simulate", "M1", "--robots", "2", "--speeds", "3,3", "--plot", "bad.json/a/x.png"],
+    "two moves at one step": ["solve", "M1", "--method", "exact", "--move", "5:22", "--move", "5:28"],
     "max_steps not an integer": ["solve", "max_steps_float.toml"],
 }
 
@@ -253,13 +270,20 @@ def test_bad_input_is_one_line_and_status_2(error_folder, case):
     assert lines[0].startswith("covermove"), out.stderr
     assert "Traceback" not in out.stderr
     assert set(error_folder.iterdir()) == before  # nothing written, no partial file
-    if case == "plot suffix before solving":
+    if case == "plot suffix before solving" or case.startswith("empty name") or "under a file" in case:
         assert out.stdout == ""  # refused before any result is printed
     if case in ("too large", "groups of 1000 robots", "1,741,630 splits"):
         assert "refused" in out.stderr and "solving" not in out.stderr
         assert seconds < 10  # refused before any work (the start-up of Python included)
     if case == "too large":
         assert "states" in out.stderr and "GiB" in out.stderr
+    if case.startswith("empty name"):
+        assert lines[0].endswith((": an empty file name", ": an empty folder name")), lines[0]
+    if "under a file" in case:
+        assert lines[0].endswith(": bad.json is not a folder"), lines[0]
+    if case == "two moves at one step":
+        assert "--move: step 5 is given twice (22 and 28)" in lines[0]
+        assert seconds < 10  # refused before solving
     if ERRORS[case][1].endswith(".toml"):
         assert ERRORS[case][1] in lines[0]  # the message names the file
 
@@ -274,6 +298,24 @@ def test_the_json_says_which_kernel_ran(tmp_path):
         runs[kernel] = json.loads(proc.stdout)
     assert runs["auto"]["details"]["kernel"] == "numpy" and runs["numba"]["details"]["kernel"] == "numba"
     assert runs["auto"]["trajectory"] == runs["numba"]["trajectory"] and runs["auto"]["cost"] == runs["numba"]["cost"]
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_a_read_only_folder_is_one_line_before_solving(tmp_path):
+    folder = tmp_path / "read-only"
+    folder.mkdir()
+    folder.chmod(0o555)
+    try:
+        for flag, name in (("--animate", "x.gif"), ("--plot", "x.png")):
+            out = covermove(
+                "solve", "M1", "--robots", "2", "--method", "full-speed", flag, str(folder / name), cwd=tmp_path
+            )
+            assert out.returncode == 2 and out.stdout == "", out.stderr
+            why = f"cannot write into {folder} (no permission, or a read-only file system)"
+            assert out.stderr == f"covermove: error: {flag}: {folder / name}: {why}\n"
+    finally:
+        folder.chmod(0o755)
+    assert list(folder.iterdir()) == []
 
 
 def test_solve_with_a_moving_adversary_replans(tmp_path):
@@ -302,3 +344,28 @@ def test_compare_keeps_outputs_inside_the_folder_and_reports_methods_that_do_not
     odd_exact = next(r for r in rows if r["scenario"] == "../escape" and r["method"] == "exact")
     assert "speed-levels" in odd_exact["refused"]  # non-integer vmax: exact needs a lattice, the run goes on
     assert (out / "escape_full-speed.json").is_file() and (out / "M1_exact.json").is_file()
+
+
+def test_compare_keeps_a_result_per_method_where_their_names_flatten_to_one(tmp_path):
+    """``policy:runs/a`` and ``policy:runs_a`` both flatten to ``policy_runs_a``: each keeps its own plan and figure
+    (the second used to overwrite the first), and ``costs.json`` names each row's file."""
+    import shutil
+
+    from covermove import reproduction
+
+    shipped = Path(reproduction.__file__).parent / "shipped"
+    (tmp_path / "runs").mkdir()
+    shutil.copytree(shipped / "M1-dppo-seed0", tmp_path / "runs" / "a")
+    shutil.copytree(shipped / "M1-hppo-seed0", tmp_path / "runs_a")
+    proc = covermove("compare", "M1", "--methods", "policy:runs/a,policy:runs_a", "--out", "R", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    rows = json.loads((tmp_path / "R" / "costs.json").read_text())
+    assert [r["file"] for r in rows] == ["M1_policy_runs_a.json", "M1_policy_runs_a-2.json"]
+    for row in rows:
+        result = json.loads((tmp_path / "R" / row["file"]).read_text())
+        assert result["method"] == row["method"] and result["details"]["run_dir"] == row["method"][len("policy:") :]
+        assert result["cost"] == row["cost"]
+        assert complete_png(tmp_path / "R" / row["file"].replace(".json", ".png"))
+    assert rows[0]["cost"] != rows[1]["cost"]  # two different teams: a lost result would show
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["R", "runs", "runs_a"]
+    assert leftovers(tmp_path / "R") == []

@@ -7,12 +7,14 @@ Methods and their options come from the method registry (:mod:`covermove.methods
 from __future__ import annotations
 
 import argparse
+import contextlib
 import itertools
 import json
 import os
 import signal
 import sys
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -106,6 +108,13 @@ def _set(values: tuple[float, ...]) -> str:
 def _report(result: Any, args: argparse.Namespace) -> None:
     from covermove.errors import CovermoveError
 
+    if getattr(args, "animate", None) is not None:  # before any output: too large to draw is refused at once
+        from covermove.drawing.animation import animation_frames, check_animation_size
+
+        try:
+            check_animation_size(animation_frames(result.trajectory, args.animate), result.scenario.n_robots)
+        except CovermoveError as exc:
+            raise CovermoveError(f"--animate: {exc}") from None
     if args.json:
         try:
             text = json.dumps(result.to_json(), allow_nan=False)
@@ -131,40 +140,75 @@ def _report(result: Any, args: argparse.Namespace) -> None:
             )
         if result.lower_bound is not None and result.finished:
             print(f"  lower bound {result.lower_bound:.4f}, gap {result.gap:.2e}")
-    if args.plot:
+    if args.plot is not None:
         from covermove.drawing.plots import plot_trajectory
 
         label = result.method + (f" ({result.details['mode']})" if "mode" in result.details else "")
         _save_plot(plot_trajectory(result.scenario, result.trajectory, method=label), args.plot)
-    if getattr(args, "animate", None):
+    if getattr(args, "animate", None) is not None:
         from covermove.drawing.animation import save_animation
 
-        save_animation(result.scenario, result.trajectory, args.animate, method=result.method)
+        with _terminate_as_interrupt():  # SIGTERM (timeout, kill) too removes the half-drawn file
+            save_animation(result.scenario, result.trajectory, args.animate, method=result.method)
         print(f"wrote {args.animate}", file=sys.stderr)
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread as Ctrl-C raises ``KeyboardInterrupt`` (``signum`` says which)."""
+
+    signum = signal.SIGTERM
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt() -> Iterator[None]:
+    """SIGTERM interrupts the block as Ctrl-C does, so that its files are cleaned up (exit status 143)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum: int, frame: Any) -> None:
+        raise _Terminated
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _check_plot_path(args: argparse.Namespace) -> None:
     """Refuse a --plot or --animate file that cannot be written, before any work is done."""
     from covermove.errors import CovermoveError
+    from covermove.files import check_writable
 
-    if getattr(args, "plot", None):
+    if getattr(args, "plot", None) is not None:
         _check_figure_path(args.plot, "--plot")
-    if getattr(args, "animate", None):
+    if getattr(args, "animate", None) is not None:
         from covermove.drawing.animation import check_animation_path
 
         try:
-            check_animation_path(args.animate)
+            if not args.animate:
+                raise CovermoveError("an empty file name")
+            check_writable(check_animation_path(args.animate))
         except CovermoveError as exc:
             raise CovermoveError(f"--animate: {exc}") from None
 
 
 def _check_figure_path(path: str, flag: str) -> None:
-    """A figure file's name must end in a format matplotlib writes; the error names the flag that gave it."""
+    """A figure file's name must end in a format matplotlib writes, in a folder that can be written; the error
+    names the flag that gave it."""
     from covermove.drawing.plots import SAVE_FORMATS
     from covermove.errors import CovermoveError
+    from covermove.files import check_writable
 
+    if not path:
+        raise CovermoveError(f"{flag}: an empty file name")
     if Path(path).suffix.lower() not in SAVE_FORMATS:
         raise CovermoveError(f"{flag}: {path}: unsupported figure format (use {', '.join(SAVE_FORMATS)})")
+    try:
+        check_writable(path)
+    except CovermoveError as exc:
+        raise CovermoveError(f"{flag}: {exc}") from None
 
 
 def _method_options(args: argparse.Namespace, spec: str) -> dict[str, Any]:
@@ -272,6 +316,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_plot(args: argparse.Namespace) -> int:
     from covermove.drawing import plots
 
+    _check_figure_path(args.out, "--out/-o")
     if args.plan:
         scenario, trajectory = _plan_trajectory(args, _load_plan(args.plan))
         fig = plots.plot_trajectory(scenario, trajectory)
@@ -424,6 +469,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from covermove.learning import evaluation
     from covermove.learning.devices import check_device
     from covermove.learning.runs import load_agent
+    from covermove.learning.shared import SharedAgent
 
     check_device(args.device)
     if args.reference not in ("auto", *ruler.PREFERENCE):
@@ -446,6 +492,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         rows = evaluation.placements(scenario, args.max_placements, seed=0)
     else:
         rows = np.array([scenario.reference_positions], dtype=np.float64)
+    if isinstance(agent, SharedAgent):  # every size is checked before any reference is computed
+        for each in scenarios:
+            try:
+                agent.check_acting_size(len(rows), each.n_robots)
+            except CovermoveError as exc:
+                more = " (or --max-placements)" if len(rows) > 1 else ""
+                raise CovermoveError(f"{args.run_dir}: {exc}{more}") from None
     say = lambda line: print(line, file=sys.stderr)  # noqa: E731
     references = {
         each.n_robots: ruler.references(each, rows, args.reference, ruler.EVALUATE_SECONDS, not args.json, say)
@@ -498,8 +551,11 @@ def cmd_curves(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from covermove.compare import compare
+    from covermove.errors import CovermoveError
     from covermove.methods import all_options
 
+    if not args.out.strip():
+        raise CovermoveError("--out: an empty folder name")
     methods = [m for m in args.methods.split(",") if m]
     options = {name: getattr(args, name) for name in all_options() if getattr(args, name, None) is not None}
     compare(args.scenarios, methods, out=Path(args.out), n_robots=args.robots, **options)
@@ -617,7 +673,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--move",
         action="append",
         metavar="STEP:Z1,…",
-        help="move the adversaries at STEP (repeatable): closed-loop methods re-plan, others keep their plan",
+        help="move the adversaries at STEP (repeatable, one move per step): closed-loop methods re-plan, others keep "
+        "their plan",
     )
     output_args(p)
     p.set_defaults(func=cmd_solve)
@@ -749,7 +806,7 @@ def _main(argv: list[str] | None) -> int:
     except (RecursionError, MemoryError) as exc:
         print(f"covermove: error: input too large or nested too deeply ({type(exc).__name__})", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM where a command turns it into this (reproduce)
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM where a command turns it into this (reproduce, --animate)
         signum = getattr(exc, "signum", signal.SIGINT)
         print(f"covermove: interrupted ({signal.Signals(signum).name})", file=sys.stderr)
         return 128 + signum
