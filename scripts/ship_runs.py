@@ -52,9 +52,17 @@ def train(job: dict) -> dict:
     return {**job, "summary": summary}
 
 
-def ship(job: dict, command: str, commit: str) -> Path:
+def run_command(job: dict) -> str:
+    """The command that trains this run alone, with its budget and training seed (and ships every run)."""
+    row = job["name"].rsplit("-seed", 1)[0]
+    seed = f" --seed {row}={job['seed']}" if job["seed"] != int(job["shipped_as"].rsplit("seed", 1)[1]) else ""
+    return f"python scripts/ship_runs.py --minutes {job['scenario']}={job['minutes']:g}{seed} --only {job['name']}"
+
+
+def ship(job: dict, shipped_by: str, commit: str) -> Path:
     """Copy a trained run into the package, with its actor in half precision and its provenance."""
-    from covermove.learning.runs import load_agent, read_json, save_policy
+    from covermove.files import read_json
+    from covermove.learning.runs import load_agent, save_policy
 
     source = Path(job["work"]) / job["name"]
     target = SHIPPED / job["shipped_as"]  # the quick protocol's job: its seed index (the training seed is recorded)
@@ -67,7 +75,8 @@ def ship(job: dict, command: str, commit: str) -> Path:
     save_policy(agent, target / "policy.pt")
     evaluation = read_json(source / "evaluation.json")
     provenance = {
-        "command": command,
+        "command": run_command(job),  # what trains this run; the invocation that shipped it may have trained others
+        "shipped_by": shipped_by,
         "commit": commit,
         "date": time.strftime("%Y-%m-%d", time.gmtime()),
         "machine": f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}",

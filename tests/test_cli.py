@@ -240,6 +240,9 @@ ERRORS = {
     "--plot under a file": ["simulate", "M1", "--robots", "2", "--speeds", "3,3", "--plot", "bad.json/a/x.png"],
     "two moves at one step": ["solve", "M1", "--method", "exact", "--move", "5:22", "--move", "5:28"],
     "max_steps not an integer": ["solve", "max_steps_float.toml"],
+    "simulate --plan a FIFO": ["simulate", "M1", "--robots", "2", "--plan", "plan.fifo"],
+    "plot --plan a FIFO": ["plot", "M1", "--robots", "2", "--plan", "plan.fifo", "--out", "x.png"],
+    "plan with NaN": ["simulate", "M1", "--robots", "2", "--plan", "nan.json"],
 }
 
 
@@ -252,6 +255,8 @@ def error_folder(tmp_path_factory):
     (folder / "speeds_number.json").write_text('{"speeds": 5}')
     (folder / "empty_positions.json").write_text('{"speeds": [[3, 3]], "positions": []}')
     (folder / "guards_text.json").write_text('{"speeds": [[3, 3]], "guards": [["a", 0]]}')
+    (folder / "nan.json").write_text('{"speeds": [[3, NaN]]}')  # Python's json writes it; it is not JSON
+    os.mkfifo(folder / "plan.fifo")  # nothing ever writes into it: a reader would block forever
     (folder / "max_steps_float.toml").write_text(
         M1_TOML.replace("guard_strength = 0.6", "guard_strength = 0.6\nmax_steps = 1e30")
     )
@@ -272,6 +277,8 @@ def test_bad_input_is_one_line_and_status_2(error_folder, case):
     assert set(error_folder.iterdir()) == before  # nothing written, no partial file
     if case == "plot suffix before solving" or case.startswith("empty name") or "under a file" in case:
         assert out.stdout == ""  # refused before any result is printed
+    if "FIFO" in case:
+        assert lines[0].endswith("plan.fifo: not a regular file") and seconds < 10
     if case in ("too large", "groups of 1000 robots", "1,741,630 splits"):
         assert "refused" in out.stderr and "solving" not in out.stderr
         assert seconds < 10  # refused before any work (the start-up of Python included)

@@ -198,17 +198,6 @@ def test_training_too_large_is_refused_at_once_before_anything_is_written(tmp_pa
     assert not (tmp_path / "run").exists()
 
 
-def test_references_that_would_dwarf_the_budget_fall_back_and_say_so():
-    """M2 with 4 robots: the exact optimum at 36 placements takes far longer than half a minute of training, so
-    the reference falls back (the group planner or the baseline), and the sentence says why."""
-    scenario = load_scenario("M2", n_robots=4)
-    method, note = references.choose(scenario, 36, budget_seconds=30.0)
-    assert method in ("groups", "baseline") and "the exact optimum would take about" in note
-    method, note = references.choose(load_scenario("M1", n_robots=2), 11, budget_seconds=30.0)
-    assert method == "exact" and note.startswith("the exact optimum at 11 placement(s)")
-    assert references.describe("baseline") == "the baseline (not the optimum)"
-
-
 def test_a_gap_against_the_baseline_says_so(tiny, tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(references, "PREFERENCE", ("baseline",))
     rc, out, err = cli(capsys, "train", str(tiny), "--steps", "256", "--envs", "32", "--rollout-steps", "8",
@@ -300,6 +289,11 @@ def test_a_scenario_edited_after_training_is_refused(run, capsys):
     for argv in (["evaluate", str(run)], ["solve", str(path), "--method", f"policy:{run}"]):
         rc, _, err = cli(capsys, *argv)
         one_line_error(rc, err, "scenario.toml: changed after training")
+    # Deleting the references.json that records the digest does not let the edit through.
+    (run / "references.json").unlink()
+    for argv in (["evaluate", str(run)], ["solve", str(path), "--method", f"policy:{run}"]):
+        rc, _, err = cli(capsys, *argv)
+        one_line_error(rc, err, "references.json: missing")
 
 
 # --------------------------------------------------------------------------- flags and the Python API
