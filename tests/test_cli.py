@@ -243,6 +243,7 @@ ERRORS = {
     "simulate --plan a FIFO": ["simulate", "M1", "--robots", "2", "--plan", "plan.fifo"],
     "plot --plan a FIFO": ["plot", "M1", "--robots", "2", "--plan", "plan.fifo", "--out", "x.png"],
     "plan with NaN": ["simulate", "M1", "--robots", "2", "--plan", "nan.json"],
+    "compare a method twice": ["compare", "M1", "--methods", "exact,exact"],  # it would overwrite its own files
 }
 
 
@@ -376,3 +377,23 @@ def test_compare_keeps_a_result_per_method_where_their_names_flatten_to_one(tmp_
     assert rows[0]["cost"] != rows[1]["cost"]  # two different teams: a lost result would show
     assert sorted(p.name for p in tmp_path.iterdir()) == ["R", "runs", "runs_a"]
     assert leftovers(tmp_path / "R") == []
+
+
+# --------------------------------------------------------------------------- a closed pipe
+
+
+@pytest.mark.parametrize("command", [["scenarios"], ["solve", "M1", "--json"]])
+def test_output_into_a_closed_pipe_ends_quietly(command):
+    read, write = os.pipe()
+    os.close(read)  # the reader has gone before the first byte (as `| head -1` after its line)
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "covermove.cli", *command],
+            stdout=write,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=60,
+        )
+    finally:
+        os.close(write)
+    assert proc.returncode == 141 and proc.stderr == ""

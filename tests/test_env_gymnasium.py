@@ -11,7 +11,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode
 
-import covermove  # noqa: F401  (registers covermove/Route-v0)
+import covermove  # registers covermove/Route-v0
 from covermove.envs.route import RouteEnv, RouteVectorEnv
 from covermove.errors import CovermoveError, PlanError, ScenarioError
 from covermove.route.scenario import load_scenario
@@ -469,3 +469,41 @@ def test_info_has_the_same_keys_at_reset_and_step(action_mode):
     assert first["reset_only"].dtype == bool and not first["reset_only"].any()
     for key in first:
         assert np.shape(first[key]) == np.shape(info[key]) and first[key].dtype == info[key].dtype, key
+
+
+def test_environment_inputs_are_clean_errors():
+    """Vector sizes, horizons, masks, reset options and out-of-range PettingZoo guards."""
+    for bad in ("abc", None, 1.5, True, 0, 10**30):
+        with pytest.raises(CovermoveError, match="num_envs"):
+            RouteVectorEnv(bad, "M1")
+    for bad in (0, -5, "x"):
+        with pytest.raises(CovermoveError, match="max_episode_steps"):
+            RouteVectorEnv(2, "M1", max_episode_steps=bad)
+    envs = RouteVectorEnv(2, "M1")
+    envs.reset(seed=0)
+    for mask in ([True], "abc", np.array([1, 0])):
+        with pytest.raises(CovermoveError, match="mask"):
+            envs.move_adversaries([25], mask=mask)
+    env = RouteEnv("M1")
+    with pytest.raises(CovermoveError, match="dict"):
+        env.reset(options=[1, 2])
+    with pytest.raises(CovermoveError, match="adversary_positions"):
+        env.reset(options={"positions": [25]})
+    pz = covermove.parallel_env("M1", n_robots=1)
+    pz.reset(seed=0)
+    with pytest.raises(CovermoveError, match="guard"):
+        pz.step({"robot_0": {"speed": np.array([1.0], np.float32), "guard": 1e300}})
+    discrete = RouteEnv("M1", action_mode="discrete")
+    discrete.reset(seed=0)
+    with pytest.raises(CovermoveError, match="integers"):
+        discrete.step(np.array([1.5, 1, 1, 0, 0, 0]))
+
+
+def test_reset_only_rows_ignore_their_actions_in_discrete_mode():
+    """The step after an episode ends only resets: even an invalid action in that row is ignored."""
+    envs = RouteVectorEnv(2, "M1", n_robots=1, action_mode="discrete", max_episode_steps=1)
+    envs.reset(seed=0)
+    envs.step(np.array([[1, 0], [1, 0]]))
+    assert envs.autoreset_mask.all()
+    _, rewards, *_ = envs.step(np.array([[1, 7], [1, 0]]))
+    assert (rewards == 0).all()

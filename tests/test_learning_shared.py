@@ -586,6 +586,7 @@ def test_export_refuses_a_central_run_and_a_bad_suffix(tmp_path):
         export_onnx(tmp_path / "central", tmp_path / "x.txt")
 
 
+@pytest.mark.slow
 def test_a_mixed_size_run_beats_full_speed_at_every_size(tmp_path):
     """One shared D-PPO policy trained on teams of 2 and 3 robots at once, in about 20 s on CPU, ends below the
     full-speed plan at every placement and team size, every episode finished."""
@@ -644,6 +645,7 @@ def test_a_mixture_of_radii_gives_each_world_its_own(tmp_path):
             TrainConfig.from_json({**loaded.to_json(), "observe_radius": bad})
 
 
+@pytest.mark.slow
 def test_cli_trains_evaluates_at_other_sizes_solves_and_exports(tmp_path):
     """The shared policy through the command line: train on 2,3; evaluate at 2-4 (4 held out); solve with 4 robots;
     export; a centralised run cannot act for another team size."""

@@ -36,6 +36,7 @@ def state_dicts_equal(a: dict, b: dict) -> bool:
     return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["hppo", "dppo"])
 def test_seeded_training_beats_full_speed_within_a_minute(tiny, tmp_path, algo):
     """A seeded run of under a minute on CPU ends below the full-speed plan at every placement, all finished."""
@@ -128,6 +129,7 @@ def test_exploring_starts_begin_episodes_at_random_integer_positions(tiny, tmp_p
     assert finished and min(finished) >= optimum - 1e-9
 
 
+@pytest.mark.slow
 def test_a_killed_run_resumes_from_its_last_checkpoint(tiny, tmp_path):
     """SIGKILL during training, then --resume: the run finishes, losing at most one checkpoint interval."""
     out = tmp_path / "killed"

@@ -135,6 +135,7 @@ def test_warm_start_from_exact_is_never_lost():
     assert result.lower_bound is not None and result.lower_bound <= result.cost
 
 
+@pytest.mark.slow
 def test_short_horizon_and_bad_input():
     m1 = load_scenario("M1")
     # 17 steps is the fastest crossing (51 ≥ 50 at full speed); the baseline's 21 steps do not fit. The one unit

@@ -259,3 +259,15 @@ def test_simulate_follows_the_policy_guards_and_horizon():
     assert short.steps == 5 and not short.finished
     # 8 + 3.2 (see OVERWATCH_86).
     assert short.cost == pytest.approx(11.2, abs=1e-12)
+
+
+def test_unfinished_results_have_no_cost():
+    """SolveResult.cost is None for an unfinished episode; its accumulated cost and final positions are kept."""
+    from covermove.solvers import SolveResult
+
+    m1 = load_scenario("M1")
+    trajectory = replay(m1, [25], [[3, 3, 3]] * 2)
+    result = SolveResult("plan", m1, (25.0,), trajectory, 0.0)
+    assert result.cost is None and result.accumulated_cost == pytest.approx(6.0)
+    data = result.to_json()
+    assert data["cost"] is None and data["robot_final_positions"] == [6.0, 6.0, 6.0]

@@ -199,6 +199,7 @@ def test_bad_protocols_are_refused_in_one_line(tiny, changes, message):
         protocol(tiny, **changes)
 
 
+@pytest.mark.slow
 def test_worker_processes_and_ray_give_the_same_table_as_one_process(tiny, tmp_path):
     pytest.importorskip("ray")
     p = protocol(tiny, seeds=1, ablation_seeds=0, half_integer=False)
@@ -209,6 +210,7 @@ def test_worker_processes_and_ray_give_the_same_table_as_one_process(tiny, tmp_p
     assert comparable(ray.table) == comparable(serial.table)
 
 
+@pytest.mark.slow
 def test_cli_reproduce_runs_and_rejects_bad_input(tiny, tmp_path):
     exe = [sys.executable, "-m", "covermove.cli", "reproduce"]
     out = tmp_path / "cli"
@@ -227,6 +229,7 @@ def test_cli_reproduce_runs_and_rejects_bad_input(tiny, tmp_path):
         assert message in run.stderr and len(run.stderr.strip().splitlines()) == 1 and "Traceback" not in run.stderr
 
 
+@pytest.mark.slow
 def test_shipped_runs_are_evaluated_not_retrained_and_the_report_says_so(tiny, tmp_path, monkeypatch):
     """With shipped runs, the learners' rows are the shipped runs (their actor alone, in half precision), copied and
     evaluated, not retrained; the ablation's base is trained here; the report names each row's source."""

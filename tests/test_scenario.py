@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
 import re
 
 import numpy as np
 import pytest
 
-from covermove.errors import ScenarioError
+from covermove.envs.route import RouteEnv
+from covermove.errors import CovermoveError, ScenarioError
 from covermove.route.scenario import PRESETS, RiskProfile, dumps, load_scenario, loads, save_scenario
+from covermove.solvers import solve
 
 COMMON = {
     "dt": 1.0,
@@ -359,3 +362,13 @@ def test_overrides_accept_numpy_numbers():
     assert load_scenario("M1", n_robots=np.int64(2)).n_robots == 2
     assert load_scenario("M1", max_steps=np.int64(40)).max_steps == 40
     assert load_scenario("M1", adversary_positions=np.array([22.0])).position_sets() == [(22.0,)]
+
+
+def test_scenarios_built_in_code_are_validated():
+    """A Scenario made with dataclasses.replace obeys the file rules: no numbers from a broken one."""
+    m1 = load_scenario("M1")
+    for change in ({"guard_strength": 2.0}, {"route_length": float("nan")}, {"n_robots": 0}, {"dt": -1.0}):
+        with pytest.raises(CovermoveError):
+            solve(dataclasses.replace(m1, **change), "exact")
+    with pytest.raises(CovermoveError, match="preset"):
+        RouteEnv(5)

@@ -1,6 +1,6 @@
-"""covermove reproduce under abuse (issue 13): a killed or stopped reproduction leaves no worker writing and a
-resumable folder; one writer per folder; its files are input (checked, refused in one line); bad arguments are
-refused before anything runs. And the command line's output into a closed pipe ends quietly.
+"""A reproduction's inputs and interruptions: bad arguments are refused before anything runs; its folder's files
+(protocol.json, job records) are input, checked and refused in one line; one writer per folder; a killed or
+stopped reproduction leaves no worker writing and a resumable folder.
 """
 
 from __future__ import annotations
@@ -321,17 +321,3 @@ def test_sigterm_or_sigint_stops_the_workers_and_leaves_the_folder_resumable(tmp
     ]
     assert "Traceback" not in stderr
     _assert_resumable(out)
-
-
-# --------------------------------------------------------------------------- a closed pipe
-
-
-@pytest.mark.parametrize("command", [["scenarios"], ["solve", "M1", "--json"]])
-def test_output_into_a_closed_pipe_ends_quietly(command):
-    read, write = os.pipe()
-    os.close(read)  # the reader has gone before the first byte (as `| head -1` after its line)
-    try:
-        proc = subprocess.run([*CLI, *command], stdout=write, stderr=subprocess.PIPE, text=True, timeout=60)
-    finally:
-        os.close(write)
-    assert proc.returncode == 141 and proc.stderr == ""

@@ -1,18 +1,17 @@
-"""Bad and extreme inputs found in review: each gives a clean error quickly, or a correct result."""
+"""Inputs at the limits: numbers beyond the float range, costs that would overflow, horizons that bind or are
+zero, and problems too large to solve or replay — each a clean error at once, or a correct result."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 
 import numpy as np
 import pytest
 
-import covermove
 from covermove import load_scenario, replay, simulate, solve
 from covermove.cli import main
-from covermove.envs.route import RouteEnv, RouteVectorEnv
+from covermove.envs.route import RouteEnv
 from covermove.errors import CovermoveError
 
 BASE = """
@@ -126,6 +125,7 @@ def test_crossable_but_huge_problems_are_refused_within_a_second(tmp_path, capsy
     assert seconds < 1.0
 
 
+@pytest.mark.slow
 def test_large_teams_replay_in_bounded_time_or_are_refused(tmp_path, capsys):
     """10,000 robots over 1,000 steps run without hanging; a crossing too long to replay is refused at once."""
     path = scenario_file(tmp_path, L=3000, n=10_000, T=1000, z=1500)
@@ -136,69 +136,3 @@ def test_large_teams_replay_in_bounded_time_or_are_refused(tmp_path, capsys):
     rc, _, err, seconds = cli(capsys, "solve", str(path), "--method", "full-speed")
     assert_clean_error(rc, err, "fastest crossing")
     assert seconds < 1.0
-
-
-def test_compare_refuses_a_method_listed_twice(tmp_path, capsys):
-    """compare --methods exact,exact would overwrite its own files: an error."""
-    rc, _, err, _ = cli(capsys, "compare", "M1", "--methods", "exact,exact", "--out", str(tmp_path / "out"))
-    assert_clean_error(rc, err, "listed twice")
-
-
-def test_scenarios_built_in_code_are_validated():
-    """A Scenario made with dataclasses.replace obeys the file rules: no numbers from a broken one."""
-    m1 = load_scenario("M1")
-    for change in ({"guard_strength": 2.0}, {"route_length": float("nan")}, {"n_robots": 0}, {"dt": -1.0}):
-        with pytest.raises(CovermoveError):
-            solve(dataclasses.replace(m1, **change), "exact")
-    with pytest.raises(CovermoveError, match="preset"):
-        RouteEnv(5)
-
-
-def test_unfinished_results_have_no_cost():
-    """SolveResult.cost is None for an unfinished episode; its accumulated cost and final positions are kept."""
-    from covermove.solvers import SolveResult
-
-    m1 = load_scenario("M1")
-    trajectory = replay(m1, [25], [[3, 3, 3]] * 2)
-    result = SolveResult("plan", m1, (25.0,), trajectory, 0.0)
-    assert result.cost is None and result.accumulated_cost == pytest.approx(6.0)
-    data = result.to_json()
-    assert data["cost"] is None and data["robot_final_positions"] == [6.0, 6.0, 6.0]
-
-
-def test_environment_inputs_are_clean_errors():
-    """Vector sizes, horizons, masks, reset options and out-of-range PettingZoo guards."""
-    for bad in ("abc", None, 1.5, True, 0, 10**30):
-        with pytest.raises(CovermoveError, match="num_envs"):
-            RouteVectorEnv(bad, "M1")
-    for bad in (0, -5, "x"):
-        with pytest.raises(CovermoveError, match="max_episode_steps"):
-            RouteVectorEnv(2, "M1", max_episode_steps=bad)
-    envs = RouteVectorEnv(2, "M1")
-    envs.reset(seed=0)
-    for mask in ([True], "abc", np.array([1, 0])):
-        with pytest.raises(CovermoveError, match="mask"):
-            envs.move_adversaries([25], mask=mask)
-    env = RouteEnv("M1")
-    with pytest.raises(CovermoveError, match="dict"):
-        env.reset(options=[1, 2])
-    with pytest.raises(CovermoveError, match="adversary_positions"):
-        env.reset(options={"positions": [25]})
-    pz = covermove.parallel_env("M1", n_robots=1)
-    pz.reset(seed=0)
-    with pytest.raises(CovermoveError, match="guard"):
-        pz.step({"robot_0": {"speed": np.array([1.0], np.float32), "guard": 1e300}})
-    discrete = RouteEnv("M1", action_mode="discrete")
-    discrete.reset(seed=0)
-    with pytest.raises(CovermoveError, match="integers"):
-        discrete.step(np.array([1.5, 1, 1, 0, 0, 0]))
-
-
-def test_reset_only_rows_ignore_their_actions_in_discrete_mode():
-    """The step after an episode ends only resets: even an invalid action in that row is ignored."""
-    envs = RouteVectorEnv(2, "M1", n_robots=1, action_mode="discrete", max_episode_steps=1)
-    envs.reset(seed=0)
-    envs.step(np.array([[1, 0], [1, 0]]))
-    assert envs.autoreset_mask.all()
-    _, rewards, *_ = envs.step(np.array([[1, 7], [1, 0]]))
-    assert (rewards == 0).all()
