@@ -42,8 +42,6 @@ def test_gaps_are_measured_one_way():
     assert ruler.gap(110.0, 100.0) == pytest.approx(0.10)
     assert ruler.gap(90.0, -100.0) == pytest.approx(1.9)  # |reference| below
     assert ruler.gap(None, 100.0) is None and ruler.gap(100.0, 0.0) is None
-    assert ruler.certificate_gap(100.0, 90.0) == pytest.approx(0.10)  # SCIP's: over the plan's own cost
-    assert ruler.certificate_gap(100.0, 100.0 - 1e-12) == 0.0  # the replay's rounding
     reference = ruler.Reference("groups", 200.0)
     assert not reference.certified and reference.gap(210.0) == pytest.approx(0.05)
     assert ruler.Reference("exact", 1.0).certified

@@ -89,7 +89,7 @@ def compare(
     return rows
 
 
-def _file_stems(names: Sequence[str]) -> list[str]:
+def file_stems(names: Sequence[str]) -> list[str]:
     """Safe, distinct file-name stems for names (``../x`` must not leave the output folder); a name that flattens
     to one given before gets ``-2``, ``-3``, …"""
     stems: list[str] = []
@@ -109,13 +109,13 @@ def _result_names(scenarios: Sequence[str], methods: Sequence[str]) -> dict[tupl
     leaves the output folder."""
     keys: list[tuple[int, str | None]] = []
     wanted: list[str] = []
-    for k, stem in enumerate(_file_stems(scenarios)):
+    for k, stem in enumerate(file_stems(scenarios)):
         keys.append((k, None))
         wanted.append(f"{stem}_environment")
-        for spec, label in zip(methods, _file_stems(methods), strict=True):
+        for spec, label in zip(methods, file_stems(methods), strict=True):
             keys.append((k, spec))
             wanted.append(f"{stem}_{label}")
-    return dict(zip(keys, _file_stems(wanted), strict=True))
+    return dict(zip(keys, file_stems(wanted), strict=True))
 
 
 def _measure(scenario: Any, rows: list[dict[str, Any]]) -> None:

@@ -1,4 +1,4 @@
-"""One ruler: what every gap in covermove is measured against, and how a gap is computed.
+"""One ruler: what every gap in covermove is measured against, and how such a gap is computed.
 
 For a scenario (its team size included) and an adversary placement, the **reference** is the best crossing that
 can be certified or computed in the time given (docs/model.md §6.8):
@@ -39,7 +39,6 @@ from covermove.errors import CovermoveError
 
 if TYPE_CHECKING:
     from covermove.route.scenario import Scenario
-    from covermove.solvers.result import SolveResult
 
 CERTIFIED = "exact"
 """The method whose reference is the certified optimum."""
@@ -66,15 +65,6 @@ def gap(cost: float | None, reference: float | None) -> float | None:
     if cost is None or reference is None or reference == 0:
         return None
     return (cost - reference) / abs(reference)
-
-
-def certificate_gap(cost: float, lower_bound: float) -> float:
-    """A solver's optimality certificate: ``(cost − lower bound)/|cost|`` (0 within the replay's rounding), as
-    SCIP reports it; the share of a plan's cost that may be above the optimum."""
-    above = cost - lower_bound
-    if above <= 1e-9 * max(1.0, abs(cost)):  # floating-point noise of the replay: the bound is met
-        return 0.0
-    return above / max(abs(cost), 1e-12)
 
 
 @dataclass(frozen=True)
@@ -207,9 +197,10 @@ def reference(scenario: Scenario, placement: Sequence[float] | None = None, **kw
     return references(scenario, [list(z)], **kwargs)[0]
 
 
-def remember(result: SolveResult, options_given: dict[str, Any] | None = None) -> None:
-    """Put a solve of a reference method into the cache, so that the ruler does not solve it again; a solve made
-    with other options than the ruler's (another lattice) is not a reference and is left out."""
+def remember(result: Any, options_given: dict[str, Any] | None = None) -> None:
+    """Put a solve (a :class:`~covermove.solvers.SolveResult`) of a reference method into the cache, so that the
+    ruler does not solve it again; a solve made with other options than the ruler's (another lattice) is not a
+    reference and is left out."""
     if result.method not in PREFERENCE or not result.finished:
         return
     if dict(options_given or {}) != options(result.method, result.scenario):
@@ -318,7 +309,7 @@ def _replayed_cost(scenario: Scenario, placement: Sequence[float], speeds: Any, 
     return float(trajectory.cost) if trajectory.finished else None
 
 
-def _store(scenario: Scenario, method: str, placement: Sequence[float], result: SolveResult) -> None:
+def _store(scenario: Scenario, method: str, placement: Sequence[float], result: Any) -> None:
     from covermove.files import write_text_atomic
 
     key = _key(scenario, method, placement)

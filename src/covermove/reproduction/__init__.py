@@ -79,14 +79,14 @@ def reproduce(
     (:class:`Stopped` for a signal); the jobs that finished are kept, and a rerun resumes the others. ``log``
     receives one line once everything is validated, before the work starts, and one per job that runs again
     because its files are gone."""
-    from covermove.compare import _file_stems
+    from covermove.compare import file_stems
     from covermove.route.scenario import load_scenario
 
     protocol = check(_protocol(protocol))
     if isinstance(out, str) and not out.strip():
         raise CovermoveError("out: an empty folder name")
     loaded = [load_scenario(name, n_robots=protocol.n_robots) for name in protocol.scenarios]
-    keys = _file_stems([Path(name).stem if name.endswith(".toml") else name for name in protocol.scenarios])
+    keys = file_stems([Path(name).stem if name.endswith(".toml") else name for name in protocol.scenarios])
     scenarios = {name: (key, s) for name, key, s in zip(protocol.scenarios, keys, loaded, strict=True)}
     jobs = build_jobs(protocol, scenarios)
     out = Path(out)

@@ -11,7 +11,6 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from covermove.reproduction.protocol import Protocol
     from covermove.route.scenario import Scenario
 
 Paper = Mapping[str, tuple[float, float | None] | None]
@@ -29,21 +28,22 @@ class TableRow:
     stem: str  # in the job ids and file names: ``<scenario>-<stem>`` (solvers), ``<scenario>-<stem>-seed<k>``
     method: str | None = None  # a solver row's method
     algo: str | None = None  # a learner row's TrainConfig algo
-    options: Callable[[Protocol, Scenario], dict[str, Any] | None] = lambda p, s: {}
-    """The solver's options under a protocol on a scenario; ``None``: the row does not apply there."""
-    estimate: Callable[[Protocol], float] = lambda p: 1.0
+    options: Callable[[Any, Scenario], dict[str, Any] | None] = lambda p, s: {}
+    """The solver's options under a protocol (a :class:`~covermove.reproduction.protocol.Protocol`) on a scenario;
+    ``None``: the row does not apply there."""
+    estimate: Callable[[Any], float] = lambda p: 1.0
     """Seconds one job takes (a learner's: one seed), to schedule the longest jobs first."""
     paper: Paper | None = None  # None: a row the paper does not have
     figure_rank: int = 0  # the order of the report's trajectory figures (the certified optimum first)
 
 
-def _half_integer(p: Protocol, s: Scenario) -> dict[str, Any] | None:
+def _half_integer(p: Any, s: Scenario) -> dict[str, Any] | None:
     """Speeds 0, 0.5, 1, …, vmax (K = 2·vmax), where the protocol asks for them and 2·vmax is an integer."""
     half = 2 * s.max_speed
     return {"speed_levels": int(half)} if p.half_integer and float(half).is_integer() else None
 
 
-def _train_seconds(p: Protocol) -> float:
+def _train_seconds(p: Any) -> float:
     return (60 * p.train_minutes if p.train_minutes else 600.0) + 20
 
 

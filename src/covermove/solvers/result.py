@@ -69,12 +69,16 @@ class SolveResult:
 
     @property
     def gap(self) -> float | None:
-        """Relative distance of ``cost`` above ``lower_bound``, ``(cost − lb)/|cost|`` (crossings only)."""
+        """The solver's optimality certificate: the relative distance of ``cost`` above its own ``lower_bound``,
+        ``(cost − lb)/|cost|`` as SCIP reports it (crossings only). What a cost is measured against otherwise — the
+        gap to a reference — is :mod:`covermove.ruler`'s."""
         if self.lower_bound is None or not self.finished:
             return None
-        from covermove.ruler import certificate_gap
-
-        return certificate_gap(self.accumulated_cost, self.lower_bound)
+        cost = self.accumulated_cost
+        above = cost - self.lower_bound
+        if above <= 1e-9 * max(1.0, abs(cost)):  # floating-point noise of the replay: the bound is met
+            return 0.0
+        return above / max(abs(cost), 1e-12)
 
     def to_json(self) -> dict[str, Any]:
         """The JSON object of docs/model.md §8 (strict JSON: no NaN or infinity)."""
