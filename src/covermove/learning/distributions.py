@@ -93,7 +93,8 @@ class Levels:
 
     def score(self, speed: torch.Tensor, mode: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
         """``(log_prob, entropy)`` in one pass."""
-        return self.log_prob(speed, mode), self.entropy()
+        entropy = self.entropy()  # first: the gradients add up in the order a seeded run always had
+        return self.log_prob(speed, mode), entropy
 
 
 # --------------------------------------------------------------------------- H-PPO: a Beta with atoms
@@ -163,31 +164,37 @@ class MixedBeta:
         return self.score(u, mode)[0]
 
     def entropy(self) -> torch.Tensor:
-        return self._entropy(self._log_norm())
+        return self._mixed(self._beta_entropy(*self._log_norm()))
 
     def score(self, u: torch.Tensor, mode: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(log_prob, entropy)`` in one pass, sharing the Beta's normaliser."""
-        log_norm = self._log_norm()
+        """``(log_prob, entropy)`` in one pass, sharing the Beta's normaliser (the Beta's entropy first: the
+        gradients add up in the order a seeded run always had)."""
+        log_norm, total = self._log_norm()
+        entropy = self._beta_entropy(log_norm, total)
         speed = beta_log_density(self.alpha, self.beta, u, log_norm) - self.log_span
         if self.mode_logits is not None:
             assert mode is not None, "a head with atoms needs the mode of each action"
             speed = _pick(self.mode_logits, mode) + torch.where(mode == BETA, speed, 0.0)
-        return speed, self._entropy(log_norm)
+        return speed, self._mixed(entropy)
 
-    def _log_norm(self) -> torch.Tensor:
-        a, b = self.alpha, self.beta
-        return torch.lgamma(a + b) - torch.lgamma(a) - torch.lgamma(b)
-
-    def _entropy(self, log_norm: torch.Tensor) -> torch.Tensor:
-        # Beta(α, β) is Dirichlet([α, β]) at [u, 1 − u]: H = Σ lgamma(c) − lgamma(Σ c) − (2 − Σ c)·ψ(Σ c)
-        # − Σ (c − 1)·ψ(c), plus log(hi − lo) for the speed.
+    def _log_norm(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``log Γ(α + β) − log Γ(α) − log Γ(β)`` and ``α + β``."""
         a, b = self.alpha, self.beta
         total = a + b
+        return torch.lgamma(total) - torch.lgamma(a) - torch.lgamma(b), total
+
+    def _beta_entropy(self, log_norm: torch.Tensor, total: torch.Tensor) -> torch.Tensor:
+        """The speed's entropy under the Beta alone. Beta(α, β) is Dirichlet([α, β]) at [u, 1 − u]:
+        ``H = Σ lgamma(c) − lgamma(Σ c) − (2 − Σ c)·ψ(Σ c) − Σ (c − 1)·ψ(c)``, plus ``log(hi − lo)``."""
+        a, b = self.alpha, self.beta
         entropy = -log_norm - (2 - total) * torch.digamma(total) - (a - 1) * torch.digamma(a)
-        entropy = entropy - (b - 1) * torch.digamma(b) + self.log_span
-        if self.mode_logits is not None:
-            entropy = _categorical_entropy(self.mode_logits) + self.mode_logits[..., BETA].exp() * entropy
-        return entropy
+        return entropy - (b - 1) * torch.digamma(b) + self.log_span
+
+    def _mixed(self, beta_entropy: torch.Tensor) -> torch.Tensor:
+        """The head's entropy: ``H(π) + π_Beta·H(Beta)`` with atoms, the Beta's alone without."""
+        if self.mode_logits is None:
+            return beta_entropy
+        return _categorical_entropy(self.mode_logits) + self.mode_logits[..., BETA].exp() * beta_entropy
 
 
 def beta_log_density(
@@ -232,8 +239,9 @@ class ActionDistribution:
 
     @torch.no_grad()
     def sample(self) -> Action:
+        guard = Categorical(logits=self.guard_logits).sample()  # first: a seeded run draws as it always has
         speed, mode = self.speed.sample()
-        return Action(speed, Categorical(logits=self.guard_logits).sample(), mode)
+        return Action(speed, guard, mode)
 
     @torch.no_grad()
     def deterministic(self) -> Action:
@@ -255,9 +263,9 @@ class ActionDistribution:
     def score(self, action: Action) -> tuple[torch.Tensor, torch.Tensor]:
         """``(log_prob, entropy)`` per robot in one pass, sharing the terms they have in common (the PPO update
         needs both for every minibatch)."""
+        guard_entropy = _categorical_entropy(self.guard_logits)
         speed_lp, speed_entropy = self.speed.score(action.speed, action.mode)
-        guard_lp = _pick(self.guard_logits, action.guard)
-        return speed_lp + guard_lp, speed_entropy + _categorical_entropy(self.guard_logits)
+        return speed_lp + _pick(self.guard_logits, action.guard), speed_entropy + guard_entropy
 
 
 def _normalised(logits: torch.Tensor) -> torch.Tensor:
