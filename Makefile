@@ -33,6 +33,7 @@ docs: setup
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 
 bench: setup
+	$(BIN)/python benchmarks/compare_presets.py
 	$(BIN)/python benchmarks/vector_env.py
 	$(BIN)/python benchmarks/exact_solver.py
 	$(BIN)/python benchmarks/cli_startup.py

@@ -189,3 +189,20 @@ def test_infos_have_the_same_keys_at_reset_and_step(action_mode):
         for key in keys:
             assert np.shape(first[agent][key]) == np.shape(infos[agent][key]), key
     assert infos["robot_0"]["time_penalty"] == 3.0  # p = 1, three robots short of L
+
+
+@pytest.mark.parametrize("encoding", ["weighted_hot", "relative", "scalar"])
+def test_each_agent_sees_the_teams_code_with_its_own_robot_first(encoding):
+    """Robot i's observation is the team's observation (docs/model.md §6.1) of the robots in the order i, then its
+    teammates, followed by its one-hot index — in every encoding, the relative one's offsets included."""
+    from covermove.route.encoding import encode
+
+    env = parallel_env("M2", action_mode="discrete", encoding=encoding, adversary_positions=[22.0, 47.0])
+    env.reset(seed=0)
+    speeds = {"robot_0": [1, 0], "robot_1": [2, 1], "robot_2": [3, 0]}
+    observations, *_ = env.step({agent: np.array(action) for agent, action in speeds.items()})
+    robots, adversaries = np.array([1.0, 2.0, 3.0]), np.array([22.0, 47.0])
+    for i in range(3):
+        order = [i, *(k for k in range(3) if k != i)]
+        expected = np.concatenate([encode(encoding, robots[order][None], adversaries[None], 70.0)[0], np.eye(3)[i]])
+        np.testing.assert_array_equal(observations[f"robot_{i}"], expected.astype(np.float32))

@@ -32,23 +32,27 @@ class AgentView:
             raise CovermoveError(f"unknown agent_view {agent_view!r}: expected one of {', '.join(AGENT_VIEWS)}")
         if not isinstance(robot_index, bool | np.bool_):
             raise CovermoveError(f"robot_index must be True or False, got {robot_index!r}")
-        n, m = core.n, core.m
+        n = core.n
         self.agent_view, self.robot_index, self.n = agent_view, bool(robot_index), n
         self.team_size = core.observation_space.shape[0]
         self.size = self.team_size + (n if robot_index else 0)
         self.space = spaces.Box(0.0, 1.0, (self.size,), dtype=np.float32)
-        # Row i copies runs of the team's observation: (row, start in the row, start in the team's, length), the
-        # codes of robot i, its teammates and the adversaries (or the team's in order), merged where contiguous.
-        width = self.team_size // (n + m)
+        # Row i copies runs of the team's observation: (row, start in the row, start in the team's, length) — the
+        # team's observation with the robots in the row's order (robot i first, then its teammates) wherever it has
+        # a block per robot (the codes of the positions; the relative code's offsets), merged where contiguous.
         self._runs: list[tuple[int, int, int, int]] = []
         for i in range(n):
             order = [i, *(k for k in range(n) if k != i)] if agent_view == "own_first" else list(range(n))
-            for j, block in enumerate([*order, *range(n, n + m)]):
-                last = self._runs[-1] if self._runs else None
-                if last and last[0] == i and last[2] + last[3] == block * width:
-                    self._runs[-1] = (i, last[1], last[2], last[3] + width)
-                else:
-                    self._runs.append((i, j * width, block * width, width))
+            column = 0
+            for start, width, per_robot in _sections(core):
+                pieces = [(start + k * width, width) for k in order] if per_robot else [(start, width)]
+                for source, length in pieces:
+                    last = self._runs[-1] if self._runs else None
+                    if last and last[0] == i and last[2] + last[3] == source and last[1] + last[3] == column:
+                        self._runs[-1] = (i, last[1], last[2], last[3] + length)
+                    else:
+                        self._runs.append((i, column, source, length))
+                    column += length
         self._eye = np.eye(n, dtype=np.float32)
 
     def __call__(self, team: np.ndarray) -> np.ndarray:
@@ -59,6 +63,17 @@ class AgentView:
         if self.robot_index:
             out[..., self.team_size :] = self._eye
         return out
+
+
+def _sections(core: RouteCore) -> list[tuple[int, int, bool]]:
+    """The team observation's layout (docs/model.md §6.1) as ``(start, width, per_robot)``: a block of ``width``
+    values per robot from ``start`` (``per_robot``), or one shared block (the adversaries' codes)."""
+    n, m = core.n, core.m
+    cell = 1 if core.encoding == "scalar" else int(np.ceil(core.length)) + 1
+    sections = [(0, cell, True), (n * cell, m * cell, False)]
+    if core.encoding == "relative":  # then each robot's m offsets from the adversaries, robot-major
+        sections.append(((n + m) * cell, m * (2 * cell - 1), True))
+    return sections
 
 
 class RouteParallelEnv(ParallelEnv[str, np.ndarray, Any]):
