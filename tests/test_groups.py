@@ -164,7 +164,7 @@ def test_best_group_guards_against_brute_force():
 
 def test_sixteen_robots_in_two_groups_is_quick_and_consistent():
     scn = load_scenario("M1", n_robots=16)
-    assert 0 < groups.estimate_seconds(scn, 2) < groups.estimate_seconds(scn, 3) < 600
+    assert 0 < groups.estimate(scn, 2).seconds < groups.estimate(scn, 3).seconds < 600
     start = time.perf_counter()
     result = solve(scn, "groups", groups=2)
     assert time.perf_counter() - start < 60

@@ -360,9 +360,9 @@ def test_bad_run_folders_raise_one_line_naming_the_file(tmp_path, how):
         (lambda g: figures.plot_ablation({}), "no groups to plot"),
         (lambda g: figures.plot_training_curves(g, x="updates"), "x must be one of env_steps, wall_seconds"),
         (lambda g: figures.plot_ablation(g, band="iqr"), "band must be one of minmax, std"),
-        (lambda g: figures.plot_training_curves(g, smooth=0), "smooth must be a positive number"),
-        (lambda g: figures.plot_training_curves(g, optimum=float("nan")), "optimum must be a finite cost"),
-        (lambda g: figures.plot_training_curves(g, targets=[float("inf")]), "targets must be finite"),
+        (lambda g: figures.plot_training_curves(g, smooth=0), "smooth must be a positive integer"),
+        (lambda g: figures.plot_training_curves(g, optimum=float("nan")), "optimum must be a finite number or null"),
+        (lambda g: figures.plot_training_curves(g, targets=[float("inf")]), "targets must be a finite number"),
     ],
 )
 def test_bad_arguments_raise_one_line(groups, call, expected):

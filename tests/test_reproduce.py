@@ -292,6 +292,11 @@ def test_the_shipped_runs_are_the_quick_protocols_learner_rows_and_act():
         run = folder / name
         provenance = json.loads((run / "provenance.json").read_text())
         assert {"command", "commit", "date", "train_minutes", "seed"} <= set(provenance)
+        # The command is the one that trains this run: its own name and training seed, its scenario's budget.
+        row, trained = name.rsplit("-seed", 1)[0], f"{name.rsplit('-seed', 1)[0]}-seed{provenance['seed']}"
+        command = provenance["command"]
+        assert command.endswith(f"--only {trained}") and f"--minutes {provenance['scenario']}=" in command, command
+        assert (f"--seed {row}={provenance['seed']}" in command) == (provenance["seed"] != int(name[-1]))
         agent, config = load_agent(run)
         assert config.scenario == name.split("-")[0] and config.n_robots == QUICK.n_robots
         scenario = agent.scenario

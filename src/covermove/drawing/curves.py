@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from covermove import checks
 from covermove.drawing.style import STYLE, matplotlib, text_label
 from covermove.errors import CovermoveError
 from covermove.files import read_json
@@ -204,8 +205,7 @@ class _Curve:
 
 def _load_groups(groups: Mapping[str, Sequence[RunDir]], x: str) -> list[tuple[str, list[_Run]]]:
     """Every group's runs, read and checked once."""
-    if x not in X_AXES:
-        raise CovermoveError(f"x must be one of {', '.join(X_AXES)}, got {x!r}")
+    checks.choice(*X_AXES)(x, "x")
     if not isinstance(groups, Mapping) or not groups:
         raise CovermoveError("no groups to plot: give a mapping of group names to run folders")
     loaded = []
@@ -409,9 +409,7 @@ def _limits(ax: Axes, values: list[float], rows: int, floor: float | None = 0.0)
 def _targets(ax: Axes, targets: Sequence[float]) -> list[float]:
     levels = []
     for target in targets:
-        level = float(target)
-        if not np.isfinite(level):
-            raise CovermoveError(f"targets must be finite percentages, got {target!r}")
+        level = checks.NUMBER(target, "targets")
         ax.axhline(level, color="0.35", lw=0.9, ls=(0, (4, 3)), zorder=1.5, gid="target")
         ax.annotate(
             f"{level:g}%",
@@ -502,8 +500,7 @@ def _gap_panel(
 
 
 def _check_band(band: str) -> None:
-    if band not in BANDS:
-        raise CovermoveError(f"band must be one of {', '.join(BANDS)}, got {band!r}")
+    checks.choice(*BANDS)(band, "band")
 
 
 def plot_training_curves(
@@ -524,10 +521,8 @@ def plot_training_curves(
     :func:`reference_cost`); ``smooth`` averages the cost over the crossings of that many updates.
     """
     _check_band(band)
-    if isinstance(smooth, bool) or not isinstance(smooth, int) or smooth < 1:
-        raise CovermoveError(f"smooth must be a positive number of updates, got {smooth!r}")
-    if optimum is not None and not np.isfinite(float(optimum)):
-        raise CovermoveError(f"optimum must be a finite cost, got {optimum!r}")
+    checks.POSITIVE_INTEGER(smooth, "smooth")
+    checks.optional(checks.NUMBER)(optimum, "optimum")
     loaded = _load_groups(groups, x)
     palette = _colours([name for name, _ in loaded], colours)
     scale = X_AXES[x][1]

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import numbers
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from covermove import checks
 from covermove.errors import PlanError
 from covermove.route import cost
 from covermove.route.scenario import Scenario
@@ -79,8 +79,9 @@ def _check_steps(scenario: Scenario, max_steps: Any) -> int:
     """A horizon for a roll-out: an integer in ``0..scenario.max_steps`` (``None`` = the scenario's)."""
     if max_steps is None:
         return scenario.max_steps
-    if isinstance(max_steps, bool) or not isinstance(max_steps, numbers.Integral) or max_steps < 0:
-        raise PlanError(f"max_steps must be a non-negative integer, got {max_steps!r}")
+    problem = checks.COUNT.problem(max_steps)
+    if problem is not None:
+        raise PlanError(f"max_steps {problem}")
     return min(int(max_steps), scenario.max_steps)
 
 

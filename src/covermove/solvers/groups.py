@@ -211,11 +211,6 @@ def estimate(
     return size
 
 
-def estimate_seconds(scenario: Scenario, groups: int = DEFAULT_GROUPS, speed_levels: int | None = None) -> float:
-    """The estimated wall time of :func:`plan` in seconds (see :func:`problem_size`)."""
-    return problem_size(scenario, groups, speed_levels).seconds
-
-
 def _check_groups(groups: int) -> int:
     from covermove.methods import GROUPS
 
