@@ -39,6 +39,8 @@ nav:
       - covermove.route.trajectory: reference/trajectory.md
       - covermove.solvers: reference/solvers.md
       - covermove.methods: reference/methods.md
+      - covermove.ruler: reference/ruler.md
+      - covermove.checks: reference/checks.md
       - covermove.envs: reference/envs.md
       - covermove.drawing.plots: reference/plots.md
       - covermove.drawing.animation: reference/animation.md
