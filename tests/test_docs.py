@@ -58,7 +58,7 @@ def test_the_readme_results_quote_their_results_files():
     rows = [line for line in section.splitlines() if line.startswith("| ") and "benchmarks/results/" in line]
     assert len(rows) >= 6
     for row in rows:
-        _, what, result, source, _ = row.split("|")
+        _, _, result, source, _ = row.split("|")
         files = re.findall(r"\(benchmarks/results/([\w.-]+\.md)\)", source)
         assert files, row
         quoted = "".join((ROOT / "benchmarks" / "results" / name).read_text(encoding="utf-8") for name in files)

@@ -28,10 +28,10 @@ from covermove.learning.distributions import (  # noqa: E402
     LevelSpeeds,
 )
 from covermove.learning.networks import SparseLinear, SparseObs  # noqa: E402
-from covermove.learning.shaping import shaped_reward  # noqa: E402
 from covermove.learning.team import TeamInterface  # noqa: E402
 from covermove.route import cost  # noqa: E402
 from covermove.route.scenario import load_scenario  # noqa: E402
+from covermove.route.shaping import shaped_reward  # noqa: E402
 
 # --------------------------------------------------------------------------- GAE
 

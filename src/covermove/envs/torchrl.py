@@ -27,8 +27,8 @@ import numpy as np
 from covermove.envs.parallel import AgentView
 from covermove.envs.route import RouteVectorEnv, ScenarioLike
 from covermove.errors import CovermoveError
-from covermove.learning.shaping import shaped_reward
 from covermove.route import cost
+from covermove.route.shaping import shaped_reward
 
 GROUP = "robot"
 
@@ -292,7 +292,7 @@ class RouteShaping(Transform):
     """The paper's reshaped training reward (docs/model.md §6.2) as a TorchRL transform of :class:`RouteTorchEnv`.
 
     ``("robot", "reward")`` becomes ``scale·(−cost + q·1(every robot at L) + c·Σ_i(γ·s'_i − s_i))``
-    (:func:`covermove.learning.shaping.shaped_reward`). On the plain reward a learner may learn to halt: standing
+    (:func:`covermove.route.shaping.shaped_reward`). On the plain reward a learner may learn to halt: standing
     still at 0 for ``max_steps`` costs less than the best crossing of M2 and M3 (docs/model.md §2.7). The
     shaping is potential-based, so it leaves the optimal policy unchanged. Train on
     ``TransformedEnv(env, RouteShaping())`` and evaluate on the plain environment: reported costs are the true

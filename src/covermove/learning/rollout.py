@@ -4,7 +4,7 @@ One roll-out = ``rollout_steps`` steps of every world (no Python loop per world;
 team size when the shared policy trains on several). The step after an episode ends only resets that world: it is
 dropped from the batch. Truncation at ``max_steps`` bootstraps the value of the state reached (GAE,
 :mod:`covermove.learning.advantages`). With ``random_starts`` some episodes begin away from the start (exploring
-starts, docs/model.md §6.3). The rewards are the paper's reshaped ones (:mod:`covermove.learning.shaping`) or the
+starts, docs/model.md §6.3). The rewards are the paper's reshaped ones (:mod:`covermove.route.shaping`) or the
 plain ``−cost``; with value normalisation the critic's targets are scaled by running statistics
 (:mod:`covermove.learning.value_norm`).
 """
@@ -23,9 +23,9 @@ from covermove.learning.agent import TeamAgent
 from covermove.learning.config import TrainConfig
 from covermove.learning.distributions import Action
 from covermove.learning.ppo import GroupBatch
-from covermove.learning.shaping import plain_reward, shaped_reward
 from covermove.learning.value_norm import ValueNorm
 from covermove.route.scenario import Scenario
+from covermove.route.shaping import plain_reward, shaped_reward
 
 Episode = tuple[float, bool]
 """A finished training episode: its accumulated cost and whether every robot reached ``L``."""
