@@ -52,11 +52,12 @@ def train(job: dict) -> dict:
     return {**job, "summary": summary}
 
 
-def run_command(job: dict) -> str:
-    """The command that trains this run alone, with its budget and training seed (and ships every run)."""
+def run_command(job: dict, minutes: float) -> str:
+    """The command that trains this run alone for the ``minutes`` it trained, with its training seed (and ships
+    every run)."""
     row = job["name"].rsplit("-seed", 1)[0]
     seed = f" --seed {row}={job['seed']}" if job["seed"] != int(job["shipped_as"].rsplit("seed", 1)[1]) else ""
-    return f"python scripts/ship_runs.py --minutes {job['scenario']}={job['minutes']:g}{seed} --only {job['name']}"
+    return f"python scripts/ship_runs.py --minutes {job['scenario']}={minutes:g}{seed} --only {job['name']}"
 
 
 def ship(job: dict, shipped_by: str, commit: str) -> Path:
@@ -74,8 +75,9 @@ def ship(job: dict, shipped_by: str, commit: str) -> Path:
     agent, _ = load_agent(source)
     save_policy(agent, target / "policy.pt")
     evaluation = read_json(source / "evaluation.json")
+    minutes = round(float(evaluation.get("wall_seconds", 0.0)) / 60, 1)  # as trained, resumes included
     provenance = {
-        "command": run_command(job),  # what trains this run; the invocation that shipped it may have trained others
+        "command": run_command(job, minutes),  # what trains this run; the invocation that shipped it trained others
         "shipped_by": shipped_by,
         "commit": commit,
         "date": time.strftime("%Y-%m-%d", time.gmtime()),
@@ -84,7 +86,7 @@ def ship(job: dict, shipped_by: str, commit: str) -> Path:
         "scenario": job["scenario"],
         "algo": job["algo"],
         "seed": job["seed"],
-        "train_minutes": round(float(evaluation.get("wall_seconds", 0.0)) / 60, 1),  # as trained, resumes included
+        "train_minutes": minutes,
         "env_steps": evaluation.get("env_steps"),
         "mean_gap_over_placements": evaluation.get("mean_gap"),
         "weights": "the actor's, in half precision (policy.pt)",
