@@ -152,11 +152,11 @@ def choose(scenario: Scenario, placements: int | np.ndarray, budget_seconds: flo
         total = seconds * missing
         if total <= allowed or method == PREFERENCE[-1]:
             cached = f", {count - missing} cached" if missing < count else ""
-            note = f"{NAMES[method]} at {count} placement(s){cached}, about {_duration(total)}"
+            note = f"{NAMES[method]} at {count} placement(s){cached}, about {duration(total)}"
             if skipped:
                 note += f" ({'; '.join(skipped)})"
             return method, note
-        skipped.append(f"{NAMES[method]} would take about {_duration(total)}, more than {_duration(allowed)}")
+        skipped.append(f"{NAMES[method]} would take about {duration(total)}, more than {duration(allowed)}")
     raise CovermoveError(f"{scenario.name}: no reference method can measure {scenario.n_robots} robots")
 
 
@@ -329,7 +329,8 @@ def _store(scenario: Scenario, method: str, placement: Sequence[float], result: 
 # --------------------------------------------------------------------------- wording
 
 
-def _duration(seconds: float) -> str:
+def duration(seconds: float) -> str:
+    """A time estimate in words: seconds, minutes or hours."""
     if seconds < 90:
         return f"{seconds:.0f} s"
     if seconds < 5400:

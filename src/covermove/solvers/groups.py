@@ -422,6 +422,30 @@ class GroupResult:
     horizon_binding: bool
 
 
+def solve_splits(
+    scenario: Scenario,
+    adversary_positions: Sequence[float],
+    groups: int = DEFAULT_GROUPS,
+    speed_levels: int | None = None,
+    max_transitions: float | None = None,
+    memory_limit: float = MEMORY_LIMIT_BYTES,
+) -> list[SplitSolution]:
+    """The stationary optimum of **every** split (the value function and best joint speeds over its groups' joint
+    states), ignoring ``max_steps``: what the group planner knows at any state whose robots stand in at most
+    ``groups`` groups (a learner's teacher, :mod:`covermove.learning.teacher`)."""
+    estimate(scenario, groups, speed_levels, max_transitions, memory_limit)
+    levels, groups = check_levels(scenario, speed_levels), _check_groups(groups)
+    z = scenario.check_adversary_positions(adversary_positions)
+    grid = PositionGrid.build(scenario, levels)
+    tables = CostTables.build(scenario, grid, z)
+    out = []
+    for split in splits(scenario.n_robots, groups):
+        model = _split_model(scenario, grid, tables, split)
+        value, choice = model.sweep()
+        out.append(SplitSolution(split, model, value, choice))
+    return out
+
+
 def solve_groups(
     scenario: Scenario,
     adversary_positions: Sequence[float],

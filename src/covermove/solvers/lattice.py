@@ -229,6 +229,21 @@ class SlotLayout:
             out[s:e] = c
         return out
 
+    def ranks(self, slot_cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`rank` of many states at once: ``slot_cells (B, S)`` -> ranks ``(B,)`` (int64) and, per row, the
+        slot permutation that sorts each class by cell ``(B, S)``."""
+        cells = np.asarray(slot_cells, dtype=np.int64)
+        rows = np.arange(len(cells))[:, None]
+        order = np.broadcast_to(np.arange(cells.shape[1]), cells.shape).copy()
+        ranks = np.zeros(len(cells), dtype=np.int64)
+        for s, e, stride in zip(self.cls_start, self.cls_end, self.stride, strict=True):
+            local = s + np.argsort(cells[:, s:e], axis=1, kind="stable")
+            order[:, s:e] = local
+            sorted_cells = cells[rows, local]
+            offsets = np.arange(e - s)
+            ranks += int(stride) * self.comb[sorted_cells + offsets, offsets + 1].sum(axis=1)
+        return ranks, order
+
     def rank(self, slot_cells: np.ndarray) -> tuple[int, np.ndarray]:
         """Rank of the state with these slot cells, and the slot permutation that sorts each class by cell."""
         cells = np.asarray(slot_cells, dtype=np.int64)
