@@ -60,12 +60,16 @@ def read_metrics(run_dir: RunDir) -> dict[str, np.ndarray]:
 
 
 def run_label(run_dir: RunDir) -> str:
-    """A name for a run from its config: ``H-PPO`` or ``D-PPO``, plus ``no shaping`` and the encoding where it is not
-    the default (``scalar encoding``, ``weighted-hot encoding``)."""
+    """A name for a run from its config: ``H-PPO`` or ``D-PPO``, plus ``taught`` or ``imitation only`` (a teacher,
+    docs/model.md §6.9), ``no shaping`` and the encoding where it is not the default (``scalar encoding``,
+    ``weighted-hot encoding``)."""
     config = run_folders.read_config(run_dir)
     parts = [("shared " if config.policy == "shared" else "") + ALGO_NAMES.get(config.algo, config.algo)]
     if config.policy == "shared" and isinstance(config.n_robots, tuple):
         parts.append(f"{'/'.join(map(str, config.n_robots))} robots")
+    if config.teacher != "none":
+        how = "imitation only" if config.imitation_phase >= 1.0 else "taught"
+        parts.append(how if config.teacher == "auto" else f"{how} ({config.teacher})")
     if not config.shaping:
         parts.append("no shaping")
     if config.policy == "central" and config.encoding != TrainConfig.encoding:  # an encoding other than the default

@@ -25,6 +25,9 @@ POLICIES = ("central", "shared")
 CRITICS = ("central", "robot")
 CRITIC_ENCODERS = ("actor", "own")
 TEAMMATE_POOLS = ("mean", "mean+sum")
+TEACHERS = ("none", "auto", "exact", "groups")
+"""``--teacher``: none (PPO from reward alone), auto (the exact optimum where it fits, else the group planner),
+exact, groups (docs/model.md §6.9)."""
 MAX_TEAM = 64
 """The largest team size a shared policy trains on (a larger team is evaluated zero-shot)."""
 
@@ -59,6 +62,15 @@ def _team_sizes() -> Check:
         return sizes[0] if len(sizes) == 1 else sizes
 
     return Check(f"a team size in 1..{MAX_TEAM} or several, distinct (N, N,M,… or N-M)", accept, read)
+
+
+TEAM_SIZES = _team_sizes()
+
+
+def parse_team_sizes(text: str) -> int | tuple[int, ...]:
+    """Team sizes as ``covermove train --robots`` reads them (``3``, ``2,3,4``, ``2-4``); a bad one is a
+    :class:`~covermove.errors.CovermoveError` naming the rule."""
+    return TEAM_SIZES.text(text, "team sizes")
 
 
 def _radii() -> Check:
@@ -106,7 +118,7 @@ class TrainConfig:
     )  # fmt: skip
     n_robots: int | tuple[int, ...] | None = setting(
         None, "team size (default: the scenario's); the shared policy trains on a mixture, e.g. 2,3,4 or 2-4",
-        checks.optional(_team_sizes(), "null (the scenario's)"), "--robots", "N|N,M,…",
+        checks.optional(TEAM_SIZES, "null (the scenario's)"), "--robots", "N|N,M,…",
     )  # fmt: skip
     critic: str = setting(
         "central", "shared policy: a centralised critic over the pooled team (MAPPO), or robot: one per robot (IPPO)",
@@ -178,6 +190,28 @@ class TrainConfig:
         0.5, "exploring starts: the fraction of training episodes begun with robots at random positions, falling "
         "linearly to 0 over the budget", FRACTION, "--random-starts", "P",
     )  # fmt: skip
+    teacher: str = setting(
+        "none", "learn from a teacher first (docs/model.md §6.9): auto (the exact optimum where it is quick, else the "
+        "group planner), exact, groups; none: PPO from reward alone (the paper's learners)", checks.choice(*TEACHERS),
+        "--teacher",
+    )  # fmt: skip
+    imitation_phase: float = setting(
+        0.25, "with a teacher: the share of the budget spent imitating it alone (dataset aggregation, no PPO "
+        "surrogate) before PPO starts", FRACTION, "--imitation-phase", "F",
+    )  # fmt: skip
+    imitation_coef: float = setting(
+        1.0, "with a teacher: the imitation term's weight when PPO starts, falling linearly to imitation_coef_final "
+        "at the end of the budget", NON_NEGATIVE, "--imitation-coef",
+    )  # fmt: skip
+    imitation_coef_final: float = setting(0.0, "with a teacher: the imitation term's weight at the end", NON_NEGATIVE)
+    imitation_samples: int = setting(
+        4096, "with a teacher: states of each roll-out labelled (shared evenly among the team sizes)", SIZE
+    )
+    imitation_batch: int = setting(
+        8192, "with a teacher: labelled states in each update's imitation loss (shared evenly among the team sizes)",
+        SIZE,
+    )  # fmt: skip
+    imitation_buffer: int = setting(65536, "with a teacher: the newest labelled states kept per team size", SIZE)
     eval_every: int = setting(10, "evaluate the deterministic policy every this many updates", SIZE)
     eval_placements: int = setting(64, "at most this many placements are evaluated (a seeded sample where D is larger)",
                                    SIZE)  # fmt: skip

@@ -10,7 +10,7 @@ environment (docs/model.md §2.4).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -19,6 +19,9 @@ from torch import nn
 from covermove.learning.agent import TeamAgent
 from covermove.learning.config import TrainConfig
 from covermove.learning.distributions import Action
+
+if TYPE_CHECKING:
+    from covermove.learning.imitation import ImitationBatch
 
 
 @dataclass
@@ -33,6 +36,8 @@ class GroupBatch:
     value: torch.Tensor  # (N,) or (N, n)
     advantage: torch.Tensor  # like value
     ret: torch.Tensor  # like value
+    robots: np.ndarray | None = None  # (N, n) the states' positions, for a teacher to label
+    adversaries: np.ndarray | None = None  # (N, m)
 
     def __len__(self) -> int:
         return len(self.value)
@@ -51,15 +56,27 @@ def update(
     config: TrainConfig,
     entropy_coef: float,
     generator: torch.Generator,
+    imitation: list[ImitationBatch] | None = None,
+    imitation_coef: float = 0.0,
+    ppo_coef: float = 1.0,
+    normalize: Any = None,
 ) -> dict[str, float]:
-    """PPO's clipped surrogate, clipped value loss and entropy bonus over ``config.epochs`` passes.
+    """PPO's clipped surrogate, clipped value loss and entropy bonus over ``config.epochs`` passes; with a teacher
+    (``imitation``: one labelled batch per team size, :mod:`covermove.learning.imitation`), each minibatch adds
+    ``imitation_coef`` times the imitation loss of its share of them and the critic's error to the teacher's
+    returns, and the surrogate and the entropy bonus are weighed by ``ppo_coef`` (0: imitation alone).
 
     Returns the mean losses, the approximate KL and clip fraction, and the KL of each head (speed, guard) between
     the policy before and after the update, so that a head that misbehaves shows.
     """
+    from covermove.learning.imitation import loss as imitation_loss
+
     stats: dict[str, list[float]] = {k: [] for k in ("policy", "value", "entropy", "kl", "clip")}
+    taught: dict[str, list[float]] = {"imitation_loss": [], "teacher_agreement": []}
+    imitation = [b for b in imitation or () if len(b)]
     for _ in range(config.epochs):
         orders = [torch.randperm(len(g), generator=generator) for g in groups]
+        lessons = [torch.randperm(len(b), generator=generator) for b in imitation]
         for k in range(config.minibatches):
             parts = []
             for group, order in zip(groups, orders, strict=True):
@@ -81,7 +98,21 @@ def update(
             policy_loss = (surrogate * weight).sum() / total
             entropy_mean = entropy.mean()  # per team: the sum over its robots still on the route
             value_mean = value_loss.mean()
-            loss = policy_loss + config.value_coef * value_mean - entropy_coef * entropy_mean
+            if ppo_coef == 1.0:  # PPO alone, or with a teacher's term after it (the terms in the order they had)
+                loss = policy_loss + config.value_coef * value_mean - entropy_coef * entropy_mean
+            else:
+                loss = ppo_coef * (policy_loss - entropy_coef * entropy_mean) + config.value_coef * value_mean
+            for data, order in zip(imitation, lessons, strict=True):
+                size = len(data)
+                index = order[k * size // config.minibatches : (k + 1) * size // config.minibatches]
+                if not index.numel():
+                    continue
+                copied, critic, facts = imitation_loss(agent, data.rows(index), normalize)
+                loss = loss + imitation_coef * copied
+                if critic is not None:
+                    loss = loss + config.value_coef * critic
+                for key, value in facts.items():
+                    taught[key].append(value)
 
             optimizer.zero_grad()
             loss.backward()
@@ -98,6 +129,7 @@ def update(
                 )
     result = {k: float(np.mean(v)) if v else 0.0 for k, v in stats.items()}
     result["kl_speed"], result["kl_guard"] = _head_kl(agent, groups)
+    result.update({k: float(np.mean(v)) for k, v in taught.items() if v})
     return result
 
 

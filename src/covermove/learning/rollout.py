@@ -227,4 +227,6 @@ class _Rollout:
             value=flat(outputs),
             advantage=flat(advantages),
             ret=flat(returns),
+            robots=self.robots.reshape(-1, n)[keep],
+            adversaries=self.adversaries.reshape(-1, m)[keep],
         )

@@ -59,8 +59,10 @@ METRIC_FIELDS = (
     "update", "env_steps", "wall_seconds", "steps_per_second", "learning_rate", "entropy_coef",
     "episodes", "episode_cost", "episodes_finished", "policy_loss", "value_loss", "entropy", "approx_kl",
     "clip_fraction", "kl_speed", "kl_guard", "eval_mean_gap", "eval_worst_gap", "eval_finished",
+    "imitation_loss", "teacher_agreement",
 )  # fmt: skip
-"""The columns of ``metrics.csv``, one row per update."""
+"""The columns of ``metrics.csv``, one row per update (a run folder written before the last two were added keeps
+its own header, and its rows are written to it)."""
 
 
 # --------------------------------------------------------------------------- the folder
@@ -296,6 +298,7 @@ class MetricsLog:
 
     def __init__(self, run_dir: Path) -> None:
         self.path, self.run_dir = Path(run_dir) / METRICS, Path(run_dir)
+        self.fields: tuple[str, ...] = METRIC_FIELDS  # the file's own header (an older run's is shorter)
         self._writer: Any = None
 
     def start(self) -> None:
@@ -304,7 +307,7 @@ class MetricsLog:
 
     def append(self, row: dict[str, Any]) -> None:
         with self.path.open("a", newline="") as handle:
-            csv.writer(handle).writerow([row.get(k, "") for k in METRIC_FIELDS])
+            csv.writer(handle).writerow([row.get(k, "") for k in self.fields])
         writer = self._tensorboard(row["env_steps"])
         if writer is not None:
             step = row["env_steps"]
@@ -322,18 +325,20 @@ class MetricsLog:
         run killed while appending) is dropped; any other malformed row is refused."""
         text = read_text(self.path)
         lines = text.split("\n")
-        if lines[0].split(",") != list(METRIC_FIELDS):
+        header = tuple(lines[0].split(","))
+        if header not in (METRIC_FIELDS, METRIC_FIELDS[:-2]):
             raise CovermoveError(f"{self.path}: line 1: expected the header {','.join(METRIC_FIELDS)}")
+        self.fields = header
         kept, last = [lines[0]], len(lines) - 1
         for number, line in enumerate(lines[1:], start=2):
             if not line:
                 continue
             cells = next(csv.reader([line]))
-            good = len(cells) == len(METRIC_FIELDS) and cells[0].isdigit() and number <= last
+            good = len(cells) == len(header) and cells[0].isdigit() and number <= last
             if not good:
                 if number >= last:  # the final line, unterminated or cut short: written by a run that was killed
                     continue
-                raise CovermoveError(f"{self.path}: line {number}: not a row of {len(METRIC_FIELDS)} metrics")
+                raise CovermoveError(f"{self.path}: line {number}: not a row of {len(header)} metrics")
             if int(cells[0]) <= update:
                 kept.append(line)
         write_text_atomic(self.path, "\n".join(kept) + "\n")

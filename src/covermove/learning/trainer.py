@@ -33,12 +33,16 @@ from covermove.learning import evaluation, runs
 from covermove.learning.agent import TeamAgent
 from covermove.learning.config import TrainConfig
 from covermove.learning.devices import check_device
+from covermove.learning.imitation import Aggregate, labelled
+from covermove.learning.imitation import batch as imitation_batch
 from covermove.learning.ppo import update
 from covermove.learning.rollout import collect, split_worlds
 from covermove.learning.runs import METRIC_FIELDS, MetricsLog, Progress
+from covermove.learning.teacher import Teacher, teacher_method
 from covermove.learning.value_norm import ValueNorm
 from covermove.locks import FolderLock
 from covermove.route.scenario import load_scenario, save_scenario
+from covermove.route.shaping import plain_reward, shaped_reward
 
 STEPS_PER_SECOND_GUESS = 15_000
 """For a step budget, the reference work is weighed against the budget's time at about this rate."""
@@ -97,16 +101,25 @@ class Trainer:
         self.progress = Progress()
         self.placements = evaluation.placements(scenario, config.eval_placements, config.seed)
         self.references: dict[int, list[ruler.Reference]] | None = None
+        self.teachers: dict[int, Teacher | None] = {}
+        self.aggregates = {k: Aggregate(config.imitation_buffer) for k in sizes}
+        self.teach_rng = np.random.default_rng([config.seed, 2])  # which states are labelled, which are taught
+        self.teacher_start: float | None = None  # the budget's fraction spent when the teachers were first ready
         self.metrics = MetricsLog(self.run_dir)
         self.lock = FolderLock(self.run_dir, "training run").acquire()
         try:
+            budget = 60 * config.minutes if config.minutes else config.total_steps / STEPS_PER_SECOND_GUESS
+            if config.teacher != "none":  # each size's teacher, chosen before anything is written
+                self._teacher_plan = [
+                    teacher_method(each, self.placements, config.teacher, budget, _lattice(each))
+                    for each in self.scenarios
+                ]
             if resume:
                 self.placements, self.references = runs.read_references(self.run_dir, scenario, sizes)
                 self._restore(*runs.load_checkpoint(self.run_dir))
                 self.metrics.trim(self.progress.update)
             else:
                 runs.check_new_folder(self.run_dir)  # again, now that the folder is ours
-                budget = 60 * config.minutes if config.minutes else config.total_steps / STEPS_PER_SECOND_GUESS
                 self._reference_plan = [ruler.choose(each, self.placements, budget) for each in self.scenarios]
         except BaseException:
             self.lock.release()
@@ -125,6 +138,8 @@ class Trainer:
             with self._stop_on_signals():
                 if self.references is None:
                     self._start_run(progress_bar)
+                if self.config.teacher != "none":
+                    self._build_teachers()
                 self._phase = "training"
                 config = self.config
                 bar = _progress_bar(progress_bar, config, self.progress)
@@ -132,17 +147,17 @@ class Trainer:
                 session_start = time.perf_counter() - self.progress.wall_seconds
                 while not self._budget_spent(time.perf_counter() - session_start) and self._stop is None:
                     started = time.perf_counter()
-                    fraction = min(1.0, self.progress.env_steps / config.total_steps)
-                    if config.minutes:
-                        elapsed = (time.perf_counter() - session_start) / (60 * config.minutes)
-                        fraction = max(fraction, min(1.0, elapsed))
+                    fraction = self._fraction(time.perf_counter() - session_start)
                     lr = config.learning_rate * (1.0 - fraction) if config.anneal_lr else config.learning_rate
                     for group in self.optimizer.param_groups:
                         group["lr"] = max(lr, 1e-3 * config.learning_rate)
                     entropy_coef = config.entropy_coef + fraction * (config.entropy_coef_final - config.entropy_coef)
                     random_starts = config.random_starts * (1.0 - fraction)
                     batches, episodes = self.collect(random_starts)
-                    stats = update(self.agent, self.optimizer, batches, config, entropy_coef, self.generator)
+                    teaching = self._teaching(batches, fraction)
+                    stats = update(
+                        self.agent, self.optimizer, batches, config, entropy_coef, self.generator, **teaching
+                    )
                     self.progress.update += 1
                     self.progress.env_steps += config.batch_size
                     self.progress.wall_seconds = time.perf_counter() - session_start
@@ -163,6 +178,8 @@ class Trainer:
                         "clip_fraction": stats["clip"],
                         "kl_speed": stats["kl_speed"],
                         "kl_guard": stats["kl_guard"],
+                        "imitation_loss": stats.get("imitation_loss", ""),
+                        "teacher_agreement": stats.get("teacher_agreement", ""),
                     }
                     spent = self._budget_spent(time.perf_counter() - session_start)
                     if self.progress.update % config.eval_every == 0 or spent:
@@ -206,6 +223,15 @@ class Trainer:
         """Whether the run has spent its budget (steps, or minutes of training)."""
         return self._budget_spent(self.progress.wall_seconds)
 
+    def _fraction(self, elapsed: float) -> float:
+        """How much of the budget is spent after ``elapsed`` seconds of training: of the steps, or of the minutes
+        where those run out first."""
+        config = self.config
+        fraction = min(1.0, self.progress.env_steps / config.total_steps)
+        if config.minutes:
+            fraction = max(fraction, min(1.0, elapsed / (60 * config.minutes)))
+        return fraction
+
     def _budget_spent(self, elapsed: float) -> bool:
         if self.progress.env_steps >= self.config.total_steps:
             return True
@@ -223,6 +249,64 @@ class Trainer:
         self.references = table
         self.metrics.start()
         self.save_checkpoint()
+
+    # ------------------------------------------------------------------ the teacher
+
+    def _build_teachers(self) -> None:
+        """Each team size's teacher (from the cache where it is there); its time counts as training time."""
+        started = time.perf_counter()
+        for each, (method, note) in zip(self.scenarios, self._teacher_plan, strict=True):
+            self.log(f"teacher for {each.n_robots} robots: {note}")
+            self.teachers[each.n_robots] = (
+                None if method is None else Teacher.build(each, self.placements, method, _lattice(each))
+            )
+        spent = time.perf_counter() - started
+        self.progress.wall_seconds += spent
+        self.log(f"teachers ready in {spent:.1f} s (counted as training time)")
+        if self.teacher_start is None:  # the schedule of §6.9 runs over what is left of the budget
+            self.teacher_start = self._fraction(self.progress.wall_seconds)
+
+    def _teaching(self, batches: list[Any], fraction: float) -> dict[str, Any]:
+        """Label a sample of the roll-out's states, aggregate them, and the imitation batches and weights of this
+        update: imitation alone for the first ``imitation_phase`` of the budget, then PPO with the imitation term
+        falling linearly from ``imitation_coef`` to ``imitation_coef_final``."""
+        config = self.config
+        if config.teacher == "none":
+            return {}
+        start = self.teacher_start or 0.0
+        taught = (fraction - start) / max(1e-9, 1.0 - start)  # of the budget left once the teachers were ready
+        alone = taught < config.imitation_phase
+        later = (taught - config.imitation_phase) / max(1e-9, 1.0 - config.imitation_phase)
+        weight = 1.0 if alone else config.imitation_coef + later * (config.imitation_coef_final - config.imitation_coef)
+        data = []
+        share = len(self.scenarios)
+        samples, lessons = -(-config.imitation_samples // share), -(-config.imitation_batch // share)
+        for each, batch in zip(self.scenarios, batches, strict=True):
+            teacher = self.teachers.get(each.n_robots)
+            if teacher is None or batch.robots is None:
+                continue
+            pick = self.teach_rng.choice(len(batch.robots), size=min(samples, len(batch.robots)),
+                                         replace=False)  # fmt: skip
+            robots, adversaries = batch.robots[pick], batch.adversaries[pick]
+            labels = teacher.label(robots, adversaries)
+            target = np.full(len(robots), np.nan)
+            if alone and teacher.method == "exact":  # the critic starts from the teacher's returns
+                returns, whole = teacher.returns(robots, adversaries, self._reward, config.gamma)
+                target = np.where(whole, returns, np.nan)
+            aggregate = self.aggregates[each.n_robots]
+            aggregate.add(labelled(robots, adversaries, labels, target))
+            sample = aggregate.sample(lessons, self.teach_rng)
+            if sample is not None and weight > 0:
+                data.append(imitation_batch(self.agent, sample))
+        normalize = None if self.value_norm is None else self.value_norm.normalize
+        return {"imitation": data, "imitation_coef": weight, "ppo_coef": 0.0 if alone else 1.0, "normalize": normalize}
+
+    def _reward(self, cost: np.ndarray, before: np.ndarray, after: np.ndarray, done: np.ndarray) -> np.ndarray:
+        """The learner's training reward of a step (the teacher's returns are measured in it)."""
+        c = self.config
+        if c.shaping:
+            return shaped_reward(cost, before, after, done, c.gamma, c.terminal_reward, c.progress_coef, c.reward_scale)
+        return plain_reward(cost, c.reward_scale)
 
     @contextmanager
     def _stop_on_signals(self) -> Iterator[None]:
@@ -277,6 +361,9 @@ class Trainer:
             "groups": [group.get_state() for group in self.groups],
             "progress": self.progress.to_json(),
         }
+        if self.config.teacher != "none":  # the labelled states and the teacher's random stream
+            state["teacher"] = {"rng": self.teach_rng.bit_generator.state, "start": self.teacher_start,
+                                "aggregates": {str(k): a.state_dict() for k, a in self.aggregates.items()}}  # fmt: skip
         runs.save_checkpoint(self.run_dir, state, self.agent.state_dict())
 
     def _restore(self, state: dict[str, Any], progress: Progress) -> None:
@@ -308,7 +395,26 @@ class Trainer:
                 group.set_state(saved)
             except CovermoveError as exc:
                 raise CovermoveError(f"{path}: groups[{k}]: {exc}") from None
+        if self.config.teacher != "none":
+            taught = state.get("teacher")
+            try:
+                if not isinstance(taught, dict) or not isinstance(taught.get("aggregates"), dict):
+                    raise CovermoveError("expected the teacher's random state and labelled states")
+                self.teach_rng.bit_generator.state = taught["rng"]
+                start = taught.get("start")
+                if start is not None and not (isinstance(start, float) and 0.0 <= start <= 1.0):
+                    raise CovermoveError(f"start must be a fraction of the budget, got {start!r}")
+                self.teacher_start = start
+                for k, aggregate in self.aggregates.items():
+                    aggregate.load_state_dict(taught["aggregates"].get(str(k)))
+            except (CovermoveError, KeyError, TypeError, ValueError) as exc:
+                raise CovermoveError(f"{path}: teacher: {runs.error_detail(exc)}") from None
         self.progress = progress
+
+
+def _lattice(scenario: Any) -> int | None:
+    """The teacher's speed lattice: the integer speeds (D-PPO's classes), or the ruler's for a fractional vmax."""
+    return None if float(scenario.max_speed).is_integer() else ruler.lattice_levels(scenario)
 
 
 def _mean(values: list[float]) -> Any:
