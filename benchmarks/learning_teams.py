@@ -248,21 +248,21 @@ def evaluate_run(run_dir: Path, sizes: list[int], radius: float | None = None) -
             continue
         rows = evaluation.placements(scenario, 256)
         rollout = evaluation.roll_out(agent, scenario, rows)
-        baseline = references.compute(scenario, rows, "baseline")
-        exact = references.compute(scenario, rows, "exact") if n <= EXACT_UP_TO else None
+        baseline = references.references(scenario, rows, "baseline")
+        exact = references.references(scenario, rows, "exact") if n <= EXACT_UP_TO else None
         reference = [list(map(float, scenario.reference_positions))]
         groups = None
         if n > EXACT_UP_TO and "groups" in METHODS:
-            groups = references.compute(scenario, np.array(reference), "groups")[0]["cost"]
+            groups = references.references(scenario, np.array(reference), "groups")[0].cost
         ref_index = next(k for k, z in enumerate(rows.tolist()) if z == reference[0])
         cost = [float(c) if f else None for c, f in zip(rollout.cost, rollout.finished, strict=True)]
         out[str(n)] = {
             "placements": rows.tolist(),
             "cost": cost,
             "finished": int(rollout.finished.sum()),
-            "baseline": [b["cost"] for b in baseline],
-            "exact": None if exact is None else [e["cost"] for e in exact],
-            "exact_method": None if exact is None else sorted({e["method"] for e in exact}),
+            "baseline": [b.cost for b in baseline],
+            "exact": None if exact is None else [e.cost for e in exact],
+            "exact_method": None if exact is None else sorted({e.method for e in exact}),
             "groups_at_reference": groups,
             "reference_index": ref_index,
         }

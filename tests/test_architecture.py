@@ -134,3 +134,52 @@ def test_development_md_lists_every_module():
     }
     assert sorted(files - listed) == []  # a module the page does not name
     assert sorted(listed - files) == []  # a name on the page that is not a module
+
+
+def _used_names(path: Path) -> list[tuple[str, tuple[str, ...], int]]:
+    """Every ``(module, names, line)`` a script takes from covermove: each name of a ``from covermove… import``, and
+    each attribute read off a name so imported (``ruler.references``: ``("covermove", ("ruler", "references"))``)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    used, aliases = [], {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "covermove" and not node.level:
+            for alias in node.names:
+                used.append((node.module, (alias.name,), node.lineno))
+                aliases[alias.asname or alias.name] = (node.module, (alias.name,))
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name.split(".")[0] == "covermove" and alias.asname:
+                    aliases[alias.asname] = (alias.name, ())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in aliases:
+            module, names = aliases[node.value.id]
+            used.append((module, (*names, node.attr), node.lineno))
+    return used
+
+
+def _resolve(module: str, names: tuple[str, ...]) -> object:
+    """``module.names[0].names[1]…``, importing submodules on the way; ``AttributeError`` where one is missing."""
+    import importlib
+
+    target: object = importlib.import_module(module)
+    for name in names:
+        if not hasattr(target, name) and hasattr(target, "__path__"):
+            try:
+                importlib.import_module(f"{target.__name__}.{name}")
+            except ImportError:
+                pass
+        target = getattr(target, name)
+    return target
+
+
+def test_the_benchmarks_and_scripts_use_only_names_covermove_has():
+    """A benchmark is run by hand, rarely: a name it takes from covermove that a refactoring removed would only show
+    hours into a run. Every imported name, and every attribute read off one, must exist."""
+    missing = []
+    for path in sorted([*(ROOT / "benchmarks").glob("*.py"), *(ROOT / "scripts").glob("*.py")]):
+        for module, names, line in _used_names(path):
+            try:
+                _resolve(module, names)
+            except (ImportError, AttributeError):
+                missing.append(f"{path.name}:{line}: {module} has no {'.'.join(names)}")
+    assert not missing, "\n".join(missing)

@@ -1,0 +1,521 @@
+"""Benchmark: the taught learner (``covermove train --teacher``) against PPO from reward alone.
+
+Trains the runs of the protocol (each a ``covermove train`` run for a wall-clock budget, one torch thread, in its own
+worker process, two at a time), then evaluates every final deterministic policy at every placement of ``D``:
+
+* against the certified optimum where it is computed (M1: n ≤ 5; M2, M3: n ≤ 4);
+* against the group planner (``groups``, K = 3, an upper bound on the optimum) at every placement, at every size:
+  the ratio cost ÷ planner and each placement where the policy is *below* the planner.
+
+Every run computes its own teacher: each run's teacher cache is a folder of its own (the references, which are the
+ruler's and not the learner's, are shared), so the teacher's computation is part of the run's budget.
+
+Writes ``benchmarks/results/learning_teacher.md`` and the figures ``learning_teacher.png`` (gap against the team
+size, taught and untaught), ``learning_teacher_curves.png`` (n = 3: gap against env-steps and wall-clock, with and
+without the teacher) and ``learning_teacher_below.png`` (a crossing below the group planner, beside the planner's).
+
+    python benchmarks/learning_teacher.py                                 # the protocol below (hours on 2 cores)
+    python benchmarks/learning_teacher.py --jobs M1:dppo:3:1:3:taught     # a short look
+    python benchmarks/learning_teacher.py --report-only                   # evaluate and write from the runs
+
+A job is ``SCENARIO:ALGO:SIZES:SEEDS:MINUTES:MODE[:vn][:lrRATE]``: ``SIZES`` as ``3``, ``2-8`` or ``2-4+8``;
+``MODE`` is ``taught`` (``--teacher auto``: imitation, then PPO), ``imitation`` (imitation alone for the whole
+budget: ``--imitation-phase 1``) or ``ppo`` (``--teacher none``, PPO from reward alone); ``vn``: with
+``--value-norm on``; ``lr1e-3``: with ``--lr 1e-3``. Runs already trained are not trained again; an interrupted one
+is resumed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import shutil
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from covermove.files import write_text_atomic
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results"
+NAME = "learning_teacher"
+PROTOCOL = ",".join(
+    [
+        "M1:dppo:2-8:3:20:taught",
+        "M1:hppo:2-8:3:20:taught",
+        "M1:dppo:2-8:3:20:ppo",
+        "M1:hppo:2-8:3:20:ppo",
+        "M1:dppo:2-8:3:20:imitation",
+        "M1:hppo:2-8:3:20:imitation",
+        "M1:dppo:3:3:10:taught",
+        "M1:dppo:3:3:10:ppo",
+        "M2:hppo:2-4+8:3:30:taught:vn",
+        "M3:hppo:2-4+8:3:30:taught:vn",
+    ]
+)
+MODES = {"taught": "imitation, then PPO", "imitation": "imitation only", "ppo": "PPO only"}
+EXACT_UP_TO = {"M1": 5}
+"""The largest team whose references are the certified optimum (default 4: the exact solver's reach in minutes)."""
+EVAL_SIZES = {"M1": list(range(2, 17))}
+"""The team sizes a run is evaluated at (default: those it trained on, and 8)."""
+SAMPLE_TARGET = 0.03
+"""The sample-efficiency target: a mean gap over D of 3 % at n = 3."""
+
+
+@dataclass(frozen=True)
+class Job:
+    scenario: str
+    algo: str
+    sizes: tuple[int, ...]
+    seed: int
+    minutes: float
+    mode: str
+    value_norm: bool = False
+    learning_rate: str | None = None
+
+    @property
+    def name(self) -> str:
+        extra = ("-vn" if self.value_norm else "") + (f"-lr{self.learning_rate}" if self.learning_rate else "")
+        sizes = sizes_text(self.sizes)
+        return f"{self.scenario}-{self.algo}-n{sizes}-{self.mode}{extra}-seed{self.seed}-{self.minutes:g}min"
+
+    @property
+    def setting(self) -> Job:
+        return dataclasses.replace(self, seed=0)
+
+    @property
+    def learner(self) -> str:
+        words = [f"shared {self.algo[0].upper()}-PPO", MODES[self.mode]]
+        words += ["value normalisation"] if self.value_norm else []
+        return ", ".join(words + ([f"lr {self.learning_rate}"] if self.learning_rate else []))
+
+
+def sizes_text(sizes: tuple[int, ...]) -> str:
+    """``(2, 3, 4, 8)`` → ``2-4+8``."""
+    spans: list[list[int]] = []
+    for n in sizes:
+        if spans and n == spans[-1][-1] + 1:
+            spans[-1].append(n)
+        else:
+            spans.append([n])
+    return "+".join(f"{s[0]}-{s[-1]}" if len(s) > 1 else str(s[0]) for s in spans)
+
+
+def parse_jobs(text: str) -> list[Job]:
+    from covermove.learning.config import parse_team_sizes
+
+    jobs = []
+    for spec in text.split(","):
+        parts = spec.split(":")
+        value_norm, rate = False, None
+        while parts and (parts[-1] == "vn" or parts[-1].startswith("lr")):
+            flag = parts.pop()
+            if flag == "vn":
+                value_norm = True
+            else:
+                rate = flag[2:]
+                float(rate)
+        if len(parts) != 6 or parts[5] not in MODES:
+            raise SystemExit(f"--jobs: {spec!r} is not SCENARIO:ALGO:SIZES:SEEDS:MINUTES:{'|'.join(MODES)}")
+        scenario, algo, sizes, seeds, minutes, mode = parts
+        parsed = parse_team_sizes(sizes.replace("+", ","))
+        team = (parsed,) if isinstance(parsed, int) else tuple(parsed)
+        for seed in range(int(seeds)):
+            jobs.append(Job(scenario, algo, team, seed, float(minutes), mode, value_norm, rate))
+    return list(dict.fromkeys(jobs))
+
+
+# --------------------------------------------------------------------------- training
+
+
+def train_job(job: Job, out: str) -> str:
+    """Train one run in a worker process, its teacher in a cache of its own; a finished run is left as it is."""
+    run_dir = Path(out) / job.name
+    shared = Path(os.environ.get("COVERMOVE_CACHE", Path.home() / ".cache" / "covermove"))
+    own = Path(out) / "caches" / job.name
+    (shared / "references").mkdir(parents=True, exist_ok=True)
+    own.mkdir(parents=True, exist_ok=True)
+    if not (own / "references").exists():
+        (own / "references").symlink_to(shared / "references", target_is_directory=True)
+    os.environ["COVERMOVE_CACHE"] = str(own)
+    os.environ["OMP_NUM_THREADS"] = "1"
+    from covermove.learning.config import TrainConfig
+    from covermove.learning.trainer import Trainer
+
+    sizes = job.sizes if len(job.sizes) > 1 else job.sizes[0]
+    config = TrainConfig(
+        scenario=job.scenario,
+        algo=job.algo,
+        policy="shared",
+        n_robots=sizes,
+        seed=job.seed,
+        minutes=job.minutes,
+        total_steps=10**12,
+        value_norm=job.value_norm,
+        torch_threads=1,
+        eval_every=2 if job.sizes == (3,) else 10,  # n = 3 alone: the sample-efficiency curve, finely
+        teacher="none" if job.mode == "ppo" else "auto",
+        imitation_phase=1.0 if job.mode == "imitation" else TrainConfig.imitation_phase,
+        **({"learning_rate": float(job.learning_rate)} if job.learning_rate else {}),
+    )
+    resume = (run_dir / "checkpoint.pt").exists()
+    lines: list[str] = []
+    trainer = Trainer(config, run_dir, resume=resume, log=lines.append)
+    if resume and trainer.budget_spent():
+        trainer.close()
+        return str(run_dir)
+    try:
+        trainer.train(progress_bar=False)
+    finally:
+        log = run_dir / "train.log"
+        old = log.read_text() if log.exists() else ""
+        write_text_atomic(log, old + "".join(f"{line}\n" for line in lines))
+        shutil.rmtree(own / "teachers", ignore_errors=True)  # its tables are large; the next run computes its own
+    return str(run_dir)
+
+
+# --------------------------------------------------------------------------- evaluation
+
+
+def evaluate_run(run_dir: Path, sizes: list[int], exact_up_to: int) -> dict:
+    """Every size's per-placement costs, the certified optimum (n ≤ exact_up_to) and the group planner."""
+    import torch
+
+    from covermove import ruler
+    from covermove.learning import evaluation
+    from covermove.learning.runs import load_agent
+
+    torch.set_num_threads(2)
+    agent, config = load_agent(run_dir)
+    out: dict[str, dict] = {}
+    for n in sizes:
+        scenario = agent.scenario.with_overrides(n_robots=n)
+        if agent.accepts(scenario) is not None:
+            continue
+        rows = evaluation.placements(scenario, 10**6)
+        rollout = evaluation.roll_out(agent, scenario, rows)
+        exact = [r.cost for r in ruler.references(scenario, rows, "exact")] if n <= exact_up_to else None
+        groups = [r.cost for r in ruler.references(scenario, rows, "groups")]
+        reference = [float(v) for v in scenario.reference_positions]
+        out[str(n)] = {
+            "placements": rows.tolist(),
+            "cost": [float(c) if f else None for c, f in zip(rollout.cost, rollout.finished, strict=True)],
+            "exact": exact,
+            "groups": groups,
+            "reference_index": next(k for k, z in enumerate(rows.tolist()) if z == reference),
+        }
+    return {"run": str(run_dir), "config": config.to_json(), "sizes": out}
+
+
+def size_summary(result: dict, n: int) -> dict | None:
+    """Finished placements, the mean gap to the optimum, the mean of cost ÷ the planner's, and below-planner count."""
+    data = result["sizes"].get(str(n))
+    if data is None:
+        return None
+    costs, k = data["cost"], data["reference_index"]
+    done = [c is not None for c in costs]
+    out: dict = {"finished": sum(done), "placements": len(costs)}
+    if data["exact"] is not None and all(done):
+        out["mean_gap"] = float(np.mean([(c - e) / abs(e) for c, e in zip(costs, data["exact"], strict=True)]))
+    if all(done):
+        out["ratio"] = float(np.mean([c / g for c, g in zip(costs, data["groups"], strict=True)]))
+    out["ratio_at_reference"] = None if costs[k] is None else costs[k] / data["groups"][k]
+    out["below"] = [
+        (z, c, g) for z, c, g in zip(data["placements"], costs, data["groups"], strict=True)
+        if c is not None and c < g - 1e-9
+    ]  # fmt: skip
+    return out
+
+
+# --------------------------------------------------------------------------- the report
+
+
+def _pct(value: float | None) -> str:
+    return "–" if value is None else f"{100 * value:+.2f} %"
+
+
+def _seeds(values: list[float | None], fmt=_pct) -> str:
+    if not values:
+        return "–"
+    if any(v is None for v in values):
+        return f"{sum(v is None for v in values)} of {len(values)} seeds not all finished"
+    text = fmt(float(np.mean(values)))
+    return text + (f" ({', '.join(fmt(v) for v in values)})" if len(values) > 1 else "")
+
+
+def _ratio(value: float | None) -> str:
+    return "–" if value is None else f"{value:.4f}"
+
+
+def crossing_steps(run_dir: Path, target: float) -> tuple[float | None, float | None]:
+    """The env-steps and wall-clock seconds at the first evaluation whose mean gap over D is ≤ ``target``."""
+    from covermove.learning.runs import read_metrics
+
+    metrics = read_metrics(run_dir)
+    gaps = metrics["eval_mean_gap"]
+    hit = np.flatnonzero(np.isfinite(gaps) & (gaps <= target))
+    if not len(hit):
+        return None, None
+    return float(metrics["env_steps"][hit[0]]), float(metrics["wall_seconds"][hit[0]])
+
+
+def teacher_seconds(run_dir: Path) -> float | None:
+    """The seconds the run's teachers took (its log's ``teachers ready in … s``), summed over its sessions."""
+    log = run_dir / "train.log"
+    if not log.exists():
+        return None
+    found = [float(line.split("teachers ready in ")[1].split(" s")[0]) for line in log.read_text().splitlines()
+             if "teachers ready in " in line]  # fmt: skip
+    return sum(found) if found else None
+
+
+def report(jobs: list[Job], results: dict[str, dict], started: str, argv: str) -> str:
+    from covermove.learning.runs import read_metrics
+
+    lines = [
+        "## Learning from the optimum: the taught shared policy",
+        "",
+        f"Report written {started}; {os.cpu_count()} cores ({platform.processor() or platform.machine()}). Each run "
+        "trained in its own process with one torch thread, two runs at a time; its budget counts its teacher's "
+        f"computation (a teacher cache of its own). `python benchmarks/learning_teacher.py {argv}`. Every number is "
+        "the final deterministic policy at every placement of `D`: the gap to the certified optimum where it is "
+        "computed, and cost ÷ the group planner's (`groups`, K = 3, an upper bound on the optimum) at every size.",
+        "",
+        "### Runs",
+        "",
+        "| run | minutes | teacher (s) | env-steps | steps/s |",
+        "|---|---|---|---|---|",
+    ]
+    for job in jobs:
+        if job.name not in results:
+            continue
+        metrics = read_metrics(results[job.name]["run"])
+        steps, wall = metrics["env_steps"][-1], metrics["wall_seconds"][-1]
+        taught = teacher_seconds(Path(results[job.name]["run"]))
+        teacher = "–" if taught is None else f"{taught:.0f}"
+        lines.append(f"| {job.name} | {job.minutes:g} | {teacher} | {steps:,.0f} | {steps / wall:,.0f} |")
+    settings: dict[Job, list[Job]] = {}
+    for job in jobs:
+        if job.name in results:
+            settings.setdefault(job.setting, []).append(job)
+    below_rows = []
+    for head, members in settings.items():
+        sizes = sorted({int(n) for j in members for n in results[j.name]["sizes"]})
+        lines += [
+            "",
+            f"### {head.scenario}, {head.learner}, trained on n ∈ {{{', '.join(map(str, head.sizes))}}}, "
+            f"{len(members)} seed(s) × {head.minutes:g} min",
+            "",
+            "| n | trained? | finished | mean gap over D (optimum) | mean cost ÷ group planner over D | "
+            "÷ planner at reference | placements below the planner |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for n in sizes:
+            per_seed = [size_summary(results[j.name], n) for j in members]
+            if any(s is None for s in per_seed):
+                continue
+            finished = f"{sum(s['finished'] for s in per_seed)}/{sum(s['placements'] for s in per_seed)}"
+            exact = _seeds([s.get("mean_gap") for s in per_seed]) if n <= EXACT_UP_TO.get(head.scenario, 4) else "–"
+            ratio = _seeds([s.get("ratio") for s in per_seed], _ratio)
+            at_ref = _seeds([s.get("ratio_at_reference") for s in per_seed], _ratio)
+            below = sum(len(s["below"]) for s in per_seed)
+            mark = "trained" if n in head.sizes else "held out"
+            lines.append(f"| {n} | {mark} | {finished} | {exact} | {ratio} | {at_ref} | {below} |")
+            for job, s in zip(members, per_seed, strict=True):
+                below_rows += [(job.name, n, z, c, g) for z, c, g in s["below"]]
+    lines += ["", "### Below the group planner", ""]
+    if below_rows:
+        lines += ["| run | n | placement | cost | group planner | below by |", "|---|---|---|---|---|---|"]
+        lines += [
+            f"| {r} | {n} | {z} | {c:.2f} | {g:.2f} | {100 * (g - c) / g:.2f} % |" for r, n, z, c, g in below_rows
+        ]
+    else:
+        lines.append("No run crossed below the group planner at any size and placement.")
+    # Sample efficiency at n = 3.
+    alone = [(h, m) for h, m in settings.items() if h.sizes == (3,) and h.scenario == "M1"]
+    if alone:
+        lines += [
+            "",
+            f"### Sample efficiency: M1, n = 3, to a mean gap of {100 * SAMPLE_TARGET:g} % over D",
+            "",
+            "| learner | env-steps to the target (per seed) | wall-clock to it (s) | final mean gap |",
+            "|---|---|---|---|",
+        ]
+        reached: dict[str, list[float | None]] = {}
+        for head, members in alone:
+            hits = [crossing_steps(Path(results[j.name]["run"]), SAMPLE_TARGET) for j in members]
+            reached[head.mode] = [h[0] for h in hits]
+            steps = ", ".join("not reached" if s is None else f"{s:,.0f}" for s, _ in hits)
+            walls = ", ".join("–" if w is None else f"{w:.0f}" for _, w in hits)
+            final = _seeds([size_summary(results[j.name], 3).get("mean_gap") for j in members])
+            lines.append(f"| {head.learner} | {steps} | {walls} | {final} |")
+        if "taught" in reached and "ppo" in reached:
+            with_t = [s for s in reached["taught"] if s is not None]
+            without = [s for s in reached["ppo"] if s is not None]
+            if with_t and without and len(with_t) == len(reached["taught"]) and len(without) == len(reached["ppo"]):
+                lines += ["", f"PPO alone needed {np.mean(without) / np.mean(with_t):.0f}× the env-steps of the "
+                          "taught learner (mean over seeds)."]  # fmt: skip
+            elif with_t:
+                most = max(len(read_metrics(results[j.name]["run"])["env_steps"]) for j in settings_of(settings, "ppo"))
+                lines += ["", f"PPO alone did not reach the target in every seed ({most} updates logged)."]
+    return "\n".join(lines) + "\n"
+
+
+def settings_of(settings: dict[Job, list[Job]], mode: str) -> list[Job]:
+    return [j for h, m in settings.items() if h.mode == mode and h.sizes == (3,) for j in m]
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def figures(jobs: list[Job], results: dict[str, dict], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from covermove.drawing.curves import plot_training_curves
+    from covermove.drawing.plots import save_figure
+
+    settings: dict[Job, list[Job]] = {}
+    for job in jobs:
+        if job.name in results:
+            settings.setdefault(job.setting, []).append(job)
+    fig, ax = plt.subplots(figsize=(10, 4.5), layout="constrained")
+    colours = {
+        ("dppo", "taught"): "tab:blue",
+        ("hppo", "taught"): "tab:red",
+        ("dppo", "ppo"): "tab:cyan",
+        ("hppo", "ppo"): "tab:orange",
+        ("dppo", "imitation"): "tab:purple",
+        ("hppo", "imitation"): "tab:brown",
+    }
+    for head, members in settings.items():
+        if head.scenario != "M1" or len(head.sizes) < 2:
+            continue
+        xs, ys, lows, highs, marks = [], [], [], [], []
+        for n in range(2, 17):
+            summaries = [size_summary(results[j.name], n) for j in members]
+            if any(s is None for s in summaries):
+                continue
+            exact = n <= EXACT_UP_TO["M1"]
+            values = [s.get("mean_gap") if exact else (None if s.get("ratio") is None else s["ratio"] - 1.0)
+                      for s in summaries]  # fmt: skip
+            if any(v is None for v in values):
+                continue
+            xs.append(n)
+            ys.append(100 * np.mean(values))
+            lows.append(100 * min(values))
+            highs.append(100 * max(values))
+            marks.append(exact)
+        colour = colours.get((head.algo, head.mode), "grey")
+        style = "-" if head.mode == "taught" else "--" if head.mode == "ppo" else ":"
+        ax.plot(xs, ys, color=colour, ls=style, lw=1.5,
+                label=f"{head.learner}, trained on {sizes_text(head.sizes)}, {head.minutes:g} min, "
+                f"{len(members)} seed(s)")  # fmt: skip
+        ax.fill_between(xs, lows, highs, color=colour, alpha=0.12, lw=0)
+        for x, y, exact in zip(xs, ys, marks, strict=True):
+            ax.plot(x, y, "o", color=colour, mfc=colour if exact else "white", ms=5)
+    ax.plot([], [], "o", color="grey", label=f"gap to the certified optimum (n ≤ {EXACT_UP_TO['M1']}), mean over D")
+    ax.plot([], [], "o", color="grey", mfc="white", label="cost ÷ group planner − 1 (n ≥ 6), mean over D")
+    ax.axhline(0, color="black", lw=0.8)
+    ax.set_yscale("symlog", linthresh=1.0)
+    ax.set_xlabel("team size n")
+    ax.set_ylabel("gap (%)")
+    ax.set_title("M1: one shared policy for every team size, taught by the optimum and the group planner")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    save_figure(fig, out / f"{NAME}.png")
+    plt.close(fig)
+
+    alone = {h: m for h, m in settings.items() if h.sizes == (3,) and h.scenario == "M1"}
+    if alone:
+        panels = []
+        for x in ("env_steps", "wall_seconds"):
+            groups = {f"{h.learner}": [results[j.name]["run"] for j in m] for h, m in alone.items()}
+            panels.append(plot_training_curves(groups, x, targets=[100 * SAMPLE_TARGET],
+                                               title=f"M1, n = 3: gap against {x.replace('_', ' ')}"))  # fmt: skip
+        for k, figure in enumerate(panels):
+            save_figure(figure, out / f"{NAME}_curves{'' if k == 0 else '_wall'}.png")
+
+
+def below_figure(results: dict[str, dict], out: Path) -> str | None:
+    """The taught run's crossing furthest below the group planner (at n ≥ 6), beside the planner's; the caption."""
+    best = None
+    for result in results.values():
+        if result["config"].get("teacher", "none") == "none":
+            continue
+        for n_text in result["sizes"]:
+            n = int(n_text)
+            for z, c, g in size_summary(result, n)["below"]:
+                if n >= 6 and (best is None or (g - c) / g > best[0]):
+                    best = ((g - c) / g, result["run"], n, z, c, g)
+    if best is None:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from covermove.drawing.plots import plot_trajectory, save_figure
+    from covermove.learning.runs import run_scenario
+    from covermove.solvers import solve
+
+    _, run, n, z, _, _ = best
+    scenario = run_scenario(Path(run)).with_overrides(n_robots=n)
+    learned = solve(scenario, f"policy:{run}", adversary_positions=z)
+    planner = solve(scenario, "groups", adversary_positions=z)
+    for result, tag in ((learned, "learned"), (planner, "groups")):
+        fig = plot_trajectory(scenario, result.trajectory, method=result.method)
+        save_figure(fig, out / f"{NAME}_below_{tag}.png")
+    return (
+        f"{Path(run).name}, {n} robots at {z}: the taught policy's crossing costs {learned.cost:.2f}, the group "
+        f"planner's {planner.cost:.2f} ({100 * (planner.cost - learned.cost) / planner.cost:.2f} % below)"
+    )
+
+
+# --------------------------------------------------------------------------- main
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--jobs", default=PROTOCOL)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=HERE / "runs-teacher")
+    parser.add_argument("--report-only", action="store_true", help="evaluate and report the runs already trained")
+    args = parser.parse_args()
+    jobs = parse_jobs(args.jobs)
+    started = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    if not args.report_only:
+        with ProcessPoolExecutor(max_workers=args.workers) as pool:
+            for name in pool.map(train_job, jobs, [str(args.out)] * len(jobs)):
+                print("trained", name, flush=True)
+    cache = args.out / "evaluations.json"
+    stored = json.loads(cache.read_text()) if cache.exists() else {}
+    results: dict[str, dict] = {}
+    for job in jobs:
+        run_dir = args.out / job.name
+        if not (run_dir / "model.pt").exists():
+            continue
+        key = f"{job.name}@{(run_dir / 'model.pt').stat().st_mtime_ns}"
+        if key not in stored:
+            sizes = EVAL_SIZES.get(job.scenario, sorted({*job.sizes, 8}))
+            stored[key] = evaluate_run(run_dir, sizes, EXACT_UP_TO.get(job.scenario, 4))
+            write_text_atomic(cache, json.dumps(stored))
+            print("evaluated", job.name, flush=True)
+        results[job.name] = stored[key]
+    argv = "" if args.jobs == PROTOCOL else f"--jobs {args.jobs}"
+    text = report(jobs, results, started, argv)
+    caption = below_figure(results, RESULTS)
+    if caption is not None:
+        text += f"\n`{NAME}_below_learned.png` and `{NAME}_below_groups.png`: {caption}.\n"
+    write_text_atomic(RESULTS / f"{NAME}.md", text)
+    print(text)
+    figures(jobs, results, RESULTS)
+
+
+if __name__ == "__main__":
+    main()
