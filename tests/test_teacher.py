@@ -189,3 +189,35 @@ def test_a_taught_run_resumes_exactly_with_its_labelled_states(cache, tiny, tmp_
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
     taught = [line.split(",")[-2:] for line in (tmp_path / "split" / "metrics.csv").read_text().splitlines()[1:]]
     assert len(taught) == 4 and all(float(loss) > 0 and 0 <= float(agree) <= 1 for loss, agree in taught)
+
+
+def test_training_runs_on_the_threads_asked_for_whatever_the_solvers_did(cache, tiny, tmp_path, monkeypatch):
+    """numba's OpenMP solvers reset OpenMP's thread count, and with it torch's: a run asked for one thread that
+    built its teacher with them would train on every core (measured: two runs at a time, each at a third of its
+    speed). The trainer sets its threads again before it trains."""
+    torch = pytest.importorskip("torch")
+    from covermove.learning import trainer as trainer_module
+    from covermove.learning.config import TrainConfig
+
+    build, seen = Teacher.build, []
+
+    def solver_like(*args, **kwargs):
+        torch.set_num_threads(2)  # what a numba prange over OpenMP leaves behind on a 2-core machine
+        return build(*args, **kwargs)
+
+    def update(*args, **kwargs):
+        seen.append(torch.get_num_threads())
+        return original(*args, **kwargs)
+
+    original = trainer_module.update
+    monkeypatch.setattr(trainer_module.Teacher, "build", staticmethod(solver_like))
+    monkeypatch.setattr(trainer_module, "update", update)
+    config = TrainConfig(scenario=str(tiny), n_robots=2, algo="dppo", teacher="exact", total_steps=32 * 16 * 2,
+                         num_envs=32, rollout_steps=16, torch_threads=1, imitation_samples=64, imitation_batch=128,
+                         seed=0)  # fmt: skip
+    before = torch.get_num_threads()
+    try:
+        trainer_module.Trainer(config, tmp_path / "run", log=lambda line: None).train(progress_bar=False)
+    finally:
+        torch.set_num_threads(before)
+    assert seen == [1, 1]

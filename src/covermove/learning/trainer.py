@@ -140,6 +140,8 @@ class Trainer:
                     self._start_run(progress_bar)
                 if self.config.teacher != "none":
                     self._build_teachers()
+                if self.config.torch_threads:  # numba's OpenMP solvers reset OpenMP's thread count, torch's too
+                    torch.set_num_threads(self.config.torch_threads)
                 self._phase = "training"
                 config = self.config
                 bar = _progress_bar(progress_bar, config, self.progress)
