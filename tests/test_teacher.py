@@ -221,3 +221,14 @@ def test_training_runs_on_the_threads_asked_for_whatever_the_solvers_did(cache, 
     finally:
         torch.set_num_threads(before)
     assert seen == [1, 1]
+
+
+def test_a_refused_teacher_is_refused_before_the_run_folder_exists(cache, tmp_path):
+    pytest.importorskip("torch")
+    from covermove.learning.config import TrainConfig
+    from covermove.learning.trainer import Trainer
+
+    config = TrainConfig(scenario="M1", policy="shared", n_robots=(2, 8), teacher="exact", minutes=1.0)
+    with pytest.raises(CovermoveError, match=r"^--teacher exact: exact solver refused M1 with 8 robots"):
+        Trainer(config, tmp_path / "run", log=lambda line: None)
+    assert not (tmp_path / "run").exists()

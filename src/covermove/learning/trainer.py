@@ -105,15 +105,14 @@ class Trainer:
         self.aggregates = {k: Aggregate(config.imitation_buffer) for k in sizes}
         self.teach_rng = np.random.default_rng([config.seed, 2])  # which states are labelled, which are taught
         self.teacher_start: float | None = None  # the budget's fraction spent when the teachers were first ready
+        budget = 60 * config.minutes if config.minutes else config.total_steps / STEPS_PER_SECOND_GUESS
+        if config.teacher != "none":  # each size's teacher, chosen before anything is written
+            self._teacher_plan = [
+                teacher_method(each, self.placements, config.teacher, budget, _lattice(each)) for each in self.scenarios
+            ]
         self.metrics = MetricsLog(self.run_dir)
         self.lock = FolderLock(self.run_dir, "training run").acquire()
         try:
-            budget = 60 * config.minutes if config.minutes else config.total_steps / STEPS_PER_SECOND_GUESS
-            if config.teacher != "none":  # each size's teacher, chosen before anything is written
-                self._teacher_plan = [
-                    teacher_method(each, self.placements, config.teacher, budget, _lattice(each))
-                    for each in self.scenarios
-                ]
             if resume:
                 self.placements, self.references = runs.read_references(self.run_dir, scenario, sizes)
                 self._restore(*runs.load_checkpoint(self.run_dir))
