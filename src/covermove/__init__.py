@@ -15,6 +15,7 @@ _LAZY = {
     "RiskProfile": "covermove.route.scenario",
     "load_scenario": "covermove.route.scenario",
     "save_scenario": "covermove.route.scenario",
+    "generate_scenarios": "covermove.route.generate",
     "Trajectory": "covermove.route.trajectory",
     "replay": "covermove.route.trajectory",
     "simulate": "covermove.route.trajectory",

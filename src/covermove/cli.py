@@ -67,8 +67,15 @@ def _save_plot(fig: Any, path: str) -> None:
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
+    from covermove.errors import CovermoveError
     from covermove.route.scenario import PRESETS, load_scenario
 
+    generating = {"--count": args.count, "--seed": args.seed, "--out": args.out}
+    if args.scenario == "generate":
+        return _generate_scenarios(args)
+    given = next((flag for flag, value in generating.items() if value is not None), None)
+    if given is not None:
+        raise CovermoveError(f"{given} is an option of 'covermove scenarios generate'")
     if args.scenario is None:
         print(f"{'preset':<8}{'route':>7}{'robots':>8}  adversaries (z-set, zone at reference)")
         for name in PRESETS:
@@ -96,6 +103,32 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
         )
         lo, hi = a.zone(a.reference)
         print(f"  [{j}] {a.name}: z ∈ {_set(a.positions)}, reference {a.reference:g}, zone [{lo:g}, {hi:g}], {shape}")
+    return 0
+
+
+def _generate_scenarios(args: argparse.Namespace) -> int:
+    """``covermove scenarios generate``: write routes of the generated family, one TOML file each; a file already
+    there is kept if it holds the same route and refused otherwise."""
+    from covermove.errors import CovermoveError
+    from covermove.files import write_text_atomic
+    from covermove.route.generate import generate_scenarios
+    from covermove.route.scenario import dumps
+
+    if args.count is None or args.out is None:
+        raise CovermoveError("covermove scenarios generate: give --count N and --out DIR (and --seed S, default 0)")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise CovermoveError(f"--out: {out} is not a folder")
+    routes = generate_scenarios(args.count, 0 if args.seed is None else args.seed, args.robots or 3)
+    texts = {out / f"{route.name}.toml": dumps(route) for route in routes}
+    for path, text in texts.items():  # check every file before writing any
+        if path.exists() and (not path.is_file() or path.read_text(encoding="utf-8", errors="replace") != text):
+            raise CovermoveError(f"{path}: already there with other content; choose another --out or --seed")
+    out.mkdir(parents=True, exist_ok=True)
+    for path, text in texts.items():
+        if not path.exists():
+            write_text_atomic(path, text)
+    print(f"wrote {len(texts)} route(s) of seed {args.seed or 0} into {out} (docs/scenarios.md, generated routes)")
     return 0
 
 
@@ -592,6 +625,18 @@ def _count(text: str) -> int:
     return _typed(checks.POSITIVE_INTEGER, "count")(text)
 
 
+def _route_count(text: str) -> int:
+    from covermove.route.generate import ROUTES
+
+    return _typed(ROUTES, "count")(text)
+
+
+def _seed(text: str) -> int:
+    from covermove import checks
+
+    return _typed(checks.SEED, "seed")(text)
+
+
 def _positive_float(text: str) -> float:
     from covermove import checks
 
@@ -660,9 +705,17 @@ def build_parser() -> argparse.ArgumentParser:
         for option in all_options().values():
             p.add_argument(option.flag, type=_option_type(option), metavar=option.metavar, help=option.help)
 
-    p = sub.add_parser("scenarios", help="list the presets, or show one scenario")
-    p.add_argument("scenario", nargs="?", help="a preset or a TOML file to show")
-    p.add_argument("--robots", type=_count, metavar="N", help=argparse.SUPPRESS)
+    p = sub.add_parser(
+        "scenarios",
+        help="list the presets, show one scenario, or generate routes",
+        description="List the presets, show one scenario, or write generated routes: covermove scenarios generate "
+        "--count N --seed S --out DIR (docs/scenarios.md).",
+    )
+    p.add_argument("scenario", nargs="?", help="a preset or a TOML file to show, or 'generate'")
+    p.add_argument("--robots", type=_count, metavar="N", help="with generate: the team size (default 3)")
+    p.add_argument("--count", type=_route_count, metavar="N", help="with generate: how many routes")
+    p.add_argument("--seed", type=_seed, metavar="S", help="with generate: the seed (default 0)")
+    p.add_argument("--out", metavar="DIR", help="with generate: the folder to write them into")
     p.set_defaults(func=cmd_scenarios)
 
     p = sub.add_parser("solve", help="plan with a method and report the replayed cost")
