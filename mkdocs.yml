@@ -35,6 +35,7 @@ nav:
   - API reference:
       - covermove: reference/covermove.md
       - covermove.route.scenario: reference/scenario.md
+      - covermove.route.generate: reference/generate.md
       - covermove.route.cost: reference/cost.md
       - covermove.route.trajectory: reference/trajectory.md
       - covermove.solvers: reference/solvers.md
