@@ -17,6 +17,7 @@ without the teacher) and ``learning_teacher_below.png`` (a crossing below the gr
     python benchmarks/learning_teacher.py                                 # the protocol below (hours on 2 cores)
     python benchmarks/learning_teacher.py --jobs M1:dppo:3:1:3:taught     # a short look
     python benchmarks/learning_teacher.py --report-only                   # evaluate and write from the runs
+    python benchmarks/learning_teacher.py --demo                          # make demo's live run, alone (4 min)
 
 A job is ``SCENARIO:ALGO:SIZES:SEEDS:MINUTES:MODE[:vn][:lrRATE]``: ``SIZES`` as ``3``, ``2-8`` or ``2-4+8``;
 ``MODE`` is ``taught`` (``--teacher auto``: imitation, then PPO), ``imitation`` (imitation alone for the whole
@@ -145,6 +146,7 @@ def train_job(job: Job, out: str) -> str:
         (own / "references").symlink_to(shared / "references", target_is_directory=True)
     os.environ["COVERMOVE_CACHE"] = str(own)
     os.environ["OMP_NUM_THREADS"] = "1"
+    os.environ["NUMBA_NUM_THREADS"] = "1"  # one core per run, its teacher's solves included
     from covermove.learning.config import TrainConfig
     from covermove.learning.trainer import Trainer
 
@@ -275,7 +277,21 @@ def teacher_seconds(run_dir: Path) -> float | None:
     return sum(found) if found else None
 
 
-def report(jobs: list[Job], results: dict[str, dict], started: str, argv: str) -> str:
+def _group(jobs: list[Job], results: dict[str, dict]) -> dict[Job, list[Job]]:
+    """The runs of each setting (a job with seed 0 stands for its setting), in protocol order."""
+    settings: dict[Job, list[Job]] = {}
+    for job in jobs:
+        if job.name in results:
+            settings.setdefault(job.setting, []).append(job)
+    return settings
+
+
+def heading(head: Job) -> str:
+    """A setting's section heading: stable across seeds and budgets, so that the docs can quote it."""
+    return f"{head.scenario}, {head.learner}, n = {sizes_text(head.sizes)}"
+
+
+def report(jobs: list[Job], results: dict[str, dict], started: str, argv: str, caption: str | None = None) -> str:
     from covermove.learning.runs import read_metrics
 
     lines = [
@@ -300,17 +316,18 @@ def report(jobs: list[Job], results: dict[str, dict], started: str, argv: str) -
         taught = teacher_seconds(Path(results[job.name]["run"]))
         teacher = "–" if taught is None else f"{taught:.0f}"
         lines.append(f"| {job.name} | {job.minutes:g} | {teacher} | {steps:,.0f} | {steps / wall:,.0f} |")
-    settings: dict[Job, list[Job]] = {}
-    for job in jobs:
-        if job.name in results:
-            settings.setdefault(job.setting, []).append(job)
+    settings = _group(jobs, results)
     below_rows = []
     for head, members in settings.items():
+        if head.sizes == (3,):
+            continue  # the n = 3 ablation has a table of its own
         sizes = sorted({int(n) for j in members for n in results[j.name]["sizes"]})
+        exact_up_to = EXACT_UP_TO.get(head.scenario, 4)
         lines += [
             "",
-            f"### {head.scenario}, {head.learner}, trained on n ∈ {{{', '.join(map(str, head.sizes))}}}, "
-            f"{len(members)} seed(s) × {head.minutes:g} min",
+            f"### {heading(head)}",
+            "",
+            f"{len(members)} seed(s) × {head.minutes:g} min; the mean over seeds, each seed in brackets.",
             "",
             "| n | trained? | finished | mean gap over D (optimum) | mean cost ÷ group planner over D | "
             "÷ planner at reference | placements below the planner |",
@@ -321,54 +338,126 @@ def report(jobs: list[Job], results: dict[str, dict], started: str, argv: str) -
             if any(s is None for s in per_seed):
                 continue
             finished = f"{sum(s['finished'] for s in per_seed)}/{sum(s['placements'] for s in per_seed)}"
-            exact = _seeds([s.get("mean_gap") for s in per_seed]) if n <= EXACT_UP_TO.get(head.scenario, 4) else "–"
+            exact = _seeds([s.get("mean_gap") for s in per_seed]) if n <= exact_up_to else "–"
             ratio = _seeds([s.get("ratio") for s in per_seed], _ratio)
             at_ref = _seeds([s.get("ratio_at_reference") for s in per_seed], _ratio)
             below = sum(len(s["below"]) for s in per_seed)
             mark = "trained" if n in head.sizes else "held out"
             lines.append(f"| {n} | {mark} | {finished} | {exact} | {ratio} | {at_ref} | {below} |")
             for job, s in zip(members, per_seed, strict=True):
-                below_rows += [(job.name, n, z, c, g) for z, c, g in s["below"]]
+                below_rows += [(job.name, n, z, c, g) for z, c, g in s["below"] if n >= 6]
     lines += ["", "### Below the group planner", ""]
     if below_rows:
-        lines += ["| run | n | placement | cost | group planner | below by |", "|---|---|---|---|---|---|"]
+        lines += [
+            "Every size n ≥ 6 and placement where a run's crossing costs less than the group planner's.",
+            "",
+            "| run | n | placement | cost | group planner | below by |",
+            "|---|---|---|---|---|---|",
+        ]
         lines += [
             f"| {r} | {n} | {z} | {c:.2f} | {g:.2f} | {100 * (g - c) / g:.2f} % |" for r, n, z, c, g in below_rows
         ]
     else:
-        lines.append("No run crossed below the group planner at any size and placement.")
-    # Sample efficiency at n = 3.
-    alone = [(h, m) for h, m in settings.items() if h.sizes == (3,) and h.scenario == "M1"]
-    if alone:
-        lines += [
-            "",
-            f"### Sample efficiency: M1, n = 3, to a mean gap of {100 * SAMPLE_TARGET:g} % over D",
-            "",
-            "| learner | env-steps to the target (per seed) | wall-clock to it (s) | final mean gap |",
-            "|---|---|---|---|",
-        ]
-        reached: dict[str, list[float | None]] = {}
-        for head, members in alone:
-            hits = [crossing_steps(Path(results[j.name]["run"]), SAMPLE_TARGET) for j in members]
-            reached[head.mode] = [h[0] for h in hits]
-            steps = ", ".join("not reached" if s is None else f"{s:,.0f}" for s, _ in hits)
-            walls = ", ".join("–" if w is None else f"{w:.0f}" for _, w in hits)
-            final = _seeds([size_summary(results[j.name], 3).get("mean_gap") for j in members])
-            lines.append(f"| {head.learner} | {steps} | {walls} | {final} |")
-        if "taught" in reached and "ppo" in reached:
-            with_t = [s for s in reached["taught"] if s is not None]
-            without = [s for s in reached["ppo"] if s is not None]
-            if with_t and without and len(with_t) == len(reached["taught"]) and len(without) == len(reached["ppo"]):
-                lines += ["", f"PPO alone needed {np.mean(without) / np.mean(with_t):.0f}× the env-steps of the "
-                          "taught learner (mean over seeds)."]  # fmt: skip
-            elif with_t:
-                most = max(len(read_metrics(results[j.name]["run"])["env_steps"]) for j in settings_of(settings, "ppo"))
-                lines += ["", f"PPO alone did not reach the target in every seed ({most} updates logged)."]
+        lines.append("No run crossed below the group planner at any size n ≥ 6 and placement.")
+    if caption is not None:
+        lines += ["", f"![The crossing furthest below the group planner]({NAME}_below.png)", "", f"*{caption}.*"]
+    lines += ablation(settings, results)
+    lines += targets(settings, results)
     return "\n".join(lines) + "\n"
 
 
-def settings_of(settings: dict[Job, list[Job]], mode: str) -> list[Job]:
-    return [j for h, m in settings.items() if h.mode == mode and h.sizes == (3,) for j in m]
+def ablation(settings: dict[Job, list[Job]], results: dict[str, dict]) -> list[str]:
+    """M1, n = 3: PPO only, imitation only and imitation then PPO; env-steps and seconds to a 3 % mean gap."""
+    from covermove.learning.runs import read_metrics
+
+    alone = [(h, m) for h, m in settings.items() if h.sizes == (3,) and h.scenario == "M1"]
+    if not alone:
+        return []
+    lines = [
+        "",
+        "### Ablation and sample efficiency: M1, n = 3",
+        "",
+        f"Env-steps and wall-clock seconds (the teacher's included) to the first evaluation with a mean gap over D "
+        f"≤ {100 * SAMPLE_TARGET:g} %, per seed, and the final mean gap over D.",
+        "",
+        "| learner | seeds × minutes | env-steps to the target | seconds to it | final mean gap over D |",
+        "|---|---|---|---|---|",
+    ]
+    reached: dict[tuple[str, str], list[float | None]] = {}
+    for head, members in alone:
+        hits = [crossing_steps(Path(results[j.name]["run"]), SAMPLE_TARGET) for j in members]
+        reached[(head.algo, head.mode)] = [h[0] for h in hits]
+        steps = ", ".join("not reached" if s is None else f"{s:,.0f}" for s, _ in hits)
+        walls = ", ".join("–" if w is None else f"{w:.0f}" for _, w in hits)
+        final = _seeds([size_summary(results[j.name], 3).get("mean_gap") for j in members])
+        lines.append(f"| {head.learner} | {len(members)} × {head.minutes:g} | {steps} | {walls} | {final} |")
+    for algo in ("dppo", "hppo"):
+        taught, plain = reached.get((algo, "taught")), reached.get((algo, "ppo"))
+        if not taught or not plain or any(s is None for s in taught):
+            continue
+        name = f"{algo[0].upper()}-PPO"
+        if all(s is not None for s in plain):
+            lines += ["", f"{name}: PPO alone needed {np.mean(plain) / np.mean(taught):.0f}× the env-steps of the "
+                      "taught learner to the target (means over seeds)."]  # fmt: skip
+        else:
+            most = max(read_metrics(results[j.name]["run"])["env_steps"][-1] for h, m in alone
+                       if h.algo == algo and h.mode == "ppo" for j in m)  # fmt: skip
+            lines += ["", f"{name}: PPO alone did not reach the target in every seed within its budget (up to "
+                      f"{most:,.0f} env-steps), at least {most / np.mean(taught):.0f}× the taught learner's "
+                      "env-steps to it."]  # fmt: skip
+    return lines
+
+
+def below_at_reference(result: dict, n: int) -> bool:
+    """Whether the run's crossing of ``n`` robots at the reference placement costs less than the planner's."""
+    ratio = (size_summary(result, n) or {}).get("ratio_at_reference")
+    return ratio is not None and ratio < 1 - 1e-12
+
+
+def targets(settings: dict[Job, list[Job]], results: dict[str, dict]) -> list[str]:
+    """The issue's targets, each with what the runs reached."""
+    lines = ["", "### Targets", "", "| target | learner | reached? | measured |", "|---|---|---|---|"]
+
+    def mean_over_seeds(members: list[Job], n: int, key: str) -> float | None:
+        values = [(size_summary(results[j.name], n) or {}).get(key) for j in members]
+        return None if any(v is None for v in values) else float(np.mean(values))
+
+    for head, members in settings.items():
+        if len(head.sizes) < 2:
+            continue
+        learner = heading(head)
+        if head.scenario == "M1":
+            gaps = {n: mean_over_seeds(members, n, "mean_gap") for n in range(2, 6)}
+            worst = max(gaps.items(), key=lambda kv: np.inf if kv[1] is None else kv[1])
+            ok = all(v is not None and v <= 0.02 for v in gaps.values())
+            lines.append(f"| mean gap over D ≤ 2 % at n = 2…5 | {learner} | {'yes' if ok else 'no'} | worst n = "
+                         f"{worst[0]}: {_pct(worst[1])} |")  # fmt: skip
+            finished = [
+                (n, sum(size_summary(results[j.name], n)["finished"] for j in members),
+                 sum(size_summary(results[j.name], n)["placements"] for j in members))
+                for n in range(6, 17) if all(str(n) in results[j.name]["sizes"] for j in members)
+            ]  # fmt: skip
+            ok = bool(finished) and all(f == p for _, f, p in finished)
+            short = ", ".join(f"n = {n}: {f}/{p}" for n, f, p in finished if f < p) or "all"
+            lines.append(f"| every placement finishes at n = 6…16 | {learner} | {'yes' if ok else 'no'} | {short} |")
+            ratios = {n: mean_over_seeds(members, n, "ratio") for n in (6, 8, 12, 16)}
+            ok = all(v is not None and v <= 1.02 for v in ratios.values())
+            text = ", ".join(f"{n}: {_ratio(v)}" for n, v in ratios.items())
+            lines.append(f"| mean cost ÷ planner ≤ 1.02 at n = 6, 8, 12, 16 | {learner} | {'yes' if ok else 'no'} "
+                         f"| {text} |")  # fmt: skip
+            below = sorted({n for j in members for n in range(6, 17) if below_at_reference(results[j.name], n)})
+            lines.append(f"| below the planner at the reference at some n ≥ 6 | {learner} | "
+                         f"{'yes' if below else 'no'} | {', '.join(map(str, below)) or 'none'} |")  # fmt: skip
+        else:
+            gaps = {n: mean_over_seeds(members, n, "mean_gap") for n in (2, 3, 4)}
+            ok = all(v is not None and v <= 0.03 for v in gaps.values())
+            text = ", ".join(f"{n}: {_pct(v)}" for n, v in gaps.items())
+            lines.append(f"| mean gap over D ≤ 3 % at n = 2, 3, 4 | {learner} | {'yes' if ok else 'no'} | {text} |")
+            at_ref = mean_over_seeds(members, 8, "ratio_at_reference")
+            ok = at_ref is not None and at_ref <= 1.03
+            lines.append(f"| n = 8 within 3 % of the planner at the reference | {learner} | {'yes' if ok else 'no'} "
+                         f"| {_ratio(at_ref)} |")  # fmt: skip
+    return lines
 
 
 # --------------------------------------------------------------------------- figures
@@ -383,10 +472,7 @@ def figures(jobs: list[Job], results: dict[str, dict], out: Path) -> None:
     from covermove.drawing.curves import plot_training_curves
     from covermove.drawing.plots import save_figure
 
-    settings: dict[Job, list[Job]] = {}
-    for job in jobs:
-        if job.name in results:
-            settings.setdefault(job.setting, []).append(job)
+    settings = _group(jobs, results)
     fig, ax = plt.subplots(figsize=(10, 4.5), layout="constrained")
     colours = {
         ("dppo", "taught"): "tab:blue",
@@ -422,6 +508,13 @@ def figures(jobs: list[Job], results: dict[str, dict], out: Path) -> None:
         ax.fill_between(xs, lows, highs, color=colour, alpha=0.12, lw=0)
         for x, y, exact in zip(xs, ys, marks, strict=True):
             ax.plot(x, y, "o", color=colour, mfc=colour if exact else "white", ms=5)
+    for algo, colour in (("D", "tab:cyan"), ("H", "tab:orange")):
+        untaught = reward_alone(algo)
+        if untaught:
+            xs, ys = zip(*untaught, strict=True)
+            ax.plot(xs, ys, color=colour, ls="--", lw=1.5, marker=".",
+                    label=f"shared {algo}-PPO, PPO only, trained on 2-8, 20 min ({UNTAUGHT}; n ≥ 6: at the reference "
+                    "placement)")  # fmt: skip
     ax.plot([], [], "o", color="grey", label=f"gap to the certified optimum (n ≤ {EXACT_UP_TO['M1']}), mean over D")
     ax.plot([], [], "o", color="grey", mfc="white", label="cost ÷ group planner − 1 (n ≥ 6), mean over D")
     ax.axhline(0, color="black", lw=0.8)
@@ -433,7 +526,7 @@ def figures(jobs: list[Job], results: dict[str, dict], out: Path) -> None:
     save_figure(fig, out / f"{NAME}.png")
     plt.close(fig)
 
-    alone = {h: m for h, m in settings.items() if h.sizes == (3,) and h.scenario == "M1"}
+    alone = {h: m for h, m in settings.items() if h.sizes == (3,) and h.scenario == "M1" and h.algo == "dppo"}
     if alone:
         panels = []
         for x in ("env_steps", "wall_seconds"):
@@ -442,6 +535,36 @@ def figures(jobs: list[Job], results: dict[str, dict], out: Path) -> None:
                                                title=f"M1, n = 3: gap against {x.replace('_', ' ')}"))  # fmt: skip
         for k, figure in enumerate(panels):
             save_figure(figure, out / f"{NAME}_curves{'' if k == 0 else '_wall'}.png")
+
+
+UNTAUGHT = "learning_teams_summed.md"
+"""Today's shared learners on 2-8 robots, from reward alone (``benchmarks/learning_teams.py``), for the figure."""
+
+
+def reward_alone(algo: str) -> list[tuple[int, float]]:
+    """(n, gap %) of the untaught shared ``algo``-PPO trained on 2-8 robots of M1, read from its results file: the
+    mean gap over D to the optimum (n ≤ 5) and the gap to the group planner at the reference placement (n ≥ 6)."""
+    path = RESULTS / UNTAUGHT
+    if not path.exists():
+        return []
+    lines = path.read_text().splitlines()
+    title = f"### M1, shared {algo}-PPO, "
+    start = next(
+        (k for k, line in enumerate(lines) if line.startswith(title) and "{2, 3, 4, 5, 6, 7, 8}" in line), None
+    )
+    if start is None:
+        return []
+    points = []
+    for line in lines[start + 1 :]:
+        if line.startswith("#"):
+            break
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if not cells[0].isdigit():
+            continue
+        value = cells[3] if int(cells[0]) <= 5 else cells[6]
+        if value.endswith("%") or " % " in value:
+            points.append((int(cells[0]), float(value.split(" %")[0])))
+    return points
 
 
 def below_figure(results: dict[str, dict], out: Path) -> str | None:
@@ -460,6 +583,8 @@ def below_figure(results: dict[str, dict], out: Path) -> str | None:
     import matplotlib
 
     matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     from covermove.drawing.plots import plot_trajectory, save_figure
     from covermove.learning.runs import run_scenario
     from covermove.solvers import solve
@@ -468,13 +593,78 @@ def below_figure(results: dict[str, dict], out: Path) -> str | None:
     scenario = run_scenario(Path(run)).with_overrides(n_robots=n)
     learned = solve(scenario, f"policy:{run}", adversary_positions=z)
     planner = solve(scenario, "groups", adversary_positions=z)
-    for result, tag in ((learned, "learned"), (planner, "groups")):
-        fig = plot_trajectory(scenario, result.trajectory, method=result.method)
-        save_figure(fig, out / f"{NAME}_below_{tag}.png")
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), layout="constrained", sharey=True)
+    for ax, result, name in ((axes[0], learned, "the taught policy"), (axes[1], planner, "the group planner")):
+        plot_trajectory(scenario, result.trajectory, title=f"{name}: J = {result.cost:.2f}", ax=ax,
+                        legend=ax is axes[1])  # fmt: skip
+    fig.suptitle(f"M1, {n} robots, adversary at {z}")
+    save_figure(fig, out / f"{NAME}_below.png")
+    plt.close(fig)
     return (
         f"{Path(run).name}, {n} robots at {z}: the taught policy's crossing costs {learned.cost:.2f}, the group "
         f"planner's {planner.cost:.2f} ({100 * (planner.cost - learned.cost) / planner.cost:.2f} % below)"
     )
+
+
+# --------------------------------------------------------------------------- make demo's live run
+
+
+def demo() -> str:
+    """Run ``make demo``'s live training command (read from the Makefile) with an empty cache, as on a fresh
+    machine, and the same command with ``--teacher none``; the report of their evaluations."""
+    import shlex
+    import subprocess
+    import tempfile
+
+    from covermove.learning.runs import read_metrics
+
+    makefile = (HERE.parent / "Makefile").read_text().splitlines()
+    line = next(x for x in makefile if "covermove train" in x and "live-m1" in x).strip()
+    words = shlex.split(line.replace("$(BIN)/covermove", "covermove"))[1:]
+    untaught = list(words)
+    untaught[untaught.index("--teacher") + 1] = "none"
+    lines = [
+        "## make demo: the live run",
+        "",
+        f"`covermove {' '.join(words)}` (the Makefile's line) and the same with `--teacher none`, each with an "
+        f"empty cache as on a fresh machine, {time.strftime('%Y-%m-%d', time.gmtime())}, {os.cpu_count()} cores, "
+        "one after the other, nothing else running. Each evaluation is the deterministic policy at every placement "
+        "of D against the certified optimum.",
+    ]
+    binary = Path(os.sys.executable).parent / "covermove"
+    for title, command in (("Taught by the exact optimum", words), ("PPO from reward alone", untaught)):
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "live"
+            command = list(command)
+            command[command.index("--out") + 1] = str(out)
+            env = {**os.environ, "COVERMOVE_CACHE": str(Path(tmp) / "cache")}
+            begun = time.perf_counter()
+            subprocess.run([str(binary), *command], env=env, check=True, capture_output=True)
+            took = time.perf_counter() - begun
+            metrics = read_metrics(out)
+            evaluation = json.loads((out / "evaluation.json").read_text())
+        lines += [
+            "",
+            f"### {title}",
+            "",
+            f"{took:.0f} s in all (set-up and references included), {metrics['env_steps'][-1]:,.0f} env-steps.",
+            "",
+            "| seconds | env-steps | finished | mean gap over D | worst gap |",
+            "|---|---|---|---|---|",
+        ]
+        for k in np.flatnonzero(np.isfinite(metrics["eval_finished"])):
+            gap, worst = metrics["eval_mean_gap"][k], metrics["eval_worst_gap"][k]
+            shown_gap = "–" if np.isnan(gap) else f"{100 * gap:.2f} %"
+            shown_worst = "–" if np.isnan(worst) else f"{100 * worst:.2f} %"
+            lines.append(
+                f"| {metrics['wall_seconds'][k]:.0f} | {metrics['env_steps'][k]:,.0f} | "
+                f"{metrics['eval_finished'][k]:.0%} | {shown_gap} | {shown_worst} |"
+            )
+        gap = "–" if evaluation["mean_gap"] is None else f"{100 * evaluation['mean_gap']:.2f} %"
+        worst = "–" if evaluation["worst_gap"] is None else f"{100 * evaluation['worst_gap']:.2f} %"
+        lines += ["", f"Final: {evaluation['finished']}/{evaluation['placements']} finished, mean gap {gap}, "
+                  f"worst {worst}."]  # fmt: skip
+    return "\n".join(lines) + "\n"
 
 
 # --------------------------------------------------------------------------- main
@@ -486,7 +676,13 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=HERE / "runs-teacher")
     parser.add_argument("--report-only", action="store_true", help="evaluate and report the runs already trained")
+    parser.add_argument("--demo", action="store_true", help="measure make demo's live run alone, and stop")
     args = parser.parse_args()
+    if args.demo:
+        text = demo()
+        write_text_atomic(RESULTS / f"{NAME}_demo.md", text)
+        print(text)
+        return
     jobs = parse_jobs(args.jobs)
     started = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     if not args.report_only:
@@ -508,10 +704,8 @@ def main() -> None:
             print("evaluated", job.name, flush=True)
         results[job.name] = stored[key]
     argv = "" if args.jobs == PROTOCOL else f"--jobs {args.jobs}"
-    text = report(jobs, results, started, argv)
     caption = below_figure(results, RESULTS)
-    if caption is not None:
-        text += f"\n`{NAME}_below_learned.png` and `{NAME}_below_groups.png`: {caption}.\n"
+    text = report(jobs, results, started, argv, caption)
     write_text_atomic(RESULTS / f"{NAME}.md", text)
     print(text)
     figures(jobs, results, RESULTS)
