@@ -14,12 +14,13 @@ $(BIN)/covermove: pyproject.toml
 
 setup: $(BIN)/covermove
 
-# A learner learning (D-PPO on M1 for 90 s: its progress bar and curve, trained afresh each time), then Table I:
-# the learners' shipped runs evaluated and every solver run (results/reproduce/report.md; a rerun resumes it).
+# A learner learning (D-PPO on M1 for 90 s, taught by the exact optimum: its progress bar and curve, trained afresh
+# each time), then Table I: the learners' shipped runs evaluated and every solver run (results/reproduce/report.md;
+# a rerun resumes it).
 demo: setup
 	rm -rf results/live-m1-dppo
-	$(BIN)/covermove train M1 --algo dppo --minutes 1.5 --threads 2 --out results/live-m1-dppo
-	$(BIN)/covermove curves results/live-m1-dppo -o results/live-m1-dppo.png --x wall_seconds --targets 2
+	$(BIN)/covermove train M1 --algo dppo --teacher auto --minutes 1.5 --threads 2 --out results/live-m1-dppo
+	$(BIN)/covermove curves results/live-m1-dppo -o results/live-m1-dppo.png --x wall_seconds --targets 3
 	$(BIN)/covermove reproduce --quick --out results/reproduce
 
 # The tests include tests/test_docs.py, which builds the documentation as `make docs` does.

@@ -109,11 +109,8 @@ def generate_route(seed: int, index: int, n_robots: int = 3, family: RouteFamily
 
 
 def generate_scenarios(count: int, seed: int = 0, n_robots: int = 3) -> list[Scenario]:
-    """``count`` routes of the family of docs/scenarios.md drawn from ``seed``: routes ``0 … count−1`` of it.
-
-    >>> [s.name for s in generate_scenarios(2, seed=7)]
-    ['gen-7-0000', 'gen-7-0001']
-    """
+    """``count`` routes of the family of docs/scenarios.md drawn from ``seed``: routes ``0 … count−1`` of it, named
+    ``gen-<seed>-0000``, ``gen-<seed>-0001``, …"""
     count = ROUTES(count, "count")
     seed = checks.SEED(seed, "seed")
     n_robots = checks.POSITIVE_INTEGER(n_robots, "n_robots")
