@@ -101,6 +101,8 @@ def test_the_command_writes_files_keeps_them_and_refuses_bad_input(tmp_path):
         (("--count", "2", "--seed", "x", "--out", str(out)), "--seed: expected an integer"),
         (("--out", str(out)), "give --count N and --out DIR"),
         (("--count", "1", "--out", str(files[0])), "is not a folder"),
+        (("--count", "1", "--out", ""), "--out: expected a folder"),
+        (("--count", "1", "--out", str(files[0] / "inside")), "--out: cannot make"),
     ]:
         done = run("scenarios", "generate", *args)
         assert done.returncode == 2 and message in done.stderr and "Traceback" not in done.stderr

@@ -116,6 +116,8 @@ def _generate_scenarios(args: argparse.Namespace) -> int:
 
     if args.count is None or args.out is None:
         raise CovermoveError("covermove scenarios generate: give --count N and --out DIR (and --seed S, default 0)")
+    if not args.out.strip():
+        raise CovermoveError("--out: expected a folder, got ''")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CovermoveError(f"--out: {out} is not a folder")
@@ -124,7 +126,10 @@ def _generate_scenarios(args: argparse.Namespace) -> int:
     for path, text in texts.items():  # check every file before writing any
         if path.exists() and (not path.is_file() or path.read_text(encoding="utf-8", errors="replace") != text):
             raise CovermoveError(f"{path}: already there with other content; choose another --out or --seed")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CovermoveError(f"--out: cannot make {out} ({exc.strerror or exc})") from None
     for path, text in texts.items():
         if not path.exists():
             write_text_atomic(path, text)
@@ -712,7 +717,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--count N --seed S --out DIR (docs/scenarios.md).",
     )
     p.add_argument("scenario", nargs="?", help="a preset or a TOML file to show, or 'generate'")
-    p.add_argument("--robots", type=_count, metavar="N", help="with generate: the team size (default 3)")
+    p.add_argument("--robots", type=_count, metavar="N", help="the team size shown, or of the generated routes (3)")
     p.add_argument("--count", type=_route_count, metavar="N", help="with generate: how many routes")
     p.add_argument("--seed", type=_seed, metavar="S", help="with generate: the seed (default 0)")
     p.add_argument("--out", metavar="DIR", help="with generate: the folder to write them into")
