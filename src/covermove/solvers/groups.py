@@ -18,7 +18,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -433,17 +433,32 @@ def solve_splits(
     """The stationary optimum of **every** split (the value function and best joint speeds over its groups' joint
     states), ignoring ``max_steps``: what the group planner knows at any state whose robots stand in at most
     ``groups`` groups (a learner's teacher, :mod:`covermove.learning.teacher`)."""
+    grid, tables, groups = _prepared(scenario, adversary_positions, groups, speed_levels, max_transitions, memory_limit)
+    return list(_stationary(scenario, grid, tables, groups))
+
+
+def _prepared(
+    scenario: Scenario,
+    adversary_positions: Sequence[float],
+    groups: int,
+    speed_levels: int | None,
+    max_transitions: float | None,
+    memory_limit: float,
+) -> tuple[PositionGrid, CostTables, int]:
+    """After the up-front estimate: the lattice, the placement's cost tables and the checked group count."""
     estimate(scenario, groups, speed_levels, max_transitions, memory_limit)
     levels, groups = check_levels(scenario, speed_levels), _check_groups(groups)
     z = scenario.check_adversary_positions(adversary_positions)
     grid = PositionGrid.build(scenario, levels)
-    tables = CostTables.build(scenario, grid, z)
-    out = []
+    return grid, CostTables.build(scenario, grid, z), groups
+
+
+def _stationary(scenario: Scenario, grid: PositionGrid, tables: CostTables, groups: int) -> Iterator[SplitSolution]:
+    """Every split's stationary solution, one at a time, in the order of :func:`splits`."""
     for split in splits(scenario.n_robots, groups):
         model = _split_model(scenario, grid, tables, split)
         value, choice = model.sweep()
-        out.append(SplitSolution(split, model, value, choice))
-    return out
+        yield SplitSolution(split, model, value, choice)
 
 
 def solve_groups(
@@ -457,17 +472,11 @@ def solve_groups(
     """The best grouped crossing within ``max_steps``: every split is solved; where the best split's stationary
     optimum is too long, splits are solved over time layers in order of their stationary value (a lower bound on
     their constrained value) until no split left can do better."""
-    estimate(scenario, groups, speed_levels, max_transitions, memory_limit)
-    levels, groups = check_levels(scenario, speed_levels), _check_groups(groups)
-    z = scenario.check_adversary_positions(adversary_positions)
-    grid = PositionGrid.build(scenario, levels)
-    tables = CostTables.build(scenario, grid, z)
+    grid, tables, groups = _prepared(scenario, adversary_positions, groups, speed_levels, max_transitions, memory_limit)
     values: dict[tuple[int, ...], float] = {}
     best: SplitSolution | None = None
-    for split in splits(scenario.n_robots, groups):
-        model = _split_model(scenario, grid, tables, split)
-        value, choice = model.sweep()
-        solution = SplitSolution(split, model, value, choice)
+    for solution in _stationary(scenario, grid, tables, groups):
+        split = solution.split
         values[split] = solution.start_value()
         if best is None or values[split] < values[best.split] - 1e-12 * max(1.0, abs(values[split])):
             best = solution
