@@ -54,6 +54,25 @@ right = 5
 peak = 10
 """
 
+REPRODUCTION_TINY = """
+name = "tiny"
+route_length = 12
+n_robots = 2
+max_speed = 2.0
+time_penalty = 1.0
+guard_strength = 0.6
+max_steps = 24
+
+[[adversaries]]
+name = "red"
+positions = [6, 7]
+reference = 6
+left = 4
+right = 4
+peak = 8
+"""
+"""The reproduction tests' scenario: shorter still, so that a whole reproduction (every method) takes seconds."""
+
 
 @pytest.fixture
 def tiny(tmp_path: Path) -> Path:

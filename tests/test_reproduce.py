@@ -13,30 +13,14 @@ import pytest
 
 pytest.importorskip("torch")
 
+from conftest import REPRODUCTION_TINY as TINY
+
 from covermove.errors import CovermoveError
 from covermove.reproduction import QUICK, reproduce
 from covermove.reproduction import executors as executors_module
 from covermove.reproduction.protocol import build_jobs
 from covermove.route.scenario import load_scenario
 from covermove.solvers import solve
-
-TINY = """
-name = "tiny"
-route_length = 12
-n_robots = 2
-max_speed = 2.0
-time_penalty = 1.0
-guard_strength = 0.6
-max_steps = 24
-
-[[adversaries]]
-name = "red"
-positions = [6, 7]
-reference = 6
-left = 4
-right = 4
-peak = 8
-"""
 
 
 @pytest.fixture

@@ -17,6 +17,8 @@ import pytest
 
 pytest.importorskip("torch")
 
+from conftest import REPRODUCTION_TINY as TINY
+
 from covermove.errors import CovermoveError
 from covermove.locks import FolderLock
 from covermove.reproduction import QUICK, reproduce
@@ -24,23 +26,6 @@ from covermove.reproduction.protocol import PROTOCOL_FILE, build_jobs
 from covermove.reproduction.rows import FIGURE_ROWS, PAPER_TABLE, ROWS, TABLE_I
 from covermove.route.scenario import load_scenario
 
-TINY = """
-name = "tiny"
-route_length = 12
-n_robots = 2
-max_speed = 2.0
-time_penalty = 1.0
-guard_strength = 0.6
-max_steps = 24
-
-[[adversaries]]
-name = "red"
-positions = [6, 7]
-reference = 6
-left = 4
-right = 4
-peak = 8
-"""
 CLI = [sys.executable, "-m", "covermove.cli"]
 
 
