@@ -6,7 +6,7 @@ families. Writes ``benchmarks/results/graph_exact.md``:
 * for each family, node count and team size: the median and worst solve time after warm-up over ``--graphs``
   seeded graphs, the joint states expanded, and each baseline's gap (the mean over the graphs of its cost ÷ the
   optimum, minus 1);
-* the speed targets, and what a thread pool would cost beside an expansion;
+* the speed targets, and the joint-step search on one thread against every core;
 * with ``--ladder``: for each family and team size, the largest graph of a ladder solved within ``--limit`` seconds
   and the memory budget, each rung in a process of its own (its peak RSS by ``resource.getrusage``). Without
   ``--ladder`` the file's previous ladder section is kept.
@@ -120,34 +120,52 @@ def compile_lines() -> list[str]:
             f"{1e3 * cached['again']:.1f} ms. Every time below is after that warm-up.", ""]  # fmt: skip
 
 
-def threads_line(expansion_us: float) -> str:
-    """What starting a numba thread pool region costs here, beside one expansion of the search."""
-    from numba import njit, prange
-
-    @njit(parallel=True)
-    def region(x: np.ndarray, reps: int) -> float:
-        total = 0.0
-        for r in range(reps):
-            acc = np.zeros(x.size)
-            for i in prange(x.size):
-                acc[i] = x[i] + r
-            total += acc[0]
-        return total
-
-    x = np.ones(64)
-    region(x, 10)
-    started = time.perf_counter()
-    region(x, 20_000)
-    per = (time.perf_counter() - started) / 20_000 * 1e6
-    return (f"One `prange` region over 64 successors costs {per:.1f} µs to fork and join here; an "
-            f"expansion of the search takes {expansion_us:.1f} µs all told (the median over the solves above that "
-            "expanded 1,000 states or more: successors, hash table and heap), so the search runs on one core: no "
-            "part of it is parallel.")  # fmt: skip
+CORES = [("grid", 1000, 2, 1.0), ("grid", 150, 3, 1.0), ("grid", 100, 4, 1.0), ("voronoi", 3000, 4, 1.0),
+         ("grid", 1000, 2, 0.0)]  # fmt: skip
+"""The solves timed on one thread and on every core: joint steps (``c′ = 1``) on the costlier rungs, and one with
+single moves (``c′ = 0``), which expand one state at a time."""
 
 
-def table_lines(graphs: int, cases: list[tuple[int, int]], supporter_cost: float = 0.0) -> tuple[list[str], dict, list]:
+def cores_lines(pairs: int = 3) -> list[str]:
+    """Each of :data:`CORES` solved on one thread and on every core in turn, ``pairs`` times: the median seconds,
+    their ratio, and whether the plans are the same."""
+    import numba
+
+    from covermove.graph import exact
+    from covermove.graph.generate import generate_graph
+
+    cores = numba.config.NUMBA_NUM_THREADS
+    lines = ["## Cores", "",
+             f"Joint steps (`c′ > 0`) expand up to {exact.BATCH} states of one key side by side, on numba's threads "
+             f"(here {cores}); the table and heap work after them, and single moves (`c′ = 0`), run on one. Graph 0 "
+             f"of seed 0, all robots from node 0 to the last; each solve on one thread and then on {cores}, "
+             f"{pairs} times in turn; medians.", "",
+             f"| family | nodes | robots | c′ | expanded | 1 thread s | {cores} threads s | speed-up | same plan |",
+             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for family, nodes, n, supporter_cost in CORES:
+        problem = generate_graph(family, nodes, 0, 0, n)
+        problem = dataclasses.replace(problem, starts=(0,) * n, goals=(nodes - 1,) * n, supporter_cost=supporter_cost)
+        times: dict[int, list[float]] = {1: [], cores: []}
+        plans = {}
+        try:
+            for _ in range(pairs):
+                for threads in (1, cores):
+                    numba.set_num_threads(threads)
+                    plans[threads] = exact.solve(problem)
+                    times[threads].append(plans[threads].solve_seconds)
+        finally:
+            numba.set_num_threads(cores)
+        one, every = float(np.median(times[1])), float(np.median(times[cores]))
+        same = np.array_equal(plans[1].path, plans[cores].path) and plans[1].expanded == plans[cores].expanded
+        lines.append(f"| {family} | {nodes} | {n} | {supporter_cost:g} | {plans[1].expanded:,} | {one:.2f} | "
+                     f"{every:.2f} | {one / every:.2f}× | {'yes' if same else 'no'} |")  # fmt: skip
+        print(lines[-1], flush=True)
+    return lines + [""]
+
+
+def table_lines(graphs: int, cases: list[tuple[int, int]], supporter_cost: float = 0.0) -> tuple[list[str], dict]:
     """One row per family and case: solve times, joint states expanded, the baselines' gaps; the worst time per
-    case; and the microseconds per expansion of the solves that expanded 1,000 states or more."""
+    case."""
     from covermove.graph import baselines, exact
     from covermove.graph.generate import FAMILIES, generate_graph
 
@@ -156,7 +174,6 @@ def table_lines(graphs: int, cases: list[tuple[int, int]], supporter_cost: float
              + " | ".join(f"{name} gap" for name in baselines.METHODS) + " |",
              "|---|---|---|---|---|---|" + "---|" * len(baselines.METHODS)]  # fmt: skip
     worst: dict[tuple[int, int], float] = {}
-    per_expansion = []
     for family in FAMILIES:
         for nodes, n in cases:
             times, expanded, gaps = [], [], {name: [] for name in baselines.METHODS}
@@ -165,8 +182,6 @@ def table_lines(graphs: int, cases: list[tuple[int, int]], supporter_cost: float
                 plan = exact.solve(problem)
                 times.append(plan.solve_seconds)
                 expanded.append(plan.expanded)
-                if plan.expanded >= 1000:
-                    per_expansion.append(plan.solve_seconds / plan.expanded * 1e6)
                 for name, method in baselines.METHODS.items():
                     if name == "critical" and n != 2:
                         continue
@@ -176,7 +191,7 @@ def table_lines(graphs: int, cases: list[tuple[int, int]], supporter_cost: float
             lines.append(f"| {family} | {nodes} | {n} | {np.median(times):.4f} | {max(times):.4f} | "
                          f"{int(np.median(expanded)):,} | " + " | ".join(cells) + " |")  # fmt: skip
             print(lines[-1], flush=True)
-    return lines + [""], worst, per_expansion
+    return lines + [""], worst
 
 
 def target_lines(worst: dict) -> list[str]:
@@ -266,22 +281,22 @@ def main() -> None:
         return rung(args.rung[0], int(args.rung[1]), int(args.rung[2]))
     started, load = time.perf_counter(), os.getloadavg()[0]
     body = compile_lines()
-    table, worst, per = table_lines(args.graphs, CASES)
+    table, worst = table_lines(args.graphs, CASES)
     body += ["## The optimum and the baselines", "",
              f"{args.graphs} generated graphs per row (seed 0, graphs 0 … {args.graphs - 1}; `c′ = 0`, as generated); "
              "a gap is the mean over the graphs of the baseline's cost ÷ the optimum, minus 1 (—: the CJSG is "
              "built for two robots).", "", *table]  # fmt: skip
-    costly, _, more = table_lines(args.graphs, COSTLY, 1.0)
+    costly, _ = table_lines(args.graphs, COSTLY, 1.0)
     body += ["## With a supporter's cost", "",
              "The same graphs with `c′ = 1`: the search takes joint steps, expanding states in parts (docs/model.md "
              "§11.3).", "", *costly]  # fmt: skip
-    body += target_lines(worst) + ["## Threads", "", threads_line(float(np.median(per + more))), ""]
+    body += target_lines(worst) + cores_lines()
     body += ladder_lines(args.limit) if args.ladder else previous_ladder()
     command = "python benchmarks/graph_exact.py" + (f" --ladder --limit {args.limit:g}" if args.ladder else "")
     head = ["# The certified optimum on graphs with risky edges", "",
             f"Measured on {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
             f"{time.strftime('%Y-%m-%d')}, `{command}` ({(time.perf_counter() - started) / 60:.1f} min): A* over "
-            f"the joint state graph compiled with numba (one core). Load average {load:.1f} at the start and "
+            f"the joint state graph compiled with numba. Load average {load:.1f} at the start and "
             f"{os.getloadavg()[0]:.1f} at the end{busy(load)}", ""]  # fmt: skip
     write_text_atomic(OUT, "\n".join(head + body).rstrip("\n") + "\n")
     print(f"wrote {OUT}")

@@ -193,3 +193,40 @@ def test_the_search_never_stores_more_states_than_its_bound(family, supporter_co
         problem = dataclasses.replace(problem, supporter_cost=supporter_cost)
         plan = exact.solve(problem)
         assert 1 <= plan.stored <= exact.bounded_states(problem) < exact.joint_states(problem)
+
+
+@pytest.mark.parametrize("seed", range(24))
+def test_states_expanded_side_by_side_from_the_first_find_the_brute_force_optimum(seed, monkeypatch):
+    """The search pops a batch of states of one key at once, growing from one; here from its first expansion on."""
+    monkeypatch.setattr(exact, "RAMP", 1)
+    data = random_graph(seed)
+    plan = exact.solve(from_dict(data))
+    assert plan.cost == pytest.approx(brute_force(data))
+    assert plan.cost == cost.replay(from_dict(data), plan.path)
+
+
+@pytest.mark.parametrize("supporter_cost", [0.0, 1.0])
+def test_a_batched_search_costs_what_one_state_at_a_time_does_and_is_the_same_on_one_thread_or_two(
+    supporter_cost, monkeypatch
+):
+    """On generated grids (single moves, or joint steps with a supporter's cost; thousands of states expanded, so
+    batches of up to 64): the optimum equals the unbatched search's, and the plan and the states expanded do not
+    depend on the threads."""
+    import numba
+
+    threads = numba.get_num_threads()
+    problems = [dataclasses.replace(generate_graph("grid", 60, 7, k, 3), supporter_cost=supporter_cost)
+                for k in range(3)]  # fmt: skip
+    try:
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        batched = [exact.solve(p) for p in problems]
+        numba.set_num_threads(1)
+        alone = [exact.solve(p) for p in problems]
+    finally:
+        numba.set_num_threads(threads)
+    monkeypatch.setattr(exact, "BATCH", 1)
+    serial = [exact.solve(p) for p in problems]
+    assert max(plan.expanded for plan in batched) > 10 * exact.RAMP
+    for a, b, c in zip(batched, alone, serial, strict=True):
+        assert np.array_equal(a.path, b.path) and a.expanded == b.expanded
+        assert a.cost == pytest.approx(c.cost)

@@ -23,6 +23,11 @@ compiled with numba (``cache=True``: the first call on a machine compiles, later
   expanded-up-to) that doubles as it fills, the open list in a binary heap of arrays (ties: the larger cost so far
   first); only states reached take memory. A problem whose states within the bound (:func:`bounded_states`), with
   the cost model's tables, could not fit :data:`MEMORY_BUDGET` is refused at once (:func:`check_size`).
+* **Cores.** Up to :data:`BATCH` states queued under the least key are expanded side by side (``prange``): their
+  successors generated, costed and looked up in the table, which they only read; the successors not already held
+  as cheaply are then stored and queued one after another, in order. No state of a batch can be reached more
+  cheaply by another (a successor's ``f`` is at least its parent's key), so a batch expands what one state at a time
+  would, and the plan does not depend on the threads.
 * **The plan.** The chain of states is turned back into each robot's nodes, consecutive steps are joined where no
   robot moves twice and the joined step costs the same, and the plan is replayed through the cost model: the
   replayed cost is the one reported.
@@ -37,7 +42,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from covermove.errors import CovermoveError, ProblemTooLarge
 from covermove.graph import cost
@@ -50,6 +55,14 @@ BYTES_PER_STATE = 320
 is being filled (171 bytes), and up to four heap entries (24 bytes each) in a heap being doubled (144 bytes)."""
 MAX_STATES = MEMORY_BUDGET // BYTES_PER_STATE
 """The joint states (placements of interchangeable robots counted once) the solver takes: 20,132,659."""
+BATCH = 64
+"""The most states under the least key that the search pops at once and expands side by side, on every core
+(numba's threads: ``NUMBA_NUM_THREADS``, or ``numba.set_num_threads``). Fixed, not the core count, so the plan and
+the states expanded are the same on every machine."""
+RAMP = 256
+"""The batch grows by one state for every ``RAMP`` states expanded: one state at a time, A* takes the goal's
+plateau (the states of its ``f``) depth first, where a batch would expand much of it; in a large search the few
+states more do not count."""
 _MIX = -7046029254386353131  # 0x9E3779B97F4A7C15 as a signed 64-bit integer (Fibonacci hashing)
 _TIE = 1e-9
 
@@ -300,9 +313,14 @@ def _canonical(nodes, group_ptr):
 @njit(cache=True)
 def _find(keys, key):
     """The slot of ``key`` in the table, or the empty slot where it goes (linear probing)."""
-    mask = keys.size - 1
     x = key * _MIX
-    i = (x ^ (x >> 29)) & mask
+    return _probe(keys, key, (x ^ (x >> 29)) & (keys.size - 1))
+
+
+@njit(cache=True)
+def _probe(keys, key, i):
+    """The slot of ``key``, or the empty slot where it goes, probing from slot ``i`` of its chain."""
+    mask = keys.size - 1
     while keys[i] != key and keys[i] != -1:
         i = (i + 1) & mask
     return i
@@ -397,8 +415,134 @@ def _distances(goal, weights, opt_ptr, opt_node, opt_edge):
 
 
 @njit(cache=True)
+def _expand(b, bs, bg, btop, bbefore, single, radix, V, h, weight, opt_ptr, opt_node, opt_edge, full, supported,
+            sup_ptr, sup_node, supporter_cost, group_ptr, first, keys, gval, fw, iw, fn, iv, same, out_t, out_g, out_f,
+            out_slot, counts, laters, overflow):  # fmt: skip
+    """The successors of state ``s = bs[b]`` (cost so far ``g0 = bg[b]``) with ``f`` up to ``top = btop[b]`` and above
+    ``before = bbefore[b]`` (those generated when it was last expanded) that the table does not already hold as
+    cheaply: their numbers, costs so far, ``f`` and table slots in row ``b`` of ``out_*``. Sets ``counts[b]`` to their
+    count, ``laters[b]`` to the least ``f`` (or a lower bound on it) of the successors left out, and
+    ``overflow[b]`` where row ``b`` had no room for them all (the expansion is then to be done again with more). It
+    reads the table and writes only row ``b`` of its scratch (``fw``, ``iw``, ``fn``, ``iv``, ``same``) and of its
+    results, so states expand side by side.
+
+    They are enumerated depth first over the robots, each robot's options in increasing order of
+    ``weight[e] + h(next)`` (a lower bound on what the option adds to ``f``), so that a prefix whose bound already
+    exceeds ``top`` is cut, with every option after it."""
+    n = radix.size
+    s, g0, top, before = bs[b], bg[b], btop[b], bbefore[b]
+    mv_full, mv_sup, low, mv_mask, rank = fw[b, 0], fw[b, 1], fw[b, 2], iw[b, 0], iw[b, 1]
+    tail, prefix, nopt, at, choice, pos, nxt = fn[b, 0], fn[b, 1], iv[b, 0], iv[b, 1], iv[b, 2], iv[b, 3], iv[b, 4]
+    same = same[b]
+    for i in range(n):
+        pos[i] = (s // radix[i]) % V
+    for i in range(1, n):
+        same[i] = pos[i] == pos[i - 1] and not first[i]
+    _prepare(pos, opt_ptr, opt_edge, full, supported, sup_ptr, sup_node, nopt, mv_full, mv_sup, mv_mask)
+    tail[n] = 0.0
+    prefix[0] = 0.0
+    for i in range(n - 1, -1, -1):
+        if single:
+            break
+        base = opt_ptr[pos[i]]
+        low[i, 0] = h[i, pos[i]]
+        for k in range(1, nopt[i]):
+            e = opt_edge[base + k]  # unsupported for certain where no teammate stands on a support node
+            low[i, k] = (weight[e] if mv_mask[i, k] != 0 else full[e]) + h[i, opt_node[base + k]]
+        _order(low[i], nopt[i], rank[i])
+        tail[i] = tail[i + 1] + low[i, rank[i, 0]]
+    room = top + _TIE * max(1.0, abs(top)) - g0
+    later = np.inf
+    count = 0
+    i = 0
+    at[0] = 0
+    mover, option = 0, 0
+    choice[:] = 0
+    while True:
+        if single:  # one robot moves (the first of the interchangeable robots on a node)
+            choice[mover] = 0
+            option += 1
+            while mover < n and (option >= nopt[mover] or same[mover]):
+                mover += 1
+                option = 1
+            if mover == n:
+                break
+            choice[mover] = option
+        else:  # the next combination, depth first, cut where its bound exceeds the key
+            while i >= 0:
+                if at[i] < nopt[i]:
+                    f_low = prefix[i] + low[i, rank[i, at[i]]] + tail[i + 1]
+                    if f_low <= room:
+                        if i < n - 1:
+                            prefix[i + 1] = prefix[i] + low[i, rank[i, at[i]]]
+                            i += 1
+                            at[i] = at[i - 1] if same[i] else 0
+                            continue
+                        break
+                    later = min(later, g0 + f_low)  # this option, and so every later one, is left out
+                    at[i] = nopt[i]
+                i -= 1
+                if i >= 0:
+                    at[i] += 1
+            if i < 0:
+                break
+            moving = False
+            for j in range(n):
+                choice[j] = rank[j, at[j]]
+                moving = moving or choice[j] != 0
+            at[i] += 1
+            if not moving:
+                continue
+        step = _combo_cost(choice, mv_full, mv_sup, mv_mask, supporter_cost)
+        hh = 0.0
+        for j in range(n):
+            nxt[j] = opt_node[opt_ptr[pos[j]] + choice[j]]
+            hh += h[j, nxt[j]]
+        g1 = g0 + step
+        if g1 + hh - g0 > room:
+            later = min(later, g1 + hh)
+            continue
+        if g1 + hh <= before:
+            continue
+        _canonical(nxt, group_ptr)
+        t = 0
+        for j in range(n):
+            t += nxt[j] * radix[j]
+        slot = _find(keys, t)
+        if keys[slot] != -1 and g1 >= gval[slot]:
+            continue
+        if count == out_t.shape[1]:
+            counts[b], laters[b], overflow[b] = count, later, True
+            return
+        out_t[b, count], out_g[b, count], out_f[b, count], out_slot[b, count] = t, g1, g1 + hh, slot
+        count += 1
+    counts[b], laters[b], overflow[b] = count, later, False
+
+
+@njit(cache=True, parallel=True)
+def _expand_batch(batch, bs, bg, btop, bbefore, single, radix, V, h, weight, opt_ptr, opt_node, opt_edge, full,
+                  supported, sup_ptr, sup_node, supporter_cost, group_ptr, first, keys, gval, fw, iw, fn, iv, same,
+                  out_t, out_g, out_f, out_slot, counts, laters, overflow):  # fmt: skip
+    """:func:`_expand` for the ``batch`` states ``bs[:batch]``, one per thread at a time (``prange``)."""
+    for b in prange(batch):
+        _expand(b, bs, bg, btop, bbefore, single, radix, V, h, weight, opt_ptr, opt_node, opt_edge, full, supported,
+                sup_ptr, sup_node, supporter_cost, group_ptr, first, keys, gval, fw, iw, fn, iv, same, out_t, out_g,
+                out_f, out_slot, counts, laters, overflow)  # fmt: skip
+
+
+@njit(cache=True)
+def _wider(out_t, out_g, out_f, out_slot):
+    """The successor buffers with twice the room for each item, what they hold kept."""
+    rows, cap = out_t.shape
+    t, g, f, s = np.empty((rows, 2 * cap), np.int64), np.empty((rows, 2 * cap)), np.empty((rows, 2 * cap)), np.empty(
+        (rows, 2 * cap), np.int64)  # fmt: skip
+    t[:, :cap], g[:, :cap], f[:, :cap], s[:, :cap] = out_t, out_g, out_f, out_slot
+    return t, g, f, s
+
+
+@njit(cache=True)
 def _search(start, goal, h, weight, bound, single, group_ptr, V, opt_ptr, opt_node, opt_edge, full, supported, sup_ptr,
-            sup_node, supporter_cost, max_states):  # fmt: skip
+            sup_node, supporter_cost, max_states, batch_size, ramp):  # fmt: skip
     """Partial-expansion A* from ``start`` to ``goal`` (canonical node vectors), keeping no state whose ``f``
     exceeds ``bound`` (the cost of a known plan). Returns the status (0: found, 1: no crossing, 2: more states
     than ``max_states``), the states expanded and stored, and the chain of state numbers from the start to the goal
@@ -406,9 +550,11 @@ def _search(start, goal, h, weight, bound, single, group_ptr, V, opt_ptr, opt_no
 
     A state is queued under a key ``F`` (first its ``f``). Popped, it generates only its successors with
     ``f ≤ F`` and is queued again under the least ``f`` it left out, or a lower bound on it: successors whose ``f``
-    exceeds the optimum are never stored. They are enumerated depth first over the robots, each robot's options in
-    increasing order of ``weight[e] + h(next)`` (a lower bound on what the option adds to ``f``), so that a prefix
-    whose bound already exceeds ``F`` is cut, with every option after it."""
+    exceeds the optimum are never stored. Up to ``batch_size`` states queued under the least key are popped at once
+    (one more for every ``ramp`` states expanded) and expanded side by side (:func:`_expand_batch`); their
+    successors are then stored one after another, in order. A successor's ``f`` is at least its parent's key, so no
+    state of a batch is ever reached more cheaply than it was expanded at, and the result does not depend on the
+    threads."""
     n = start.size
     radix = np.empty(n, dtype=np.int64)
     r = 1
@@ -424,20 +570,18 @@ def _search(start, goal, h, weight, bound, single, group_ptr, V, opt_ptr, opt_no
     width = 1
     for u in range(V):
         width = max(width, opt_ptr[u + 1] - opt_ptr[u])
-    nopt = np.empty(n, dtype=np.int64)
-    mv_full, mv_sup = np.empty((n, width)), np.empty((n, width))
-    mv_mask = np.empty((n, width), dtype=np.int64)
-    low = np.empty((n, width))  # each option's lower bound on what it adds to f
-    rank = np.empty((n, width), dtype=np.int64)  # the options by that bound
-    tail = np.zeros(n + 1)  # Σ_{j ≥ i} min_k low[j, k]
-    prefix = np.zeros(n + 1)
-    at = np.zeros(n, dtype=np.int64)
-    same = np.zeros(n, dtype=np.bool_)
     first = np.zeros(n, dtype=np.bool_)
     for g in range(group_ptr.size - 1):
         first[group_ptr[g]] = True
-    choice = np.zeros(n, dtype=np.int64)
-    pos, nxt = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+    B = batch_size
+    fw, iw = np.empty((B, 3, n, width)), np.empty((B, 2, n, width), dtype=np.int64)  # each item's scratch
+    fn, iv = np.zeros((B, 2, n + 1)), np.zeros((B, 5, n), dtype=np.int64)
+    same = np.zeros((B, n), dtype=np.bool_)
+    cap = n * width if single else max(n * width, 256)
+    out_t, out_g, out_f = np.empty((B, cap), dtype=np.int64), np.empty((B, cap)), np.empty((B, cap))
+    out_slot = np.empty((B, cap), dtype=np.int64)
+    bs, bg, btop, bbefore = np.empty(B, dtype=np.int64), np.empty(B), np.empty(B), np.empty(B)
+    counts, laters, overflow = np.empty(B, dtype=np.int64), np.empty(B), np.zeros(B, dtype=np.bool_)
     s0, target, h0 = 0, 0, 0.0
     for i in range(n):
         s0 += start[i] * radix[i]
@@ -449,116 +593,78 @@ def _search(start, goal, h, weight, bound, single, group_ptr, V, opt_ptr, opt_no
     stored, expanded, status = 1, 0, 1
     hf[0], hg[0], hs[0], hn = h0, 0.0, s0, 1
     while hn > 0:
-        key, g0, s = hf[0], hg[0], hs[0]
-        hn -= 1
-        _sift_down(hf, hg, hs, hn, 0, hf[hn], hg[hn], hs[hn])
-        here = _find(keys, s)
-        if queued[here] != key or gval[here] != g0:
-            continue
-        queued[here] = np.inf
-        before = done[here]  # the successors with f up to here were generated before
-        if before == -np.inf:
-            expanded += 1
-        else:
-            before += _TIE * max(1.0, abs(before))
-        if s == target:
-            status = 0
-            break
-        for i in range(n):
-            pos[i] = (s // radix[i]) % V
-        for i in range(1, n):
-            same[i] = pos[i] == pos[i - 1] and not first[i]
-        _prepare(pos, opt_ptr, opt_edge, full, supported, sup_ptr, sup_node, nopt, mv_full, mv_sup, mv_mask)
-        for i in range(n - 1, -1, -1):
-            if single:
+        m = 0
+        least = np.inf
+        batch = min(B, 1 + expanded // ramp)  # a small search stays one state at a time
+        while hn > 0 and m < batch:
+            key, g0, s = hf[0], hg[0], hs[0]
+            if m > 0 and (key > least or s == target):  # the batch: one key, and the goal alone
                 break
-            base = opt_ptr[pos[i]]
-            low[i, 0] = h[i, pos[i]]
-            for k in range(1, nopt[i]):
-                e = opt_edge[base + k]  # unsupported for certain where no teammate stands on a support node
-                low[i, k] = (weight[e] if mv_mask[i, k] != 0 else full[e]) + h[i, opt_node[base + k]]
-            _order(low[i], nopt[i], rank[i])
-            tail[i] = tail[i + 1] + low[i, rank[i, 0]]
-        top = limit if single else min(key, limit)
-        done[here] = top
-        room = top + _TIE * max(1.0, abs(top)) - g0
-        later = np.inf  # the least f (or a bound on it) of the successors left out
-        i = 0
-        at[0] = 0
-        mover, option = 0, 0
-        choice[:] = 0
-        while True:
-            if single:  # one robot moves (the first of the interchangeable robots on a node)
-                choice[mover] = 0
-                option += 1
-                while mover < n and (option >= nopt[mover] or same[mover]):
-                    mover += 1
-                    option = 1
-                if mover == n:
-                    break
-                choice[mover] = option
-            else:  # the next combination, depth first, cut where its bound exceeds the key
-                while i >= 0:
-                    if at[i] < nopt[i]:
-                        f_low = prefix[i] + low[i, rank[i, at[i]]] + tail[i + 1]
-                        if f_low <= room:
-                            if i < n - 1:
-                                prefix[i + 1] = prefix[i] + low[i, rank[i, at[i]]]
-                                i += 1
-                                at[i] = at[i - 1] if same[i] else 0
-                                continue
-                            break
-                        later = min(later, g0 + f_low)  # this option, and so every later one, is left out
-                        at[i] = nopt[i]
-                    i -= 1
-                    if i >= 0:
-                        at[i] += 1
-                if i < 0:
-                    break
-                moving = False
-                for j in range(n):
-                    choice[j] = rank[j, at[j]]
-                    moving = moving or choice[j] != 0
-                at[i] += 1
-                if not moving:
+            hn -= 1
+            _sift_down(hf, hg, hs, hn, 0, hf[hn], hg[hn], hs[hn])
+            here = _find(keys, s)
+            if queued[here] != key or gval[here] != g0:
+                continue
+            queued[here] = np.inf
+            before = done[here]  # the successors with f up to here were generated before
+            if before == -np.inf:
+                expanded += 1
+            else:
+                before += _TIE * max(1.0, abs(before))
+            if s == target:
+                status = 0
+                break
+            least = key
+            top = limit if single else min(key, limit)
+            done[here] = top
+            bs[m], bg[m], btop[m], bbefore[m] = s, g0, top, before
+            m += 1
+        if status == 0:
+            break
+        if m == 1:
+            _expand(0, bs, bg, btop, bbefore, single, radix, V, h, weight, opt_ptr, opt_node, opt_edge, full, supported,
+                    sup_ptr, sup_node, supporter_cost, group_ptr, first, keys, gval, fw, iw, fn, iv, same, out_t, out_g,
+                    out_f, out_slot, counts, laters, overflow)  # fmt: skip
+        elif m > 1:
+            _expand_batch(m, bs, bg, btop, bbefore, single, radix, V, h, weight, opt_ptr, opt_node, opt_edge, full,
+                          supported, sup_ptr, sup_node, supporter_cost, group_ptr, first, keys, gval, fw, iw, fn, iv,
+                          same, out_t, out_g, out_f, out_slot, counts, laters, overflow)  # fmt: skip
+        for b in range(m):
+            while overflow[b]:  # too many successors for the room: more room for all, and this state again
+                out_t, out_g, out_f, out_slot = _wider(out_t, out_g, out_f, out_slot)
+                _expand(b, bs, bg, btop, bbefore, single, radix, V, h, weight, opt_ptr, opt_node, opt_edge, full,
+                        supported, sup_ptr, sup_node, supporter_cost, group_ptr, first, keys, gval, fw, iw, fn, iv,
+                        same, out_t, out_g, out_f, out_slot, counts, laters, overflow)  # fmt: skip
+        table = keys.size  # the slots found while expanding hold until the table grows
+        for b in range(m):  # queue a state again for the successors it left out (before any is reached again)
+            if laters[b] <= limit:
+                here = _find(keys, bs[b])
+                queued[here] = laters[b]
+                if hn == hf.size:
+                    hf, hg, hs, hn = _make_room(hf, hg, hs, hn, keys, gval, queued)
+                _sift_up(hf, hg, hs, hn, laters[b], bg[b], bs[b])
+                hn += 1
+        for b in range(m):
+            s = bs[b]
+            for k in range(counts[b]):  # store the successor, unless the table now holds it as cheaply, and queue it
+                t, g1, f1 = out_t[b, k], out_g[b, k], out_f[b, k]
+                # the slot found while expanding is on its probe chain until the table grows
+                slot = _probe(keys, t, out_slot[b, k]) if keys.size == table else _find(keys, t)
+                if keys[slot] == -1:
+                    if stored >= max_states:
+                        return 2, expanded, stored, np.empty(0, np.int64), np.empty(0)
+                    if 10 * (stored + 1) > 7 * keys.size:
+                        keys, gval, parent, queued, done = _grow(keys, gval, parent, queued, done)
+                        slot = _find(keys, t)
+                    keys[slot] = t
+                    stored += 1
+                elif g1 >= gval[slot]:
                     continue
-            step = _combo_cost(choice, mv_full, mv_sup, mv_mask, supporter_cost)
-            hh = 0.0
-            for j in range(n):
-                nxt[j] = opt_node[opt_ptr[pos[j]] + choice[j]]
-                hh += h[j, nxt[j]]
-            g1 = g0 + step
-            if g1 + hh - g0 > room:
-                later = min(later, g1 + hh)
-                continue
-            if g1 + hh <= before:
-                continue
-            _canonical(nxt, group_ptr)
-            t = 0
-            for j in range(n):
-                t += nxt[j] * radix[j]
-            slot = _find(keys, t)
-            if keys[slot] == -1:
-                if stored >= max_states:
-                    return 2, expanded, stored, np.empty(0, np.int64), np.empty(0)
-                if 10 * (stored + 1) > 7 * keys.size:
-                    keys, gval, parent, queued, done = _grow(keys, gval, parent, queued, done)
-                    slot = _find(keys, t)
-                keys[slot] = t
-                stored += 1
-            elif g1 >= gval[slot]:
-                continue
-            gval[slot], parent[slot], queued[slot], done[slot] = g1, s, g1 + hh, -np.inf
-            if hn == hf.size:
-                hf, hg, hs, hn = _make_room(hf, hg, hs, hn, keys, gval, queued)
-            _sift_up(hf, hg, hs, hn, g1 + hh, g1, t)
-            hn += 1
-        if later <= limit:  # queue the state again for the successors it left out
-            queued[here] = later
-            if hn == hf.size:
-                hf, hg, hs, hn = _make_room(hf, hg, hs, hn, keys, gval, queued)
-            _sift_up(hf, hg, hs, hn, later, g0, s)
-            hn += 1
+                gval[slot], parent[slot], queued[slot], done[slot] = g1, s, f1, -np.inf
+                if hn == hf.size:
+                    hf, hg, hs, hn = _make_room(hf, hg, hs, hn, keys, gval, queued)
+                _sift_up(hf, hg, hs, hn, f1, g1, t)
+                hn += 1
     if status != 0:
         return status, expanded, stored, np.empty(0, np.int64), np.empty(0)
     length, s = 0, target
@@ -804,7 +910,7 @@ def _optimum(problem: GraphProblem, single: bool) -> tuple[np.ndarray, float, in
     graph = (V, a.opt_ptr, a.opt_node, a.opt_edge, a.full, a.supported, a.sup_ptr, a.sup_node)
     c = float(problem.supporter_cost)
     status, expanded, stored, chain, costs = _search(start, goals, h, weights, bound, single, group_ptr, *graph, c,
-                                                MAX_STATES)  # fmt: skip
+                                                MAX_STATES, BATCH, RAMP)  # fmt: skip
     if status == 2:
         raise ProblemTooLarge(f"{problem.name}: the search stored {MAX_STATES:,} joint states (docs/model.md §11.3)")
     if status != 0:
