@@ -122,8 +122,8 @@ def compile_lines() -> list[str]:
 
 CORES = [("grid", 1000, 2, 1.0), ("grid", 150, 3, 1.0), ("grid", 100, 4, 1.0), ("voronoi", 3000, 4, 1.0),
          ("grid", 1000, 2, 0.0)]  # fmt: skip
-"""The solves timed on one thread and on every core: joint steps (``c′ = 1``) on the costlier rungs, and one with
-single moves (``c′ = 0``), which expand one state at a time."""
+"""The solves timed on one thread and on every core: joint steps (``c′ = 1``) on the costlier rungs, and single moves
+(``c′ = 0``) on one."""
 
 
 def cores_lines(pairs: int = 3) -> list[str]:
@@ -136,10 +136,10 @@ def cores_lines(pairs: int = 3) -> list[str]:
 
     cores = numba.config.NUMBA_NUM_THREADS
     lines = ["## Cores", "",
-             f"Joint steps (`c′ > 0`) expand up to {exact.BATCH} states of one key side by side, on numba's threads "
-             f"(here {cores}); the table and heap work after them, and single moves (`c′ = 0`), run on one. Graph 0 "
-             f"of seed 0, all robots from node 0 to the last; each solve on one thread and then on {cores}, "
-             f"{pairs} times in turn; medians.", "",
+             f"The search expands up to {exact.BATCH} states of one key side by side, on numba's threads (here "
+             f"{cores}); storing their successors, the heap and the popping run on one. Graph 0 of seed 0, all "
+             f"robots from node 0 to the last; each solve on one thread and then on {cores}, {pairs} times in turn; "
+             "medians.", "",
              f"| family | nodes | robots | c′ | expanded | 1 thread s | {cores} threads s | speed-up | same plan |",
              "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for family, nodes, n, supporter_cost in CORES:

@@ -199,6 +199,7 @@ def test_the_search_never_stores_more_states_than_its_bound(family, supporter_co
 def test_states_expanded_side_by_side_from_the_first_find_the_brute_force_optimum(seed, monkeypatch):
     """The search pops a batch of states of one key at once, growing from one; here from its first expansion on."""
     monkeypatch.setattr(exact, "RAMP", 1)
+    monkeypatch.setattr(exact, "ROOM", 1)  # and room for one successor at first: the room grows as it is needed
     data = random_graph(seed)
     plan = exact.solve(from_dict(data))
     assert plan.cost == pytest.approx(brute_force(data))

@@ -63,6 +63,8 @@ RAMP = 256
 """The batch grows by one state for every ``RAMP`` states expanded: one state at a time, A* takes the goal's
 plateau (the states of its ``f``) depth first, where a batch would expand much of it; in a large search the few
 states more do not count."""
+ROOM = 256
+"""The successors each state of a batch has room for at first (doubled for all when one needs more)."""
 _MIX = -7046029254386353131  # 0x9E3779B97F4A7C15 as a signed 64-bit integer (Fibonacci hashing)
 _TIE = 1e-9
 
@@ -542,7 +544,7 @@ def _wider(out_t, out_g, out_f, out_slot):
 
 @njit(cache=True)
 def _search(start, goal, h, weight, bound, single, group_ptr, V, opt_ptr, opt_node, opt_edge, full, supported, sup_ptr,
-            sup_node, supporter_cost, max_states, batch_size, ramp):  # fmt: skip
+            sup_node, supporter_cost, max_states, batch_size, ramp, room):  # fmt: skip
     """Partial-expansion A* from ``start`` to ``goal`` (canonical node vectors), keeping no state whose ``f``
     exceeds ``bound`` (the cost of a known plan). Returns the status (0: found, 1: no crossing, 2: more states
     than ``max_states``), the states expanded and stored, and the chain of state numbers from the start to the goal
@@ -551,10 +553,10 @@ def _search(start, goal, h, weight, bound, single, group_ptr, V, opt_ptr, opt_no
     A state is queued under a key ``F`` (first its ``f``). Popped, it generates only its successors with
     ``f ≤ F`` and is queued again under the least ``f`` it left out, or a lower bound on it: successors whose ``f``
     exceeds the optimum are never stored. Up to ``batch_size`` states queued under the least key are popped at once
-    (one more for every ``ramp`` states expanded) and expanded side by side (:func:`_expand_batch`); their
-    successors are then stored one after another, in order. A successor's ``f`` is at least its parent's key, so no
-    state of a batch is ever reached more cheaply than it was expanded at, and the result does not depend on the
-    threads."""
+    (one more for every ``ramp`` states expanded) and expanded side by side (:func:`_expand_batch`), each with room
+    for ``room`` successors at first; their successors are then stored one after another, in order. A successor's
+    ``f`` is at least its parent's key, so no state of a batch is ever reached more cheaply than it was expanded at,
+    and the result does not depend on the threads."""
     n = start.size
     radix = np.empty(n, dtype=np.int64)
     r = 1
@@ -577,7 +579,7 @@ def _search(start, goal, h, weight, bound, single, group_ptr, V, opt_ptr, opt_no
     fw, iw = np.empty((B, 3, n, width)), np.empty((B, 2, n, width), dtype=np.int64)  # each item's scratch
     fn, iv = np.zeros((B, 2, n + 1)), np.zeros((B, 5, n), dtype=np.int64)
     same = np.zeros((B, n), dtype=np.bool_)
-    cap = n * width if single else max(n * width, 256)
+    cap = room
     out_t, out_g, out_f = np.empty((B, cap), dtype=np.int64), np.empty((B, cap)), np.empty((B, cap))
     out_slot = np.empty((B, cap), dtype=np.int64)
     bs, bg, btop, bbefore = np.empty(B, dtype=np.int64), np.empty(B), np.empty(B), np.empty(B)
@@ -910,7 +912,7 @@ def _optimum(problem: GraphProblem, single: bool) -> tuple[np.ndarray, float, in
     graph = (V, a.opt_ptr, a.opt_node, a.opt_edge, a.full, a.supported, a.sup_ptr, a.sup_node)
     c = float(problem.supporter_cost)
     status, expanded, stored, chain, costs = _search(start, goals, h, weights, bound, single, group_ptr, *graph, c,
-                                                MAX_STATES, BATCH, RAMP)  # fmt: skip
+                                                MAX_STATES, BATCH, RAMP, ROOM)  # fmt: skip
     if status == 2:
         raise ProblemTooLarge(f"{problem.name}: the search stored {MAX_STATES:,} joint states (docs/model.md §11.3)")
     if status != 0:
