@@ -149,7 +149,7 @@ def _cross(policy: GraphPolicy, views: list[GraphView], horizon: Callable[[Graph
 def best_crossing(policy: GraphPolicy, view: GraphView, samples: int = 0, seed: int = 0,
                   patience: int | None = PATIENCE) -> Crossing:  # fmt: skip
     """The cheapest finished crossing among the greedy one and ``samples`` sampled ones (seeded; at most
-    :data:`BATCH_CELLS` robot-node pairs at once), or the greedy one where none finishes."""
+    :data:`BATCH_CELLS` robot × node² cells at once), or the greedy one where none finishes."""
     greedy = cross(policy, [view], patience=patience)[0]
     if samples <= 0:
         return greedy

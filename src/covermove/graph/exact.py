@@ -576,12 +576,14 @@ def _search(start, goal, h, weight, bound, single, group_ptr, V, opt_ptr, opt_no
     for g in range(group_ptr.size - 1):
         first[group_ptr[g]] = True
     B = batch_size
-    fw, iw = np.empty((B, 3, n, width)), np.empty((B, 2, n, width), dtype=np.int64)  # each item's scratch
+    # each item's scratch: per robot and option its full and supported cost, its lower bound on what it adds to f,
+    # its support mask and the options by that bound; Σ of the least bounds from robot i on, the prefix's; per
+    # robot its option count, option at, choice, node and next node; whether it shares its node with the robot before
+    fw, iw = np.empty((B, 3, n, width)), np.empty((B, 2, n, width), dtype=np.int64)
     fn, iv = np.zeros((B, 2, n + 1)), np.zeros((B, 5, n), dtype=np.int64)
     same = np.zeros((B, n), dtype=np.bool_)
-    cap = room
-    out_t, out_g, out_f = np.empty((B, cap), dtype=np.int64), np.empty((B, cap)), np.empty((B, cap))
-    out_slot = np.empty((B, cap), dtype=np.int64)
+    out_t, out_g, out_f = np.empty((B, room), dtype=np.int64), np.empty((B, room)), np.empty((B, room))
+    out_slot = np.empty((B, room), dtype=np.int64)
     bs, bg, btop, bbefore = np.empty(B, dtype=np.int64), np.empty(B), np.empty(B), np.empty(B)
     counts, laters, overflow = np.empty(B, dtype=np.int64), np.empty(B), np.zeros(B, dtype=np.bool_)
     s0, target, h0 = 0, 0, 0.0
