@@ -8,7 +8,9 @@ a wall-clock budget, one torch thread, in its own worker process, two at a time)
 * the any-route policy: the shared D-PPO that reads the route, taught (``--teacher auto``), on the training routes
   of ``generated:1:72`` (64 routes; its last 8 held out for the run's own evaluation), team sizes 2, 3, 4 and 8,
   one run per seed, reading the teachers built beforehand;
-* the same 256 wide (``--hidden 256``) with imitation alone for the whole budget (``--imitation-phase 1``), seed 0;
+* the variants of ``VARIANTS`` (seed 0 each): 256 wide with imitation alone for the whole budget; every route's
+  labels replayed (``--imitation-replay 16``), also 128 wide imitating for half the budget; 4× the imitation epochs
+  imitating for half the budget, also 128 wide for 40 minutes;
 * the fine-tuned ceiling: the same learner with the positions observation, trained on one preset alone (M1, M2,
   M3) for the same time, its teacher (every placement of D) computed inside its budget.
 
@@ -52,22 +54,30 @@ OUT_OF_FAMILY = {"route_length": (150, 150), "adversaries": (4, 4), "guard_stren
 OUT_OF_FAMILY_COUNT = 10
 
 
+VARIANTS = {
+    "any-route-wide-imitation": ["--hidden", "256", "--imitation-phase", "1"],  # imitation alone, 256 wide
+    "any-route-replay": ["--imitation-replay", "16"],  # 16 earlier (route, size) pairs' labels in each update
+    "any-route-replay-w128-half": ["--imitation-replay", "16", "--hidden", "128", "--imitation-phase", "0.5"],
+    "any-route-ie4-half": ["--imitation-epochs", "4", "--imitation-phase", "0.5"],
+    "any-route-ie4-half-w128-40min": ["--imitation-epochs", "4", "--imitation-phase", "0.5", "--hidden", "128"],
+}
+"""The variants measured beside the any-route runs (seed 0 each): their settings beyond the defaults. A name ending
+in ``-40min`` trains for 40 minutes instead of ``--minutes``."""
+
+
 def jobs(minutes: float, seeds: int, out: Path) -> list[dict]:
     """The runs: the any-route policy per seed, then the fine-tuned ceiling per preset (seed 0)."""
     runs = [
         {"name": f"any-route-seed{s}", "args": [TRAIN_SET, "--robots", SIZES, "--seed", str(s), *COMMON]}
         for s in range(seeds)
     ]
-    runs.append(
-        {
-            "name": "any-route-wide-imitation-seed0",  # 256 wide, imitation alone for the whole budget
-            "args": [TRAIN_SET, "--robots", SIZES, "--seed", "0", *COMMON, "--hidden", "256", "--imitation-phase", "1"],
-        }
-    )
+    for name, extra in VARIANTS.items():  # seed 0 of each variant
+        runs.append({"name": f"{name}-seed0", "args": [TRAIN_SET, "--robots", SIZES, "--seed", "0", *COMMON, *extra]})
     presets = ("M1", "M2", "M3")
     runs += [{"name": f"{p}-ceiling-seed0", "args": [p, "--robots", SIZES, "--seed", "0", *COMMON]} for p in presets]
     for job in runs:
-        job["args"] += ["--minutes", f"{minutes:g}", "--out", str(out / job["name"])]
+        budget = 40.0 if job["name"].removesuffix("-seed0").endswith("-40min") else minutes
+        job["args"] += ["--minutes", f"{budget:g}", "--out", str(out / job["name"])]
         shared = job["name"].startswith("any-route")  # the training routes' teachers, built once beforehand
         job["cache"] = str(out / "caches" / ("routes" if shared else job["name"]))
     return runs
@@ -194,6 +204,7 @@ def evaluate_run(run: Path, cache: Path) -> dict:
             run, out_of_family_routes(OUT_OF_FAMILY_COUNT), "groups", timed=False
         )
     result["metrics"] = _last_metrics(run)
+    result["keep_moving"] = _keeps_moving(run)
     from covermove.files import write_json
 
     write_json(saved, result)
@@ -209,6 +220,12 @@ def _evaluate_job(job: dict) -> dict:
     result = evaluate_run(run, Path(job["cache"]))
     print(f"evaluated {job['name']}", flush=True)
     return result
+
+
+def _keeps_moving(run: Path) -> bool:
+    from covermove.learning.runs import read_config
+
+    return read_config(run).keep_moving
 
 
 def _last_metrics(run: Path) -> dict:
@@ -236,12 +253,13 @@ def report(results: dict[str, dict], minutes: float, teachers: dict | None) -> s
         "",
         f"Measured on {platform.processor() or platform.machine()}, {os.cpu_count()} cores, one torch thread per run, "
         "two runs at a time, "
-        f"{time.strftime('%Y-%m-%d')}. Every run trained for {minutes:g} minutes of wall-clock time with `python "
-        f"benchmarks/learning_routes.py`, the shared D-PPO taught by `--teacher auto`, team sizes {SIZES}: the "
-        f"any-route runs on the 64 training routes of `{TRAIN_SET}` only (never on M1–M3; the `wide` run 256 wide "
-        "and imitating for its whole budget, the others 64 wide, imitating for a quarter, then PPO), a ceiling run "
-        "on its preset alone, with its teacher computed inside its budget. Every number is the final "
-        "deterministic policy's crossing, replayed through the cost model.",
+        f"{time.strftime('%Y-%m-%d')}. Every run trained for {minutes:g} minutes of wall-clock time (a name ending "
+        "in `-40min`: 40) with `python benchmarks/learning_routes.py`, the shared D-PPO taught by `--teacher auto`, "
+        f"team sizes {SIZES}: the any-route runs on the 64 training routes of `{TRAIN_SET}` only (never on M1–M3; "
+        "64 wide, imitating for a quarter of the budget, then PPO, unless the Training table below says otherwise), "
+        "a ceiling run on its preset alone, with its teacher computed inside its budget. Every number is the final "
+        "deterministic policy's crossing, replayed through the cost model; the runs trained with the moving rule "
+        "(`keep_moving`, docs/model.md §6.3) act with it, the earlier ones without it.",
         "",
     ]
     if teachers:
@@ -301,10 +319,13 @@ def report(results: dict[str, dict], minutes: float, teachers: dict | None) -> s
             mean = s["mean_gap"] if s["mean_gap"] is not None else s["mean_gap_finished"]
             lines.append(f"| {name} | {s['finished']}/{s['routes']} | {s['below_baseline']}/{s['routes']} | "
                          f"{pct(mean)} | {pct(s['worst_gap'])} |")  # fmt: skip
-    lines += ["", "## Training", "", "| run | env-steps | wall-clock s |", "|---|---|---|"]
+    lines += ["", "## Training", "", "| run | settings beyond the defaults | moving rule | env-steps | wall-clock s |",
+              "|---|---|---|---|---|"]  # fmt: skip
     for name, r in results.items():
         m = r["metrics"]
-        lines.append(f"| {name} | {m['env_steps']:,} | {m['wall_seconds']:.0f} |")
+        extra = " ".join(VARIANTS.get(name.removesuffix("-seed0"), [])) or "–"
+        rule = "yes" if r.get("keep_moving") else "no"
+        lines.append(f"| {name} | `{extra}` | {rule} | {m['env_steps']:,} | {m['wall_seconds']:.0f} |")
     return "\n".join(lines) + "\n"
 
 

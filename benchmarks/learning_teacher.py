@@ -19,11 +19,11 @@ without the teacher) and ``learning_teacher_below.png`` (a crossing below the gr
     python benchmarks/learning_teacher.py --report-only                   # evaluate and write from the runs
     python benchmarks/learning_teacher.py --demo                          # make demo's live run, alone (4 min)
 
-A job is ``SCENARIO:ALGO:SIZES:SEEDS:MINUTES:MODE[:vn][:lrRATE]``: ``SIZES`` as ``3``, ``2-8`` or ``2-4+8``;
+A job is ``SCENARIO:ALGO:SIZES:SEEDS:MINUTES:MODE[:vn][:lrRATE][:ieK]``: ``SIZES`` as ``3``, ``2-8`` or ``2-4+8``;
 ``MODE`` is ``taught`` (``--teacher auto``: imitation, then PPO), ``imitation`` (imitation alone for the whole
 budget: ``--imitation-phase 1``) or ``ppo`` (``--teacher none``, PPO from reward alone); ``vn``: with
-``--value-norm on``; ``lr1e-3``: with ``--lr 1e-3``. Runs already trained are not trained again; an interrupted one
-is resumed.
+``--value-norm on``; ``lr1e-3``: with ``--lr 1e-3``; ``ie4``: with ``--imitation-epochs 4``. Runs already trained
+are not trained again; an interrupted one is resumed.
 """
 
 from __future__ import annotations
@@ -55,6 +55,7 @@ PROTOCOL = ",".join(
         "M1:dppo:2-8:3:20:imitation",
         "M1:hppo:2-8:3:20:imitation",
         "M1:dppo:3:3:10:taught",
+        "M1:dppo:3:3:10:taught:ie8",
         "M1:dppo:3:3:10:ppo",
         "M2:hppo:2-4+8:3:30:taught:vn",
         "M3:hppo:2-4+8:3:30:taught:vn",
@@ -79,10 +80,12 @@ class Job:
     mode: str
     value_norm: bool = False
     learning_rate: str | None = None
+    imitation_epochs: int = 1
 
     @property
     def name(self) -> str:
         extra = ("-vn" if self.value_norm else "") + (f"-lr{self.learning_rate}" if self.learning_rate else "")
+        extra += f"-ie{self.imitation_epochs}" if self.imitation_epochs != 1 else ""
         sizes = sizes_text(self.sizes)
         return f"{self.scenario}-{self.algo}-n{sizes}-{self.mode}{extra}-seed{self.seed}-{self.minutes:g}min"
 
@@ -94,7 +97,9 @@ class Job:
     def learner(self) -> str:
         words = [f"shared {self.algo[0].upper()}-PPO", MODES[self.mode]]
         words += ["value normalisation"] if self.value_norm else []
-        return ", ".join(words + ([f"lr {self.learning_rate}"] if self.learning_rate else []))
+        words += [f"lr {self.learning_rate}"] if self.learning_rate else []
+        words += [f"{self.imitation_epochs}× the imitation epochs"] if self.imitation_epochs != 1 else []
+        return ", ".join(words)
 
 
 def sizes_text(sizes: tuple[int, ...]) -> str:
@@ -114,11 +119,13 @@ def parse_jobs(text: str) -> list[Job]:
     jobs = []
     for spec in text.split(","):
         parts = spec.split(":")
-        value_norm, rate = False, None
-        while parts and (parts[-1] == "vn" or parts[-1].startswith("lr")):
+        value_norm, rate, epochs = False, None, 1
+        while parts and (parts[-1] == "vn" or parts[-1].startswith(("lr", "ie"))):
             flag = parts.pop()
             if flag == "vn":
                 value_norm = True
+            elif flag.startswith("ie"):
+                epochs = int(flag[2:])
             else:
                 rate = flag[2:]
                 float(rate)
@@ -128,7 +135,7 @@ def parse_jobs(text: str) -> list[Job]:
         parsed = parse_team_sizes(sizes.replace("+", ","))
         team = (parsed,) if isinstance(parsed, int) else tuple(parsed)
         for seed in range(int(seeds)):
-            jobs.append(Job(scenario, algo, team, seed, float(minutes), mode, value_norm, rate))
+            jobs.append(Job(scenario, algo, team, seed, float(minutes), mode, value_norm, rate, epochs))
     return list(dict.fromkeys(jobs))
 
 
@@ -165,6 +172,7 @@ def train_job(job: Job, out: str) -> str:
         teacher="none" if job.mode == "ppo" else "auto",
         imitation_phase=1.0 if job.mode == "imitation" else TrainConfig.imitation_phase,
         **({"learning_rate": float(job.learning_rate)} if job.learning_rate else {}),
+        imitation_epochs=job.imitation_epochs,
     )
     resume = (run_dir / "checkpoint.pt").exists()
     lines: list[str] = []
@@ -383,28 +391,28 @@ def ablation(settings: dict[Job, list[Job]], results: dict[str, dict]) -> list[s
         "| learner | seeds × minutes | env-steps to the target | seconds to it | final mean gap over D |",
         "|---|---|---|---|---|",
     ]
-    reached: dict[tuple[str, str], list[float | None]] = {}
+    reached: dict[Job, list[float | None]] = {}
     for head, members in alone:
         hits = [crossing_steps(Path(results[j.name]["run"]), SAMPLE_TARGET) for j in members]
-        reached[(head.algo, head.mode)] = [h[0] for h in hits]
+        reached[head] = [h[0] for h in hits]
         steps = ", ".join("not reached" if s is None else f"{s:,.0f}" for s, _ in hits)
         walls = ", ".join("–" if w is None else f"{w:.0f}" for _, w in hits)
         final = _seeds([size_summary(results[j.name], 3).get("mean_gap") for j in members])
         lines.append(f"| {head.learner} | {len(members)} × {head.minutes:g} | {steps} | {walls} | {final} |")
-    for algo in ("dppo", "hppo"):
-        taught, plain = reached.get((algo, "taught")), reached.get((algo, "ppo"))
-        if not taught or not plain or any(s is None for s in taught):
+    for head, taught in reached.items():
+        plain = next((s for h, s in reached.items() if h.algo == head.algo and h.mode == "ppo"), None)
+        if head.mode != "taught" or not plain or any(s is None for s in taught):
             continue
-        name = f"{algo[0].upper()}-PPO"
+        name = f"{head.algo[0].upper()}-PPO"
         if all(s is not None for s in plain):
-            lines += ["", f"{name}: PPO alone needed {np.mean(plain) / np.mean(taught):.0f}× the env-steps of the "
-                      "taught learner to the target (means over seeds)."]  # fmt: skip
+            lines += ["", f"{name}: PPO alone needed {np.mean(plain) / np.mean(taught):.1f}× the env-steps of the "
+                      f"{head.learner} learner to the target (means over seeds)."]  # fmt: skip
         else:
             most = max(read_metrics(results[j.name]["run"])["env_steps"][-1] for h, m in alone
-                       if h.algo == algo and h.mode == "ppo" for j in m)  # fmt: skip
+                       if h.algo == head.algo and h.mode == "ppo" for j in m)  # fmt: skip
             lines += ["", f"{name}: PPO alone did not reach the target in every seed within its budget (up to "
-                      f"{most:,.0f} env-steps), at least {most / np.mean(taught):.0f}× the taught learner's "
-                      "env-steps to it."]  # fmt: skip
+                      f"{most:,.0f} env-steps), at least {most / np.mean(taught):.1f}× the {head.learner} "
+                      "learner's env-steps to it."]  # fmt: skip
     return lines
 
 
@@ -457,6 +465,26 @@ def targets(settings: dict[Job, list[Job]], results: dict[str, dict]) -> list[st
             ok = at_ref is not None and at_ref <= 1.03
             lines.append(f"| n = 8 within 3 % of the planner at the reference | {learner} | {'yes' if ok else 'no'} "
                          f"| {_ratio(at_ref)} |")  # fmt: skip
+    lines += sample_targets(settings, results)
+    return lines
+
+
+def sample_targets(settings: dict[Job, list[Job]], results: dict[str, dict]) -> list[str]:
+    """M1, n = 3: each taught learner's env-steps to a 3 % mean gap against PPO alone's (means over seeds)."""
+    steps = {
+        head: [crossing_steps(Path(results[j.name]["run"]), SAMPLE_TARGET)[0] for j in members]
+        for head, members in settings.items()
+        if head.sizes == (3,) and head.scenario == "M1"
+    }
+    lines = []
+    for head, taught in steps.items():
+        plain = next((s for h, s in steps.items() if h.algo == head.algo and h.mode == "ppo"), None)
+        if head.mode != "taught" or not plain or None in plain or None in taught:
+            continue
+        ratio = float(np.mean(plain) / np.mean(taught))
+        lines.append(f"| ≥ 10× fewer env-steps than PPO alone to a 3 % mean gap at n = 3 | {heading(head)} | "
+                     f"{'yes' if ratio >= 10 else 'no'} | {ratio:.1f}× ({np.mean(taught):,.0f} against "
+                     f"{np.mean(plain):,.0f}) |")  # fmt: skip
     return lines
 
 
@@ -530,11 +558,16 @@ def figures(jobs: list[Job], results: dict[str, dict], out: Path) -> None:
     if alone:
         panels = []
         for x in ("env_steps", "wall_seconds"):
-            groups = {f"{h.learner}": [results[j.name]["run"] for j in m] for h, m in alone.items()}
+            groups = {_short(h.learner): [results[j.name]["run"] for j in m] for h, m in alone.items()}
             panels.append(plot_training_curves(groups, x, targets=[100 * SAMPLE_TARGET],
                                                title=f"M1, n = 3: gap against {x.replace('_', ' ')}"))  # fmt: skip
         for k, figure in enumerate(panels):
             save_figure(figure, out / f"{NAME}_curves{'' if k == 0 else '_wall'}.png")
+
+
+def _short(learner: str) -> str:
+    """A learner's name short enough for a legend."""
+    return learner.replace("imitation, then PPO", "taught").replace("× the imitation epochs", "× epochs")
 
 
 UNTAUGHT = "learning_teams_summed.md"

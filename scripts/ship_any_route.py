@@ -29,6 +29,7 @@ def main() -> None:
     parser.add_argument("run_dir", type=Path)
     args = parser.parse_args()
     from covermove.files import read_json
+    from covermove.learning.config import TrainConfig
     from covermove.learning.runs import load_agent, read_config, save_policy
 
     source = args.run_dir
@@ -46,9 +47,14 @@ def main() -> None:
     commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     minutes = round(float(evaluation.get("wall_seconds", 0.0)) / 60, 1)
     sizes = ",".join(map(str, config.team_sizes or ()))
+    extra = "".join(
+        f" --{name.replace('_', '-')} {getattr(config, name):g}"
+        for name in ("hidden", "imitation_epochs", "imitation_phase", "imitation_replay")
+        if getattr(config, name) != getattr(TrainConfig, name)
+    )
     provenance = {
         "command": f"covermove train {config.scenario} --policy shared --algo {config.algo} --robots {sizes} "
-        f"--teacher {config.teacher} --seed {config.seed} --threads 1 --minutes {config.minutes:g}",
+        f"--teacher {config.teacher} --seed {config.seed} --threads 1 --minutes {config.minutes:g}{extra}",
         "benchmark": "python benchmarks/learning_routes.py (benchmarks/results/learning_routes.md)",
         "shipped_by": "python scripts/ship_any_route.py " + str(source),
         "commit": commit,

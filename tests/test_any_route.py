@@ -169,6 +169,40 @@ def test_a_run_on_a_route_set_trains_evaluates_held_out_routes_and_resumes_exact
     assert sorted(p.name for p in (tmp_path / "split" / "routes").iterdir()) == [f"{k:05d}.toml" for k in range(6)]
 
 
+def test_every_route_s_labelled_states_are_kept_and_replayed_beside_the_active_routes(routes, cache, tmp_path):
+    """Dataset aggregation over the set: the labelled states of routes no longer trained on stay in the buffer and
+    join later updates' imitation (``imitation_replay``); with 0 only the active routes' are kept."""
+    from covermove.learning.runs import load_checkpoint
+    from covermove.learning.trainer import Trainer
+
+    taught = dict(teacher="auto", imitation_phase=1.0, imitation_samples=64, imitation_batch=128)
+    kept = {}
+    for replay in (0, 16):
+        run = tmp_path / f"replay{replay}"
+        config = route_config(routes, imitation_replay=replay, **taught)
+        trainer = Trainer(config, run, log=lambda line: None)
+        trainer.train(progress_bar=False)
+        state, _ = load_checkpoint(run)
+        kept[replay] = {k for k, v in state["teacher"]["aggregates"].items() if v}
+        active = {key for key, _ in trainer.tasks}
+        if replay:  # the last update's batch: its 4 active tasks and the earlier ones (4 routes × 2 sizes in all)
+            assert len(trainer._replayed()) == len(kept[replay] - active) > 0
+        else:
+            assert trainer._replayed() == []
+    trained = {f"{r}:{n}" for update in range(4) for r in _active(routes, update) for n in (2, 3)}
+    assert kept[16] == trained and kept[0] < trained  # 0: the active routes' labels only
+    a = torch.load(tmp_path / "replay0" / "model.pt", weights_only=True)
+    b = torch.load(tmp_path / "replay16" / "model.pt", weights_only=True)
+    assert any(not torch.equal(a[k], b[k]) for k in a)  # the replayed labels changed what was learned
+
+
+def _active(routes, update):
+    from covermove.learning.route_set import RouteSet
+
+    config = route_config(routes)
+    return RouteSet.load(config, (2, 3)).active(update)
+
+
 def test_zero_shot_rows_replay_through_the_cost_model_and_policy_run_solves_an_unseen_route(routes, cache, tmp_path,
                                                                                           capsys):  # fmt: skip
     from covermove.cli import main
@@ -240,6 +274,7 @@ def test_unstick_finishes_a_crossing_the_deterministic_policy_waits_out():
     from covermove.learning.runs import load_agent
 
     agent, _ = load_agent("any-route")
+    agent.keep_moving = False  # the policy as it acts without the moving rule
     stuck = 0
     for route in route_set("generated:2:8", n_robots=3)[4:8]:
         rows = np.array([route.reference_positions])
@@ -252,3 +287,33 @@ def test_unstick_finishes_a_crossing_the_deterministic_policy_waits_out():
             assert plain.steps[0] == route.max_steps and unstuck.steps[0] < route.max_steps
             assert roll_out(agent, route, rows, unstick=True).cost[0] == unstuck.cost[0]
     assert stuck == 2
+
+
+def test_the_moving_rule_finishes_those_crossings_and_leaves_the_others_alone():
+    """The same routes with ``keep_moving`` (docs/model.md §6.3): the two deadlocked crossings finish, with no step
+    at which the whole team stands still, and the finished ones are unchanged, cost and steps."""
+    from covermove.learning.evaluation import roll_out
+    from covermove.learning.policy import LearnedPolicy
+    from covermove.route.trajectory import simulate
+
+    from covermove.learning.runs import load_agent
+
+    agent, _ = load_agent("any-route")
+    rescued = 0
+    for route in route_set("generated:2:8", n_robots=3)[4:8]:
+        rows = np.array([route.reference_positions])
+        agent.keep_moving = False
+        plain = roll_out(agent, route, rows)
+        agent.keep_moving = True
+        moving = roll_out(agent, route, rows)
+        assert moving.finished[0]
+        if plain.finished[0]:
+            assert moving.cost[0] == plain.cost[0] and moving.steps[0] == plain.steps[0]
+        else:
+            rescued += 1
+        policy = LearnedPolicy("any-route", route)
+        policy.agent.keep_moving = True
+        crossing = simulate(route, policy)
+        assert crossing.finished and crossing.cost == pytest.approx(moving.cost[0])
+        assert (np.diff(crossing.robot_positions, axis=0) > 0).any(axis=1).all()  # someone moves at every step
+    assert rescued == 2

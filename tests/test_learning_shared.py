@@ -676,3 +676,51 @@ def test_cli_trains_evaluates_at_other_sizes_solves_and_exports(tmp_path):
     assert out.returncode == 2 and out.stderr.count("\n") == 1
     assert "a centralised policy acts only for the team size it was trained on (2)" in out.stderr, out.stderr
     assert Path(run / "references.json").exists()
+
+
+@pytest.mark.parametrize("algo", ["dppo", "hppo"])
+def test_a_team_that_would_stand_still_sends_on_its_robot_likeliest_to_move(algo, tmp_path):
+    """``keep_moving``: a policy whose every robot waits would wait forever (no clock); with the rule the first
+    unfinished robot of equal chances goes at its likeliest moving speed (D-PPO: level 2 of bias 5, 0, 1, 0; H-PPO:
+    the edge atom, likelier than the Beta), the others wait, and the crossing ends after 3 × 25 steps."""
+    from covermove.learning.distributions import BETA, EDGE, STOP
+    from covermove.learning.evaluation import roll_out
+
+    scenario = load_scenario("M1", n_robots=3)
+    agent = agent_for(scenario, algo, sharp=False)
+    with torch.no_grad():
+        agent.speed_out.weight.zero_()  # every robot the same chances, wherever it is
+        bias = torch.zeros_like(agent.speed_out.bias)
+        if algo == "dppo":
+            bias[:] = torch.tensor([5.0, 0.0, 1.0, 0.0])
+        else:
+            bias[2 + STOP], bias[2 + EDGE], bias[2 + BETA] = 5.0, 1.0, 0.0
+        agent.speed_out.bias.copy_(bias)
+    robots = np.array([[0.0, 10.0, 50.0], [50.0, 10.0, 20.0]])  # robot 2, then robot 0, has finished
+    adversaries = np.array([scenario.reference_positions] * 2, dtype=np.float64)
+    still, before = agent.decide(robots, adversaries)
+    assert (still == 0).all()
+    agent.keep_moving = True
+    speeds, guards = agent.decide(robots, adversaries)
+    edge = agent.edge_speeds(robots, adversaries).numpy()
+    go = np.full(2, 2.0) if algo == "dppo" else edge[[0, 1], [0, 1]]
+    np.testing.assert_array_equal(speeds, [[go[0], 0, 0], [0, go[1], 0]])
+    np.testing.assert_array_equal(guards, before)  # the rule moves a robot; it names no other guard
+    crossing = roll_out(agent, scenario, np.array([scenario.reference_positions], dtype=np.float64))
+    agent.keep_moving = False
+    waiting = roll_out(agent, scenario, np.array([scenario.reference_positions], dtype=np.float64))
+    assert crossing.finished[0] and not waiting.finished[0]
+    if algo == "dppo":
+        assert crossing.steps[0] == 3 * 25  # one robot at a time, at speed 2, over L = 50
+
+
+def test_a_run_from_before_the_moving_rule_acts_without_it(tmp_path):
+    """config.json without ``keep_moving`` (runs measured before the rule) loads with it off; new runs have it."""
+    config = TrainConfig(scenario="M1", algo="dppo")
+    assert config.keep_moving
+    data = config.to_json()
+    del data["keep_moving"]
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    assert TrainConfig.load(tmp_path / "config.json").keep_moving is False
+    config.save(tmp_path / "new.json")
+    assert TrainConfig.load(tmp_path / "new.json").keep_moving is True

@@ -162,6 +162,28 @@ def test_imitation_alone_reaches_the_optimum_of_a_tiny_scenario_in_seconds(cache
     assert summary["mean_gap"] == pytest.approx(0.0, abs=1e-9)  # the certified optimum at every placement
 
 
+def test_more_imitation_epochs_fit_the_teacher_in_fewer_roll_outs(cache, tiny, tmp_path):
+    """``imitation_epochs``: the same roll-outs (env-steps), more supervised passes over more labelled states; after
+    a few updates the policy agrees with the teacher more, and its crossing is the optimum sooner."""
+    pytest.importorskip("torch")
+    from covermove.learning.config import TrainConfig
+    from covermove.learning.runs import read_metrics
+    from covermove.learning.trainer import Trainer
+
+    seen = {}
+    for epochs in (1, 4):
+        config = TrainConfig(scenario=str(tiny), n_robots=2, algo="dppo", teacher="exact", imitation_phase=1.0,
+                             total_steps=32 * 16 * 6, num_envs=32, rollout_steps=16, eval_every=6, torch_threads=1,
+                             imitation_samples=512, imitation_batch=1024, imitation_epochs=epochs,
+                             seed=0)  # fmt: skip
+        summary = Trainer(config, tmp_path / f"e{epochs}", log=lambda line: None).train(progress_bar=False)
+        metrics = read_metrics(tmp_path / f"e{epochs}")
+        seen[epochs] = (summary["mean_gap"], metrics["imitation_loss"][-1], metrics["env_steps"][-1])
+    assert seen[1][2] == seen[4][2]  # the same env-steps
+    assert seen[4][1] < 0.5 * seen[1][1]  # the imitation loss (measured 0.13 against 0.72)
+    assert seen[4][0] < 0.01 < 0.1 < seen[1][0]  # the mean gap over D (measured +0.8 % against +30 %)
+
+
 def test_a_taught_run_resumes_exactly_with_its_labelled_states(cache, tiny, tmp_path):
     """A taught run stopped after two of its four updates (imitation alone) and resumed (PPO with the imitation
     term) ends with the weights of four updates straight: the buffers and the teacher's random stream are

@@ -45,6 +45,9 @@ class TeamAgent(nn.Module):
     head: SpeedHead
     joint_ratio: bool = True
     value_per_robot: bool = False
+    keep_moving: bool = False
+    """The deterministic team never stands still as a whole (docs/model.md §6.3, "Moving on"); set from the run's
+    config (runs from before the rule act without it)."""
     ACTOR: tuple[str, ...] = ()
     """The submodules of the actor alone: what acting needs (``policy.pt`` of a shipped run holds just these)."""
 
@@ -160,8 +163,19 @@ class TeamAgent(nn.Module):
         export (:meth:`decide` from positions; :mod:`covermove.learning.export` in torch)."""
         dist, _ = self(obs, critic=False)
         action = dist.deterministic()
-        speeds = self.head.speeds(action, None if edge_speed is None else edge_speed.to(action.speed.device))
-        speeds = torch.where(unfinished.to(speeds.device), speeds, torch.zeros_like(speeds))
+        edge = None if edge_speed is None else edge_speed.to(action.speed.device)
+        speeds = self.head.speeds(action, edge)
+        unfinished = unfinished.to(speeds.device)
+        speeds = torch.where(unfinished, speeds, torch.zeros_like(speeds))
+        moving = dist.speed.moving() if self.keep_moving else None
+        if moving is not None:  # a team that would stand still sends on its robot likeliest to move
+            speed, mode, chance = moving
+            still = ((speeds <= 0) | ~unfinished).all(dim=-1, keepdim=True) & unfinished.any(dim=-1, keepdim=True)
+            chance = torch.where(unfinished, chance, torch.full_like(chance, -1.0))
+            index = torch.cumsum(torch.ones_like(chance), dim=-1) - 1  # 0..n−1, built from the input (ONNX: any n)
+            first = index == chance.argmax(dim=-1, keepdim=True).to(index.dtype)
+            go = self.head.speeds(Action(speed, action.guard, mode), edge)
+            speeds = torch.where(first & still, go, speeds)
         return speeds, action.guard
 
     @torch.no_grad()

@@ -204,6 +204,11 @@ class TrainConfig:
         True, "H-PPO: beside the Beta, a stop atom (speed 0) and an edge atom (land exactly on the next zone edge)",
         SWITCH, "--no-speed-atoms",
     )  # fmt: skip
+    keep_moving: bool = setting(
+        True, "the deterministic team never stands still as a whole: where every robot would wait, the one likeliest "
+        "to move goes at its likeliest moving speed (D-PPO, and H-PPO with atoms; docs/model.md §6.3)", SWITCH,
+        "--no-keep-moving",
+    )  # fmt: skip
     random_starts: float = setting(
         0.5, "exploring starts: the fraction of training episodes begun with robots at random positions, falling "
         "linearly to 0 over the budget", FRACTION, "--random-starts", "P",
@@ -230,6 +235,16 @@ class TrainConfig:
         SIZE,
     )  # fmt: skip
     imitation_buffer: int = setting(65536, "with a teacher: the newest labelled states kept per team size", SIZE)
+    imitation_epochs: int = setting(
+        1, "with a teacher: while imitating alone, each update makes this many times the gradient steps (epochs) "
+        "over this many times the labelled states (more supervised fitting per roll-out, no more env-steps)", SIZE,
+        "--imitation-epochs",
+    )  # fmt: skip
+    imitation_replay: int = setting(
+        0, "with a teacher, a set of routes: earlier (route, team size) pairs whose labelled states join each "
+        "update's imitation beside the active routes' (every route's labels are then kept: dataset aggregation over "
+        "the whole set); 0: the active routes' only", checks.integer(0, 4096), "--imitation-replay",
+    )  # fmt: skip
     eval_every: int = setting(10, "evaluate the deterministic policy every this many updates", SIZE, "--eval-every")
     eval_placements: int = setting(64, "at most this many placements are evaluated (a seeded sample where D is larger)",
                                    SIZE)  # fmt: skip
@@ -318,6 +333,8 @@ class TrainConfig:
         data = read_json(Path(path))
         if isinstance(data, dict) and data.get("policy") == "shared" and "teammates" not in data:
             data = {**data, "teammates": "mean+sum"}  # a run from before the setting: built with both
+        if isinstance(data, dict) and "keep_moving" not in data:
+            data = {**data, "keep_moving": False}  # a run from before the rule acts as it was measured
         return cls.from_json(data, str(path))
 
 

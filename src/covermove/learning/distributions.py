@@ -85,6 +85,10 @@ class Levels:
     def mode(self) -> tuple[torch.Tensor, None]:
         return self.logits.argmax(dim=-1), None
 
+    def moving(self) -> tuple[torch.Tensor, None, torch.Tensor]:
+        """The likeliest choice that moves (level ≥ 1), no mode, and the probability of moving ``(..., n)``."""
+        return self.logits[..., 1:].argmax(dim=-1) + 1, None, 1.0 - self.logits[..., 0].exp()
+
     def log_prob(self, speed: torch.Tensor, mode: torch.Tensor | None) -> torch.Tensor:
         return _pick(self.logits, speed)
 
@@ -159,6 +163,15 @@ class MixedBeta:
         """The most likely action: the Beta's mode (its mean where the mode is not unique), the likeliest mode."""
         mode = None if self.mode_logits is None else self.mode_logits.argmax(-1)
         return beta_mode(self.alpha, self.beta), mode
+
+    def moving(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None:
+        """With atoms: the likeliest choice that moves (the edge atom or the Beta's mode, whichever is likelier),
+        and the probability of moving (not the stop atom), ``(..., n)``; without atoms ``None`` (stopping is not a
+        choice of its own there, only a clipped speed)."""
+        if self.mode_logits is None:
+            return None
+        mode = (self.mode_logits[..., EDGE] > self.mode_logits[..., BETA]).long() * (EDGE - BETA) + BETA
+        return beta_mode(self.alpha, self.beta), mode, 1.0 - self.mode_logits[..., STOP].exp()
 
     def log_prob(self, u: torch.Tensor, mode: torch.Tensor | None) -> torch.Tensor:
         return self.score(u, mode)[0]

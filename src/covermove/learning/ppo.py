@@ -60,11 +60,13 @@ def update(
     imitation_coef: float = 0.0,
     ppo_coef: float = 1.0,
     normalize: Any = None,
+    epochs: int | None = None,
 ) -> dict[str, float]:
     """PPO's clipped surrogate, clipped value loss and entropy bonus over ``config.epochs`` passes; with a teacher
     (``imitation``: one labelled batch per team size, :mod:`covermove.learning.imitation`), each minibatch adds
     ``imitation_coef`` times the imitation loss of its share of them and the critic's error to the teacher's
-    returns, and the surrogate and the entropy bonus are weighed by ``ppo_coef`` (0: imitation alone).
+    returns, and the surrogate and the entropy bonus are weighed by ``ppo_coef`` (0: imitation alone). ``epochs``:
+    the passes, if not ``config.epochs``.
 
     Returns the mean losses, the approximate KL and clip fraction, and the KL of each head (speed, guard) between
     the policy before and after the update, so that a head that misbehaves shows.
@@ -74,7 +76,7 @@ def update(
     stats: dict[str, list[float]] = {k: [] for k in ("policy", "value", "entropy", "kl", "clip")}
     taught: dict[str, list[float]] = {"imitation_loss": [], "teacher_agreement": []}
     imitation = [b for b in imitation or () if len(b)]
-    for _ in range(config.epochs):
+    for _ in range(config.epochs if epochs is None else epochs):
         orders = [torch.randperm(len(g), generator=generator) for g in groups]
         lessons = [torch.randperm(len(b), generator=generator) for b in imitation]
         for k in range(config.minibatches):

@@ -83,6 +83,15 @@ class RouteSet:
         """Update ``update``'s worlds: ``(key, scenario)`` for each active route and team size."""
         return [(f"{r}:{n}", self._sized(self.train[r], n)) for r in self.active(update) for n in self.sizes]
 
+    def task(self, key: str) -> Scenario:
+        """The scenario of task ``key`` (``"route:size"``, as :meth:`tasks` names them); a key that names no training
+        route and size of this set is a ``ValueError``."""
+        route, _, size = key.partition(":")
+        r, n = int(route), int(size)
+        if not (0 <= r < len(self.train)) or n not in self.sizes:
+            raise ValueError(f"{key!r} names no training route and team size of this set")
+        return self._sized(self.train[r], n)
+
     def cases(self) -> list[Scenario]:
         """The held-out routes at every team size, as evaluated."""
         return [self._sized(route, n) for route in self.held_out for n in self.sizes]

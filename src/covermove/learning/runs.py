@@ -117,17 +117,20 @@ def build(config: TrainConfig, scenario: Scenario) -> TeamAgent:
         raise CovermoveError("training plans forward speeds only: set allow_reverse = false")
     head = speed_head(config.algo, scenario.max_speed, config.speed_margin, config.speed_atoms)
     if config.policy == "central":
-        return CentralAgent(scenario, head, config.encoding, config.width, config.layers)
-    return SharedAgent(
-        scenario,
-        head,
-        config.width,
-        config.critic,
-        config.radii[0],
-        config.critic_encoder,
-        config.teammates,
-        config.observation or "positions",
-    )
+        agent: TeamAgent = CentralAgent(scenario, head, config.encoding, config.width, config.layers)
+    else:
+        agent = SharedAgent(
+            scenario,
+            head,
+            config.width,
+            config.critic,
+            config.radii[0],
+            config.critic_encoder,
+            config.teammates,
+            config.observation or "positions",
+        )
+    agent.keep_moving = config.keep_moving
+    return agent
 
 
 def check_size(config: TrainConfig, scenario: Scenario, sizes: tuple[int, ...], source: Path | None = None) -> None:

@@ -256,14 +256,17 @@ class Trainer:
 
     def _rotate(self) -> None:
         """A set of routes: at the first update of a block, the next routes take the place of the last (their
-        worlds start afresh; the teachers and labelled states of routes no longer trained on are let go)."""
+        worlds start afresh; the teachers of routes no longer trained on are let go, their labelled states kept
+        for the imitation's replay, unless ``imitation_replay`` is 0)."""
         if self.route_set is None or self.route_set.block(self.progress.update) == self._block:
             return
         self.groups = self._worlds(self.progress.update)
         keys = {key for key, _ in self.tasks}
         self.teachers = {k: v for k, v in self.teachers.items() if k in keys}
-        kept = self.aggregates
-        self.aggregates = {key: kept[key] if key in kept else Aggregate(self._buffer) for key in keys}
+        if not self.config.imitation_replay:  # nothing replays them: let the others go
+            self.aggregates = {k: v for k, v in self.aggregates.items() if k in keys}
+        for key in keys:
+            self.aggregates.setdefault(key, Aggregate(self._buffer))
         if self.config.teacher != "none":
             self._build_teachers()
 
@@ -361,8 +364,11 @@ class Trainer:
         later = (taught - config.imitation_phase) / max(1e-9, 1.0 - config.imitation_phase)
         weight = 1.0 if alone else config.imitation_coef + later * (config.imitation_coef_final - config.imitation_coef)
         data = []
+        replayed = self._replayed() if weight > 0 else []
         share = len(self.tasks)
-        samples, lessons = -(-config.imitation_samples // share), -(-config.imitation_batch // share)
+        rounds = config.imitation_epochs if alone else 1
+        samples = -(-config.imitation_samples // share)
+        lessons = -(-config.imitation_batch * rounds // (share + len(replayed)))
         for (key, each), batch in zip(self.tasks, batches, strict=True):
             teacher = self.teachers.get(key)
             if teacher is None or batch.robots is None:
@@ -380,8 +386,30 @@ class Trainer:
             sample = aggregate.sample(lessons, self.teach_rng)
             if sample is not None and weight > 0:
                 data.append(imitation_batch(self.agent, sample, each))
+        for key in replayed:
+            sample = self.aggregates[key].sample(lessons, self.teach_rng)
+            if sample is not None:
+                data.append(imitation_batch(self.agent, sample, self.route_set.task(key)))
         normalize = None if self.value_norm is None else self.value_norm.normalize
-        return {"imitation": data, "imitation_coef": weight, "ppo_coef": 0.0 if alone else 1.0, "normalize": normalize}
+        return {
+            "imitation": data,
+            "imitation_coef": weight,
+            "ppo_coef": 0.0 if alone else 1.0,
+            "normalize": normalize,
+            "epochs": config.epochs * rounds,
+        }
+
+    def _replayed(self) -> list[str]:
+        """A set of routes: the earlier (route, size) pairs whose labelled states join this update's imitation, up
+        to ``imitation_replay`` of those not trained on now, drawn without replacement."""
+        if self.route_set is None or not self.config.imitation_replay:
+            return []
+        active = {key for key, _ in self.tasks}
+        earlier = sorted(key for key, a in self.aggregates.items() if key not in active and len(a))
+        if not earlier:
+            return []
+        count = min(self.config.imitation_replay, len(earlier))
+        return [earlier[k] for k in sorted(self.teach_rng.choice(len(earlier), size=count, replace=False))]
 
     def _reward(self, cost: np.ndarray, before: np.ndarray, after: np.ndarray, done: np.ndarray) -> np.ndarray:
         """The learner's training reward of a step (the teacher's returns are measured in it)."""
@@ -494,6 +522,10 @@ class Trainer:
                 if start is not None and not (isinstance(start, float) and 0.0 <= start <= 1.0):
                     raise CovermoveError(f"start must be a fraction of the budget, got {start!r}")
                 self.teacher_start = start
+                if self.route_set is not None:  # every route's labelled states, kept for the replay
+                    for k in taught["aggregates"]:
+                        self.route_set.task(k)
+                        self.aggregates.setdefault(k, Aggregate(self._buffer))
                 for k, aggregate in self.aggregates.items():
                     aggregate.load_state_dict(taught["aggregates"].get(str(k)))
             except (CovermoveError, KeyError, TypeError, ValueError) as exc:
