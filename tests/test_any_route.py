@@ -268,15 +268,16 @@ def test_the_shipped_any_route_policy_plans_an_unseen_route_from_the_command_lin
 
 
 def test_unstick_finishes_a_crossing_the_deterministic_policy_waits_out():
-    """The shipped any-route policy deadlocks on two of these routes (every robot waits at one state to
-    max_steps); unstuck, it finishes them, the same way each time, and where it already finished nothing changes."""
+    """Without the moving rule the shipped any-route policy deadlocks on two of these routes (every robot waits at
+    one state to max_steps); unstuck, it finishes them, the same way each time, and where it already finished
+    nothing changes."""
     from covermove.learning.evaluation import roll_out
     from covermove.learning.runs import load_agent
 
     agent, _ = load_agent("any-route")
     agent.keep_moving = False  # the policy as it acts without the moving rule
     stuck = 0
-    for route in route_set("generated:2:8", n_robots=3)[4:8]:
+    for route in route_set("generated:2:24", n_robots=3)[16:24]:
         rows = np.array([route.reference_positions])
         plain, unstuck = roll_out(agent, route, rows), roll_out(agent, route, rows, unstick=True)
         assert unstuck.finished[0]
@@ -294,13 +295,12 @@ def test_the_moving_rule_finishes_those_crossings_and_leaves_the_others_alone():
     at which the whole team stands still, and the finished ones are unchanged, cost and steps."""
     from covermove.learning.evaluation import roll_out
     from covermove.learning.policy import LearnedPolicy
-    from covermove.route.trajectory import simulate
-
     from covermove.learning.runs import load_agent
+    from covermove.route.trajectory import simulate
 
     agent, _ = load_agent("any-route")
     rescued = 0
-    for route in route_set("generated:2:8", n_robots=3)[4:8]:
+    for route in route_set("generated:2:24", n_robots=3)[16:24]:
         rows = np.array([route.reference_positions])
         agent.keep_moving = False
         plain = roll_out(agent, route, rows)
