@@ -59,10 +59,19 @@ VARIANTS = {
     "any-route-replay": ["--imitation-replay", "16"],  # 16 earlier (route, size) pairs' labels in each update
     "any-route-replay-w128-half": ["--imitation-replay", "16", "--hidden", "128", "--imitation-phase", "0.5"],
     "any-route-ie4-half": ["--imitation-epochs", "4", "--imitation-phase", "0.5"],
-    "any-route-ie4-half-w128-40min": ["--imitation-epochs", "4", "--imitation-phase", "0.5", "--hidden", "128"],
+    "any-route-ie4-half-w128-40min": [
+        "--imitation-epochs",
+        "4",
+        "--imitation-phase",
+        "0.5",
+        "--hidden",
+        "128",
+        "--minutes",
+        "40",
+    ],
 }
-"""The variants measured beside the any-route runs (seed 0 each): their settings beyond the defaults. A name ending
-in ``-40min`` trains for 40 minutes instead of ``--minutes``."""
+"""The variants measured beside the any-route runs (seed 0 each): their settings beyond the defaults (one that gives
+``--minutes`` trains for that instead of the benchmark's ``--minutes``)."""
 
 
 def jobs(minutes: float, seeds: int, out: Path) -> list[dict]:
@@ -76,8 +85,8 @@ def jobs(minutes: float, seeds: int, out: Path) -> list[dict]:
     presets = ("M1", "M2", "M3")
     runs += [{"name": f"{p}-ceiling-seed0", "args": [p, "--robots", SIZES, "--seed", "0", *COMMON]} for p in presets]
     for job in runs:
-        budget = 40.0 if job["name"].removesuffix("-seed0").endswith("-40min") else minutes
-        job["args"] += ["--minutes", f"{budget:g}", "--out", str(out / job["name"])]
+        own = "--minutes" in job["args"]
+        job["args"] += ([] if own else ["--minutes", f"{minutes:g}"]) + ["--out", str(out / job["name"])]
         shared = job["name"].startswith("any-route")  # the training routes' teachers, built once beforehand
         job["cache"] = str(out / "caches" / ("routes" if shared else job["name"]))
     return runs
@@ -253,10 +262,11 @@ def report(results: dict[str, dict], minutes: float, teachers: dict | None) -> s
         "",
         f"Measured on {platform.processor() or platform.machine()}, {os.cpu_count()} cores, one torch thread per run, "
         "two runs at a time, "
-        f"{time.strftime('%Y-%m-%d')}. Every run trained for {minutes:g} minutes of wall-clock time (a name ending "
-        "in `-40min`: 40) with `python benchmarks/learning_routes.py`, the shared D-PPO taught by `--teacher auto`, "
-        f"team sizes {SIZES}: the any-route runs on the 64 training routes of `{TRAIN_SET}` only (never on M1–M3; "
-        "64 wide, imitating for a quarter of the budget, then PPO, unless the Training table below says otherwise), "
+        f"{time.strftime('%Y-%m-%d')}. Every run trained for {minutes:g} minutes of wall-clock time (unless the "
+        "Training table below gives `--minutes`) with `python benchmarks/learning_routes.py`, the shared D-PPO taught "
+        f"by `--teacher auto`, team sizes {SIZES}: the any-route runs on the 64 training routes of `{TRAIN_SET}` only "
+        "(never on M1–M3; 64 wide, imitating for a quarter of the budget, then PPO, unless the Training table below "
+        "says otherwise), "
         "a ceiling run on its preset alone, with its teacher computed inside its budget. Every number is the final "
         "deterministic policy's crossing, replayed through the cost model; the runs trained with the moving rule "
         "(`keep_moving`, docs/model.md §6.3) act with it, the earlier ones without it.",

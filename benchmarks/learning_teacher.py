@@ -369,12 +369,37 @@ def report(jobs: list[Job], results: dict[str, dict], started: str, argv: str, c
         lines.append("No run crossed below the group planner at any size n ≥ 6 and placement.")
     if caption is not None:
         lines += ["", f"![The crossing furthest below the group planner]({NAME}_below.png)", "", f"*{caption}.*"]
-    lines += ablation(settings, results)
-    lines += targets(settings, results)
+    reached = steps_to_target(settings, results)
+    lines += ablation(settings, results, reached)
+    lines += targets(settings, results, reached)
     return "\n".join(lines) + "\n"
 
 
-def ablation(settings: dict[Job, list[Job]], results: dict[str, dict]) -> list[str]:
+Hits = dict[Job, list[tuple[float | None, float | None]]]
+
+
+def steps_to_target(settings: dict[Job, list[Job]], results: dict[str, dict]) -> Hits:
+    """M1, n = 3: each setting's env-steps and seconds to its first evaluation ≤ ``SAMPLE_TARGET``, per seed."""
+    return {
+        head: [crossing_steps(Path(results[j.name]["run"]), SAMPLE_TARGET) for j in members]
+        for head, members in settings.items()
+        if head.sizes == (3,) and head.scenario == "M1"
+    }
+
+
+def taught_against_ppo(reached: Hits) -> list[tuple[Job, list[float], list[float | None]]]:
+    """Each taught setting that reached the target in every seed, with its env-steps and PPO alone's (same
+    algorithm; ``None`` for a seed that did not reach it)."""
+    out = []
+    for head, hits in reached.items():
+        taught = [steps for steps, _ in hits]
+        plain = next(([s for s, _ in h] for j, h in reached.items() if j.algo == head.algo and j.mode == "ppo"), None)
+        if head.mode == "taught" and plain and None not in taught:
+            out.append((head, taught, plain))
+    return out
+
+
+def ablation(settings: dict[Job, list[Job]], results: dict[str, dict], reached: Hits) -> list[str]:
     """M1, n = 3: PPO only, imitation only and imitation then PPO; env-steps and seconds to a 3 % mean gap."""
     from covermove.learning.runs import read_metrics
 
@@ -391,20 +416,15 @@ def ablation(settings: dict[Job, list[Job]], results: dict[str, dict]) -> list[s
         "| learner | seeds × minutes | env-steps to the target | seconds to it | final mean gap over D |",
         "|---|---|---|---|---|",
     ]
-    reached: dict[Job, list[float | None]] = {}
     for head, members in alone:
-        hits = [crossing_steps(Path(results[j.name]["run"]), SAMPLE_TARGET) for j in members]
-        reached[head] = [h[0] for h in hits]
+        hits = reached[head]
         steps = ", ".join("not reached" if s is None else f"{s:,.0f}" for s, _ in hits)
         walls = ", ".join("–" if w is None else f"{w:.0f}" for _, w in hits)
         final = _seeds([size_summary(results[j.name], 3).get("mean_gap") for j in members])
         lines.append(f"| {head.learner} | {len(members)} × {head.minutes:g} | {steps} | {walls} | {final} |")
-    for head, taught in reached.items():
-        plain = next((s for h, s in reached.items() if h.algo == head.algo and h.mode == "ppo"), None)
-        if head.mode != "taught" or not plain or any(s is None for s in taught):
-            continue
+    for head, taught, plain in taught_against_ppo(reached):
         name = f"{head.algo[0].upper()}-PPO"
-        if all(s is not None for s in plain):
+        if None not in plain:
             lines += ["", f"{name}: PPO alone needed {np.mean(plain) / np.mean(taught):.1f}× the env-steps of the "
                       f"{head.learner} learner to the target (means over seeds)."]  # fmt: skip
         else:
@@ -422,7 +442,7 @@ def below_at_reference(result: dict, n: int) -> bool:
     return ratio is not None and ratio < 1 - 1e-12
 
 
-def targets(settings: dict[Job, list[Job]], results: dict[str, dict]) -> list[str]:
+def targets(settings: dict[Job, list[Job]], results: dict[str, dict], reached: Hits) -> list[str]:
     """The issue's targets, each with what the runs reached."""
     lines = ["", "### Targets", "", "| target | learner | reached? | measured |", "|---|---|---|---|"]
 
@@ -465,21 +485,8 @@ def targets(settings: dict[Job, list[Job]], results: dict[str, dict]) -> list[st
             ok = at_ref is not None and at_ref <= 1.03
             lines.append(f"| n = 8 within 3 % of the planner at the reference | {learner} | {'yes' if ok else 'no'} "
                          f"| {_ratio(at_ref)} |")  # fmt: skip
-    lines += sample_targets(settings, results)
-    return lines
-
-
-def sample_targets(settings: dict[Job, list[Job]], results: dict[str, dict]) -> list[str]:
-    """M1, n = 3: each taught learner's env-steps to a 3 % mean gap against PPO alone's (means over seeds)."""
-    steps = {
-        head: [crossing_steps(Path(results[j.name]["run"]), SAMPLE_TARGET)[0] for j in members]
-        for head, members in settings.items()
-        if head.sizes == (3,) and head.scenario == "M1"
-    }
-    lines = []
-    for head, taught in steps.items():
-        plain = next((s for h, s in steps.items() if h.algo == head.algo and h.mode == "ppo"), None)
-        if head.mode != "taught" or not plain or None in plain or None in taught:
+    for head, taught, plain in taught_against_ppo(reached):  # M1, n = 3: env-steps to a 3 % gap
+        if None in plain:
             continue
         ratio = float(np.mean(plain) / np.mean(taught))
         lines.append(f"| ≥ 10× fewer env-steps than PPO alone to a 3 % mean gap at n = 3 | {heading(head)} | "
