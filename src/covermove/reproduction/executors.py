@@ -130,8 +130,12 @@ class LocalWorkers:
 
 
 def _stop(pool: ProcessPoolExecutor) -> None:
-    """Cancel what has not started and terminate the workers (SIGTERM, then SIGKILL after the grace period)."""
+    """Cancel what has not started and terminate the workers (SIGTERM, then SIGKILL after the grace period).
+
+    Then wait for the pool's manager thread, which notices the dead workers and closes the pool's wake-up pipe: left
+    running, it races the interpreter's exit hook, which writes to that pipe ("Bad file descriptor" on stderr)."""
     processes = list((getattr(pool, "_processes", None) or {}).values())  # no public list of the workers
+    manager = getattr(pool, "_executor_manager_thread", None)  # nor of its thread; shutdown forgets it
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:
         if process.is_alive():
@@ -143,6 +147,8 @@ def _stop(pool: ProcessPoolExecutor) -> None:
         if process.is_alive():
             process.kill()
             process.join(5.0)
+    if manager is not None:
+        manager.join(STOP_GRACE_SECONDS)
 
 
 class RayCluster:
