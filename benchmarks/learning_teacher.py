@@ -19,11 +19,12 @@ without the teacher) and ``learning_teacher_below.png`` (a crossing below the gr
     python benchmarks/learning_teacher.py --report-only                   # evaluate and write from the runs
     python benchmarks/learning_teacher.py --demo                          # make demo's live run, alone (4 min)
 
-A job is ``SCENARIO:ALGO:SIZES:SEEDS:MINUTES:MODE[:vn][:lrRATE][:ieK]``: ``SIZES`` as ``3``, ``2-8`` or ``2-4+8``;
-``MODE`` is ``taught`` (``--teacher auto``: imitation, then PPO), ``imitation`` (imitation alone for the whole
-budget: ``--imitation-phase 1``) or ``ppo`` (``--teacher none``, PPO from reward alone); ``vn``: with
-``--value-norm on``; ``lr1e-3``: with ``--lr 1e-3``; ``ie4``: with ``--imitation-epochs 4``. Runs already trained
-are not trained again; an interrupted one is resumed.
+A job is ``SCENARIO:ALGO:SIZES:SEEDS:MINUTES:MODE[:vn][:lrRATE][:ieK][:mean][:capN]``: ``SIZES`` as ``3``, ``2-8`` or
+``2-4+8``; ``MODE`` is ``taught`` (``--teacher auto``: imitation, then PPO), ``imitation`` (imitation alone for
+the whole budget: ``--imitation-phase 1``) or ``ppo`` (``--teacher none``, PPO from reward alone); ``vn``: with
+``--value-norm on``; ``lr1e-3``: with ``--lr 1e-3``; ``ie4``: with ``--imitation-epochs 4``; ``mean``: with
+``--teammates mean``; ``cap7``: with ``--teammates-cap 7``. Runs already trained are not trained again; an
+interrupted one is resumed.
 """
 
 from __future__ import annotations
@@ -81,11 +82,15 @@ class Job:
     value_norm: bool = False
     learning_rate: str | None = None
     imitation_epochs: int = 1
+    teammates: str | None = None  # None: the learner's default
+    teammates_cap: int | None = None
 
     @property
     def name(self) -> str:
         extra = ("-vn" if self.value_norm else "") + (f"-lr{self.learning_rate}" if self.learning_rate else "")
         extra += f"-ie{self.imitation_epochs}" if self.imitation_epochs != 1 else ""
+        extra += "-mean" if self.teammates == "mean" else ""
+        extra += f"-cap{self.teammates_cap}" if self.teammates_cap else ""
         sizes = sizes_text(self.sizes)
         return f"{self.scenario}-{self.algo}-n{sizes}-{self.mode}{extra}-seed{self.seed}-{self.minutes:g}min"
 
@@ -99,6 +104,8 @@ class Job:
         words += ["value normalisation"] if self.value_norm else []
         words += [f"lr {self.learning_rate}"] if self.learning_rate else []
         words += [f"{self.imitation_epochs}× the imitation epochs"] if self.imitation_epochs != 1 else []
+        words += ["teammates averaged only"] if self.teammates == "mean" else []
+        words += [f"the teammates' sum capped at {self.teammates_cap}"] if self.teammates_cap else []
         return ", ".join(words)
 
 
@@ -119,11 +126,15 @@ def parse_jobs(text: str) -> list[Job]:
     jobs = []
     for spec in text.split(","):
         parts = spec.split(":")
-        value_norm, rate, epochs = False, None, 1
-        while parts and (parts[-1] == "vn" or parts[-1].startswith(("lr", "ie"))):
+        value_norm, rate, epochs, teammates, cap = False, None, 1, None, None
+        while parts and (parts[-1] in ("vn", "mean") or parts[-1].startswith(("lr", "ie", "cap"))):
             flag = parts.pop()
             if flag == "vn":
                 value_norm = True
+            elif flag.startswith("cap"):
+                cap = int(flag[3:])
+            elif flag == "mean":
+                teammates = "mean"
             elif flag.startswith("ie"):
                 epochs = int(flag[2:])
             else:
@@ -135,7 +146,7 @@ def parse_jobs(text: str) -> list[Job]:
         parsed = parse_team_sizes(sizes.replace("+", ","))
         team = (parsed,) if isinstance(parsed, int) else tuple(parsed)
         for seed in range(int(seeds)):
-            jobs.append(Job(scenario, algo, team, seed, float(minutes), mode, value_norm, rate, epochs))
+            jobs.append(Job(scenario, algo, team, seed, float(minutes), mode, value_norm, rate, epochs, teammates, cap))
     return list(dict.fromkeys(jobs))
 
 
@@ -173,6 +184,8 @@ def train_job(job: Job, out: str) -> str:
         imitation_phase=1.0 if job.mode == "imitation" else TrainConfig.imitation_phase,
         **({"learning_rate": float(job.learning_rate)} if job.learning_rate else {}),
         imitation_epochs=job.imitation_epochs,
+        teammates=job.teammates,
+        teammates_cap=job.teammates_cap,
     )
     resume = (run_dir / "checkpoint.pt").exists()
     lines: list[str] = []
@@ -294,9 +307,12 @@ def _group(jobs: list[Job], results: dict[str, dict]) -> dict[Job, list[Job]]:
     return settings
 
 
-def heading(head: Job) -> str:
-    """A setting's section heading: stable across seeds and budgets, so that the docs can quote it."""
-    return f"{head.scenario}, {head.learner}, n = {sizes_text(head.sizes)}"
+def heading(head: Job, settings: dict[Job, list[Job]] | None = None) -> str:
+    """A setting's section heading: stable across seeds and budgets, so that the docs can quote it; where
+    ``settings`` has the same setting at an earlier listed budget, this one's budget is added."""
+    text = f"{head.scenario}, {head.learner}, n = {sizes_text(head.sizes)}"
+    earlier = next((h for h in settings or () if dataclasses.replace(h, minutes=head.minutes) == head), head)
+    return text if earlier == head else f"{text}, {head.minutes:g} min"
 
 
 def report(jobs: list[Job], results: dict[str, dict], started: str, argv: str, caption: str | None = None) -> str:
@@ -333,7 +349,7 @@ def report(jobs: list[Job], results: dict[str, dict], started: str, argv: str, c
         exact_up_to = EXACT_UP_TO.get(head.scenario, 4)
         lines += [
             "",
-            f"### {heading(head)}",
+            f"### {heading(head, settings)}",
             "",
             f"{len(members)} seed(s) × {head.minutes:g} min; the mean over seeds, each seed in brackets.",
             "",
@@ -453,7 +469,7 @@ def targets(settings: dict[Job, list[Job]], results: dict[str, dict], reached: H
     for head, members in settings.items():
         if len(head.sizes) < 2:
             continue
-        learner = heading(head)
+        learner = heading(head, settings)
         if head.scenario == "M1":
             gaps = {n: mean_over_seeds(members, n, "mean_gap") for n in range(2, 6)}
             worst = max(gaps.items(), key=lambda kv: np.inf if kv[1] is None else kv[1])
@@ -489,7 +505,7 @@ def targets(settings: dict[Job, list[Job]], results: dict[str, dict], reached: H
         if None in plain:
             continue
         ratio = float(np.mean(plain) / np.mean(taught))
-        lines.append(f"| ≥ 10× fewer env-steps than PPO alone to a 3 % mean gap at n = 3 | {heading(head)} | "
+        lines.append(f"| ≥ 10× fewer env-steps than PPO alone to a 3 % mean gap at n = 3 | {heading(head, settings)} | "
                      f"{'yes' if ratio >= 10 else 'no'} | {ratio:.1f}× ({np.mean(taught):,.0f} against "
                      f"{np.mean(plain):,.0f}) |")  # fmt: skip
     return lines
@@ -508,7 +524,7 @@ def figures(jobs: list[Job], results: dict[str, dict], out: Path) -> None:
     from covermove.drawing.plots import save_figure
 
     settings = _group(jobs, results)
-    fig, ax = plt.subplots(figsize=(10, 4.5), layout="constrained")
+    fig, ax = plt.subplots(figsize=(10, 6), layout="constrained")
     colours = {
         ("dppo", "taught"): "tab:blue",
         ("hppo", "taught"): "tab:red",
@@ -518,7 +534,10 @@ def figures(jobs: list[Job], results: dict[str, dict], out: Path) -> None:
         ("hppo", "imitation"): "tab:brown",
     }
     for head, members in settings.items():
-        if head.scenario != "M1" or len(head.sizes) < 2:
+        if head.scenario != "M1" or len(head.sizes) < 2 or len(members) < 3:
+            continue  # the settings of 3 seeds, each at its longest budget
+        if any(dataclasses.replace(h, minutes=head.minutes) == head and h.minutes > head.minutes and len(m) >= 3
+               for h, m in settings.items()):  # fmt: skip
             continue
         xs, ys, lows, highs, marks = [], [], [], [], []
         for n in range(2, 17):
@@ -536,6 +555,10 @@ def figures(jobs: list[Job], results: dict[str, dict], out: Path) -> None:
             highs.append(100 * max(values))
             marks.append(exact)
         colour = colours.get((head.algo, head.mode), "grey")
+        if head.teammates_cap:  # a variant of the encoder: a colour of its own
+            colour = {"dppo": "tab:green", "hppo": "tab:pink"}[head.algo]
+        elif head.teammates == "mean":
+            colour = "tab:olive"
         style = "-" if head.mode == "taught" else "--" if head.mode == "ppo" else ":"
         ax.plot(xs, ys, color=colour, ls=style, lw=1.5,
                 label=f"{head.learner}, trained on {sizes_text(head.sizes)}, {head.minutes:g} min, "
@@ -557,7 +580,7 @@ def figures(jobs: list[Job], results: dict[str, dict], out: Path) -> None:
     ax.set_xlabel("team size n")
     ax.set_ylabel("gap (%)")
     ax.set_title("M1: one shared policy for every team size, taught by the optimum and the group planner")
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.legend(*ax.get_legend_handles_labels(), fontsize=7, loc="outside lower center", ncol=2)
     save_figure(fig, out / f"{NAME}.png")
     plt.close(fig)
 

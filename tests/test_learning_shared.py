@@ -26,11 +26,12 @@ from covermove.solvers import solve  # noqa: E402
 
 
 def agent_for(scenario, algo: str = "hppo", critic: str = "central", radius: float | None = None, seed: int = 0,
-              sharp: bool = True, critic_encoder: str = "own", teammates: str = "mean+sum") -> SharedAgent:  # fmt: skip
+              sharp: bool = True, critic_encoder: str = "own", teammates: str = "mean+sum",
+              cap: int | None = None) -> SharedAgent:  # fmt: skip
     """A randomly initialised shared agent; ``sharp`` scales its output layers so that argmax ties are rare."""
     torch.manual_seed(seed)
     head = speed_head(algo, scenario.max_speed, 0.3, True)
-    agent = SharedAgent(scenario, head, 16, critic, radius, critic_encoder, teammates).eval()
+    agent = SharedAgent(scenario, head, 16, critic, radius, critic_encoder, teammates, teammates_cap=cap).eval()
     if sharp:
         with torch.no_grad():
             for layer in (agent.speed_out, agent.guard_query):
@@ -195,6 +196,25 @@ def test_the_teammates_are_summed_on_a_mixture_of_sizes_and_averaged_at_one(tmp_
         load_weights(agents[1], Path("model.pt"), agents[0].state_dict())
 
 
+def test_the_teammates_cap_is_a_setting_of_the_summed_shared_policy():
+    """``teammates_cap`` reaches the encoder, survives config.json, and is refused in one sentence with the
+    averaged teammates or the central policy; a cap at or above every teammate count changes nothing."""
+    from covermove.errors import CovermoveError
+    from covermove.learning.runs import build
+
+    capped = TrainConfig(scenario="M1", policy="shared", n_robots=(2, 3), teammates_cap=7)
+    assert TrainConfig.from_json(capped.to_json()) == capped
+    assert build(capped, load_scenario("M1")).actor_encoder.cap == 7
+    with pytest.raises(CovermoveError, match="--teammates-cap caps the teammates' sum: it needs --teammates mean"):
+        TrainConfig(scenario="M1", policy="shared", n_robots=(2, 3), teammates="mean", teammates_cap=7)
+    with pytest.raises(CovermoveError, match="teammates_cap belongs to the shared policy"):
+        TrainConfig(scenario="M1", teammates_cap=7)
+    scenario = load_scenario("M3", n_robots=5)
+    robots, adversaries = states(scenario, 16, seed=3)
+    wide, plain = agent_for(scenario, cap=4), agent_for(scenario)
+    torch.testing.assert_close(outputs(wide, robots, adversaries)[0], outputs(plain, robots, adversaries)[0])
+
+
 def test_co_located_robots_act_as_a_set():
     """Robots at one position are told apart only by their index order: permuting the robots gives, at every
     position, the same multiset of actions (which robot does which may change)."""
@@ -281,16 +301,19 @@ def _hot(values: np.ndarray, cells: int) -> np.ndarray:
     return code
 
 
-@pytest.mark.parametrize(("radius", "teammates"), [(None, "mean+sum"), (6.0, "mean+sum"), ("each", "mean+sum"),
-                                                   (6.0, "mean")])  # fmt: skip
-def test_the_encoder_is_its_dense_definition(radius, teammates):
+@pytest.mark.parametrize(("radius", "teammates", "cap"), [(None, "mean+sum", None), (6.0, "mean+sum", None),
+                         ("each", "mean+sum", None), (6.0, "mean", None), (None, "mean+sum", 2),
+                         ("each", "mean+sum", 3)])  # fmt: skip
+def test_the_encoder_is_its_dense_definition(radius, teammates, cap):
     """The encoder's robot states and robot–adversary features equal the dense layers of its docstring applied to
     weighted-hot vectors built here: own position; each visible teammate's offset (a co-located teammate with a
     lower index in a cell of its own) and position, averaged, and the offsets summed; own and visible teammates'
     offsets to each adversary (``teammates="mean"``: without the sum).
-    ``each``: every state with its own radius (a mixture of radii in training), given to ``observe``."""
+    ``each``: every state with its own radius (a mixture of radii in training), given to ``observe``. ``cap``: a
+    robot with more visible teammates than the cap has each one's summed weight scaled by cap ÷ their count, and
+    reads the cap as its count of teammates; one with fewer reads them as without a cap."""
     scenario = load_scenario("M3", n_robots=5)
-    agent = agent_for(scenario, radius=None if radius == "each" else radius, sharp=False, teammates=teammates)
+    agent = agent_for(scenario, radius=None if radius == "each" else radius, sharp=False, teammates=teammates, cap=cap)
     encoder, span = agent.actor_encoder, agent.actor_encoder.span
     robots, adversaries = states(scenario, 40, seed=11, distinct=False)
     robots[:5, 1] = robots[:5, 3]  # co-located pairs
@@ -309,13 +332,16 @@ def test_the_encoder_is_its_dense_definition(radius, teammates):
     mates[colocated] = np.eye(encoder.offsets + 1)[-1]
     own = _hot(robots, encoder.cells)
     averaged = [np.einsum("bik,bikc->bic", share, mates), np.einsum("bik,bkc->bic", share, own)]
-    summed = [np.einsum("bik,bikc->bic", visible, mates)] if teammates == "mean+sum" else []  # the offsets summed
+    seen = visible.sum(-1, keepdims=True)
+    weight = visible * (np.minimum(1.0, cap / np.maximum(seen, 1)) if cap else 1.0)  # each teammate's in the sum
+    assert cap is None or ((seen > cap).any() and (radius != "each" or (seen <= cap).any()))  # both kinds of row
+    summed = [np.einsum("bik,bikc->bic", weight, mates)] if teammates == "mean+sum" else []  # the offsets summed
     row = np.concatenate([own, *averaged, *summed], -1)
     relative = _hot(robots[:, :, None] - adversaries[:, None, :] + span, encoder.offsets)  # (B, i, j, cells)
     pair_row = np.concatenate([relative, np.einsum("bik,bkjc->bijc", share, relative)], axis=-1)
     with torch.no_grad():
         as_t = lambda a: torch.as_tensor(a, dtype=torch.float32)  # noqa: E731
-        count = torch.log1p(as_t(visible.sum(-1)))
+        count = torch.log1p(as_t(np.minimum(visible.sum(-1), cap or n)))
         dense = torch.stack([as_t(robots >= scenario.route_length), count], dim=-1)
         robot = torch.tanh(as_t(row) @ encoder.robot_in.weight.t() + encoder.robot_in.bias + encoder.robot_dense(dense))
         kind = encoder.adversary_kind(agent.descriptors)

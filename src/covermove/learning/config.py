@@ -140,6 +140,11 @@ class TrainConfig:
         "team size): averaged only, which learned teams of 3 and 5 trained alone better (docs/learning.md)",
         checks.optional(checks.choice(*TEAMMATE_POOLS)), "--teammates",
     )  # fmt: skip
+    teammates_cap: int | None = setting(
+        None, "shared policy, teammates mean+sum: the sum reads at most this many teammates — a larger team's "
+        "summed offsets are scaled down to it, so the team reads as one of cap + 1 robots in the same proportions "
+        "(default: no cap; docs/learning.md)", checks.optional(SIZE, "null (no cap)"), "--teammates-cap",
+    )  # fmt: skip
     observation: str | None = setting(
         None, "shared policy: positions (on the one route trained on; the default for one scenario) or route (the "
         "route itself: zones, risks, distances; acts on any route; the default for a set of routes)",
@@ -356,9 +361,12 @@ def _combination_problem(c: TrainConfig) -> str | None:
         return f"a set of routes ({c.scenario}) needs the shared policy that reads the route (--policy shared)"
     if c.route_set and c.observation != "route":
         return f"a set of routes ({c.scenario}) needs --observation route: a policy of positions knows one route"
+    if c.teammates_cap is not None and c.policy == "shared" and c.teammates != "mean+sum":
+        return f"--teammates-cap caps the teammates' sum: it needs --teammates mean+sum, not {c.teammates}"
     if c.policy == "central":
         shared_only = [name for name, value in (("observe_radius", c.observe_radius), ("critic_encoder",
-                       c.critic_encoder), ("teammates", c.teammates), ("observation", c.observation))
+                       c.critic_encoder), ("teammates", c.teammates), ("teammates_cap", c.teammates_cap),
+                       ("observation", c.observation))
                        if value is not None]  # fmt: skip
         if c.critic != "central":
             shared_only.insert(0, "critic = robot")

@@ -128,6 +128,7 @@ def build(config: TrainConfig, scenario: Scenario) -> TeamAgent:
             config.critic_encoder,
             config.teammates,
             config.observation or "positions",
+            config.teammates_cap,
         )
     agent.keep_moving = config.keep_moving
     return agent

@@ -121,10 +121,16 @@ class RobotEncoder(nn.Module):
     """
 
     def __init__(
-        self, route_length: float, hidden: int, descriptor_size: int = 3, summed: bool = True, route: bool = False
+        self,
+        route_length: float,
+        hidden: int,
+        descriptor_size: int = 3,
+        summed: bool = True,
+        route: bool = False,
+        cap: int | None = None,
     ) -> None:
         super().__init__()
-        self.summed, self.route = summed, route
+        self.summed, self.route, self.cap = summed, route, cap
         self.route_length = float(route_length)
         # Positions live in [0, span] (a route observation: the distance left to L, clipped); offsets in [−span, span].
         self.span = ROUTE_SPAN if route else math.ceil(route_length)
@@ -170,6 +176,9 @@ class RobotEncoder(nn.Module):
         seen = visible.float()  # (B, i, k): each visible teammate's weight in the sum
         count = seen.sum(-1, keepdim=True)  # (B, n, 1)
         share = (seen / count.clamp_min(1.0)).unsqueeze(-1)  # each visible teammate's weight in the mean
+        if self.cap is not None:  # more teammates than the cap: the sum reads cap teammates in the same proportions
+            seen = seen * (self.cap / count.clamp_min(1.0)).clamp(max=1.0)
+            count = count.clamp(max=float(self.cap))
         own_index, own_weight = _cells(place, self.cells, self.own_start)  # (B, n, 2)
         off_index, off_weight = _cells(offset + self.span, self.offsets, self.offset_start)  # (B, n, n, 2)
         off_index = torch.where(colocated.unsqueeze(-1), torch.full_like(off_index, self.colocated), off_index)
@@ -272,6 +281,7 @@ class SharedAgent(TeamAgent):
         critic_encoder: str = "actor",
         teammates: str = "mean+sum",
         observation: str = "positions",
+        teammates_cap: int | None = None,
     ) -> None:
         super().__init__(scenario, head)
         if critic not in CRITICS or critic_encoder not in CRITIC_ENCODERS or teammates not in TEAMMATE_POOLS:
@@ -286,7 +296,7 @@ class SharedAgent(TeamAgent):
         length = scenario.route_length
         summed = teammates == "mean+sum"
         kinds = ROUTE_FEATURES if self.reads_route else 3
-        encoder = lambda: RobotEncoder(length, hidden, kinds, summed, self.reads_route)  # noqa: E731
+        encoder = lambda: RobotEncoder(length, hidden, kinds, summed, self.reads_route, teammates_cap)  # noqa: E731
         self.actor_encoder = encoder()
         self.speed_out = linear(hidden, head.params, 0.01)
         with torch.no_grad():
