@@ -8,7 +8,8 @@
 2. A line ``<!-- results: NAME.md § HEADING -->`` is replaced by that section of the results file (from the heading
    to the next heading of the same or a higher level, the heading itself left out); ``<!-- results: NAME.md §
    HEADING | table -->`` by the first table of the section alone. The numbers a page shows are then those the
-   benchmark wrote. A file or heading that does not exist stops the build.
+   benchmark wrote. A file or heading that does not exist stops the build. A quoted section's link to a file
+   beside its results file (a figure) is pointed at that file on the site.
 """
 
 from __future__ import annotations
@@ -60,8 +61,16 @@ def section(name: str, heading: str, part: str | None = None) -> str:
     return "\n".join(body).strip("\n")
 
 
+LOCAL_LINK = re.compile(r"\]\((?P<target>[\w.-]+)\)")
+"""A link inside a results file to a file beside it (a figure), written relative to the results folder."""
+
+
 def on_page_markdown(markdown: str, page: Any, **kwargs: Any) -> str:
-    markdown = INCLUDE.sub(lambda m: section(m["name"], m["heading"], m["part"]), markdown)
     depth = page.file.src_uri.count("/")  # folders between docs/ and the page
     source = "../" * (depth + 1) + "benchmarks/results/"
+
+    def beside(link: re.Match) -> str:  # a quoted section's link to a results file, as the page would write it
+        return f"]({source}{link['target']})" if (RESULTS / link["target"]).is_file() else link[0]
+
+    markdown = INCLUDE.sub(lambda m: LOCAL_LINK.sub(beside, section(m["name"], m["heading"], m["part"])), markdown)
     return markdown.replace(f"]({source}", f"]({'../' * depth}{SITE_FOLDER}/")
