@@ -307,11 +307,16 @@ def _group(jobs: list[Job], results: dict[str, dict]) -> dict[Job, list[Job]]:
     return settings
 
 
+def at_other_budget(a: Job, b: Job) -> bool:
+    """Whether ``a`` and ``b`` are one setting, whatever their budgets."""
+    return dataclasses.replace(a, minutes=b.minutes) == b
+
+
 def heading(head: Job, settings: dict[Job, list[Job]] | None = None) -> str:
     """A setting's section heading: stable across seeds and budgets, so that the docs can quote it; where
     ``settings`` has the same setting at an earlier listed budget, this one's budget is added."""
     text = f"{head.scenario}, {head.learner}, n = {sizes_text(head.sizes)}"
-    earlier = next((h for h in settings or () if dataclasses.replace(h, minutes=head.minutes) == head), head)
+    earlier = next((h for h in settings or () if at_other_budget(h, head)), head)
     return text if earlier == head else f"{text}, {head.minutes:g} min"
 
 
@@ -536,8 +541,7 @@ def figures(jobs: list[Job], results: dict[str, dict], out: Path) -> None:
     for head, members in settings.items():
         if head.scenario != "M1" or len(head.sizes) < 2 or len(members) < 3:
             continue  # the settings of 3 seeds, each at its longest budget
-        if any(dataclasses.replace(h, minutes=head.minutes) == head and h.minutes > head.minutes and len(m) >= 3
-               for h, m in settings.items()):  # fmt: skip
+        if any(at_other_budget(h, head) and h.minutes > head.minutes and len(m) >= 3 for h, m in settings.items()):
             continue
         xs, ys, lows, highs, marks = [], [], [], [], []
         for n in range(2, 17):
