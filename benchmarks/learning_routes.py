@@ -10,7 +10,7 @@ a wall-clock budget, one torch thread, in its own worker process, two at a time)
   one run per seed, reading the teachers built beforehand;
 * the variants of ``VARIANTS`` (seed 0 each): 256 wide with imitation alone for the whole budget; every route's
   labels replayed (``--imitation-replay 16``), also 128 wide imitating for half the budget; 4× the imitation epochs
-  imitating for half the budget, also 128 wide for 40 minutes;
+  imitating for half the budget, also 128 wide for 40 minutes, and also with ``--lr 1e-3``;
 * the fine-tuned ceiling: the same learner with the positions observation, trained on one preset alone (M1, M2,
   M3) for the same time, its teacher (every placement of D) computed inside its budget.
 
@@ -59,6 +59,7 @@ VARIANTS = {
     "any-route-replay": ["--imitation-replay", "16"],  # 16 earlier (route, size) pairs' labels in each update
     "any-route-replay-w128-half": ["--imitation-replay", "16", "--hidden", "128", "--imitation-phase", "0.5"],
     "any-route-ie4-half": ["--imitation-epochs", "4", "--imitation-phase", "0.5"],
+    "any-route-lr1e-3-ie4-half": ["--lr", "1e-3", "--imitation-epochs", "4", "--imitation-phase", "0.5"],
     "any-route-ie4-half-w128-40min": [
         "--imitation-epochs",
         "4",

@@ -19,12 +19,12 @@ without the teacher) and ``learning_teacher_below.png`` (a crossing below the gr
     python benchmarks/learning_teacher.py --report-only                   # evaluate and write from the runs
     python benchmarks/learning_teacher.py --demo                          # make demo's live run, alone (4 min)
 
-A job is ``SCENARIO:ALGO:SIZES:SEEDS:MINUTES:MODE[:vn][:lrRATE][:ieK][:mean][:capN]``: ``SIZES`` as ``3``, ``2-8`` or
-``2-4+8``; ``MODE`` is ``taught`` (``--teacher auto``: imitation, then PPO), ``imitation`` (imitation alone for
-the whole budget: ``--imitation-phase 1``) or ``ppo`` (``--teacher none``, PPO from reward alone); ``vn``: with
-``--value-norm on``; ``lr1e-3``: with ``--lr 1e-3``; ``ie4``: with ``--imitation-epochs 4``; ``mean``: with
-``--teammates mean``; ``cap7``: with ``--teammates-cap 7``. Runs already trained are not trained again; an
-interrupted one is resumed.
+A job is ``SCENARIO:ALGO:SIZES:SEEDS:MINUTES:MODE[:vn][:lrRATE][:ieK][:mean][:capN][:ipF]``: ``SIZES`` as ``3``,
+``2-8`` or ``2-4+8``; ``MODE`` is ``taught`` (``--teacher auto``: imitation, then PPO), ``imitation`` (imitation
+alone for the whole budget: ``--imitation-phase 1``) or ``ppo`` (``--teacher none``, PPO from reward alone); ``vn``:
+with ``--value-norm on``; ``lr1e-3``: with ``--lr 1e-3``; ``ie4``: with ``--imitation-epochs 4``; ``mean``: with
+``--teammates mean``; ``cap7``: with ``--teammates-cap 7``; ``ip0.5``: with ``--imitation-phase 0.5``. Runs already
+trained are not trained again; an interrupted one is resumed.
 """
 
 from __future__ import annotations
@@ -49,6 +49,8 @@ RESULTS = HERE / "results"
 NAME = "learning_teacher"
 PROTOCOL = ",".join(
     [
+        "M1:dppo:2-8:3:20:taught:ie4:cap7:lr1e-3",
+        "M1:hppo:2-8:3:20:taught:ie4:cap7:lr1e-3",
         "M1:dppo:2-8:3:20:taught",
         "M1:hppo:2-8:3:20:taught",
         "M1:dppo:2-8:3:20:ppo",
@@ -58,8 +60,8 @@ PROTOCOL = ",".join(
         "M1:dppo:3:3:10:taught",
         "M1:dppo:3:3:10:taught:ie8",
         "M1:dppo:3:3:10:ppo",
-        "M2:hppo:2-4+8:3:30:taught:vn",
-        "M3:hppo:2-4+8:3:30:taught:vn",
+        "M2:dppo:2-4+8:3:30:taught:ie4:lr1e-3",
+        "M3:dppo:2-4+8:3:30:taught:ie4:lr1e-3",
     ]
 )
 MODES = {"taught": "imitation, then PPO", "imitation": "imitation only", "ppo": "PPO only"}
@@ -84,6 +86,7 @@ class Job:
     imitation_epochs: int = 1
     teammates: str | None = None  # None: the learner's default
     teammates_cap: int | None = None
+    imitation_phase: float | None = None  # None: the learner's default
 
     @property
     def name(self) -> str:
@@ -91,6 +94,7 @@ class Job:
         extra += f"-ie{self.imitation_epochs}" if self.imitation_epochs != 1 else ""
         extra += "-mean" if self.teammates == "mean" else ""
         extra += f"-cap{self.teammates_cap}" if self.teammates_cap else ""
+        extra += f"-ip{self.imitation_phase:g}" if self.imitation_phase is not None else ""
         sizes = sizes_text(self.sizes)
         return f"{self.scenario}-{self.algo}-n{sizes}-{self.mode}{extra}-seed{self.seed}-{self.minutes:g}min"
 
@@ -106,6 +110,7 @@ class Job:
         words += [f"{self.imitation_epochs}× the imitation epochs"] if self.imitation_epochs != 1 else []
         words += ["teammates averaged only"] if self.teammates == "mean" else []
         words += [f"the teammates' sum capped at {self.teammates_cap}"] if self.teammates_cap else []
+        words += [f"imitation alone for {self.imitation_phase:.0%} of the budget"] if self.imitation_phase else []
         return ", ".join(words)
 
 
@@ -126,11 +131,13 @@ def parse_jobs(text: str) -> list[Job]:
     jobs = []
     for spec in text.split(","):
         parts = spec.split(":")
-        value_norm, rate, epochs, teammates, cap = False, None, 1, None, None
-        while parts and (parts[-1] in ("vn", "mean") or parts[-1].startswith(("lr", "ie", "cap"))):
+        value_norm, rate, epochs, teammates, cap, phase = False, None, 1, None, None, None
+        while parts and (parts[-1] in ("vn", "mean") or parts[-1].startswith(("lr", "ie", "cap", "ip"))):
             flag = parts.pop()
             if flag == "vn":
                 value_norm = True
+            elif flag.startswith("ip"):
+                phase = float(flag[2:])
             elif flag.startswith("cap"):
                 cap = int(flag[3:])
             elif flag == "mean":
@@ -146,7 +153,9 @@ def parse_jobs(text: str) -> list[Job]:
         parsed = parse_team_sizes(sizes.replace("+", ","))
         team = (parsed,) if isinstance(parsed, int) else tuple(parsed)
         for seed in range(int(seeds)):
-            jobs.append(Job(scenario, algo, team, seed, float(minutes), mode, value_norm, rate, epochs, teammates, cap))
+            jobs.append(
+                Job(scenario, algo, team, seed, float(minutes), mode, value_norm, rate, epochs, teammates, cap, phase)
+            )
     return list(dict.fromkeys(jobs))
 
 
@@ -181,7 +190,7 @@ def train_job(job: Job, out: str) -> str:
         torch_threads=1,
         eval_every=2 if job.sizes == (3,) else 10,  # n = 3 alone: the sample-efficiency curve, finely
         teacher="none" if job.mode == "ppo" else "auto",
-        imitation_phase=1.0 if job.mode == "imitation" else TrainConfig.imitation_phase,
+        imitation_phase=1.0 if job.mode == "imitation" else (job.imitation_phase or TrainConfig.imitation_phase),
         **({"learning_rate": float(job.learning_rate)} if job.learning_rate else {}),
         imitation_epochs=job.imitation_epochs,
         teammates=job.teammates,
@@ -559,7 +568,9 @@ def figures(jobs: list[Job], results: dict[str, dict], out: Path) -> None:
             highs.append(100 * max(values))
             marks.append(exact)
         colour = colours.get((head.algo, head.mode), "grey")
-        if head.teammates_cap:  # a variant of the encoder: a colour of its own
+        if head.teammates_cap and head.learning_rate:  # the recommended recipe: a colour of its own
+            colour = {"dppo": "darkgreen", "hppo": "darkmagenta"}[head.algo]
+        elif head.teammates_cap:  # a variant of the encoder: a colour of its own
             colour = {"dppo": "tab:green", "hppo": "tab:pink"}[head.algo]
         elif head.teammates == "mean":
             colour = "tab:olive"
@@ -664,12 +675,14 @@ def below_figure(results: dict[str, dict], out: Path) -> str | None:
     for ax, result, name in ((axes[0], learned, "the taught policy"), (axes[1], planner, "the group planner")):
         plot_trajectory(scenario, result.trajectory, title=f"{name}: J = {result.cost:.2f}", ax=ax,
                         legend=ax is axes[1])  # fmt: skip
-    fig.suptitle(f"M1, {n} robots, adversary at {z}")
+    where = " (the reference placement)" if [float(v) for v in scenario.reference_positions] == list(z) else ""
+    noun = "adversary" if len(z) == 1 else "adversaries"
+    fig.suptitle(f"{scenario.name}, {n} robots, {noun} at {z}{where}")
     save_figure(fig, out / f"{NAME}_below.png")
     plt.close(fig)
     return (
-        f"{Path(run).name}, {n} robots at {z}: the taught policy's crossing costs {learned.cost:.2f}, the group "
-        f"planner's {planner.cost:.2f} ({100 * (planner.cost - learned.cost) / planner.cost:.2f} % below)"
+        f"{Path(run).name}, {n} robots at {z}{where}: the taught policy's crossing costs {learned.cost:.2f}, the "
+        f"group planner's {planner.cost:.2f} ({100 * (planner.cost - learned.cost) / planner.cost:.2f} % below)"
     )
 
 
