@@ -110,7 +110,8 @@ class Job:
         words += [f"{self.imitation_epochs}× the imitation epochs"] if self.imitation_epochs != 1 else []
         words += ["teammates averaged only"] if self.teammates == "mean" else []
         words += [f"the teammates' sum capped at {self.teammates_cap}"] if self.teammates_cap else []
-        words += [f"imitation alone for {self.imitation_phase:.0%} of the budget"] if self.imitation_phase else []
+        phase = self.imitation_phase
+        words += [f"imitation alone for {phase:.0%} of the budget"] if phase is not None else []
         return ", ".join(words)
 
 
@@ -178,6 +179,7 @@ def train_job(job: Job, out: str) -> str:
     from covermove.learning.trainer import Trainer
 
     sizes = job.sizes if len(job.sizes) > 1 else job.sizes[0]
+    phase = TrainConfig.imitation_phase if job.imitation_phase is None else job.imitation_phase
     config = TrainConfig(
         scenario=job.scenario,
         algo=job.algo,
@@ -190,7 +192,7 @@ def train_job(job: Job, out: str) -> str:
         torch_threads=1,
         eval_every=2 if job.sizes == (3,) else 10,  # n = 3 alone: the sample-efficiency curve, finely
         teacher="none" if job.mode == "ppo" else "auto",
-        imitation_phase=1.0 if job.mode == "imitation" else (job.imitation_phase or TrainConfig.imitation_phase),
+        imitation_phase=1.0 if job.mode == "imitation" else phase,
         **({"learning_rate": float(job.learning_rate)} if job.learning_rate else {}),
         imitation_epochs=job.imitation_epochs,
         teammates=job.teammates,

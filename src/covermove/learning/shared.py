@@ -175,9 +175,10 @@ class RobotEncoder(nn.Module):
             visible = visible & (offset.abs() <= radius)
         seen = visible.float()  # (B, i, k): each visible teammate's weight in the sum
         count = seen.sum(-1, keepdim=True)  # (B, n, 1)
-        share = (seen / count.clamp_min(1.0)).unsqueeze(-1)  # each visible teammate's weight in the mean
+        present = count.clamp_min(1.0)  # the count, at least one: what the weights are divided by
+        share = (seen / present).unsqueeze(-1)  # each visible teammate's weight in the mean
         if self.cap is not None:  # more teammates than the cap: the sum reads cap teammates in the same proportions
-            seen = seen * (self.cap / count.clamp_min(1.0)).clamp(max=1.0)
+            seen = seen * (self.cap / present).clamp(max=1.0)
             count = count.clamp(max=float(self.cap))
         own_index, own_weight = _cells(place, self.cells, self.own_start)  # (B, n, 2)
         off_index, off_weight = _cells(offset + self.span, self.offsets, self.offset_start)  # (B, n, n, 2)
