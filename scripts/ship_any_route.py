@@ -47,11 +47,18 @@ def main() -> None:
     commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     minutes = round(float(evaluation.get("wall_seconds", 0.0)) / 60, 1)
     sizes = ",".join(map(str, config.team_sizes or ()))
+    flags = {"learning_rate": "--lr", "hidden": "--hidden", "imitation_epochs": "--imitation-epochs",
+             "imitation_phase": "--imitation-phase", "imitation_replay": "--imitation-replay",
+             "route_batch": "--route-batch", "route_every": "--route-every"}  # fmt: skip
     extra = "".join(
-        f" --{name.replace('_', '-')} {getattr(config, name):g}"
-        for name in ("hidden", "imitation_epochs", "imitation_phase", "imitation_replay")
+        f" {flag} {getattr(config, name):g}"
+        for name, flag in flags.items()
         if getattr(config, name) != getattr(TrainConfig, name)
     )
+    if not config.zone_ends:
+        extra += " --no-zone-ends"
+    if config.adversary_pool != "mean+max":
+        extra += f" --adversary-pool {config.adversary_pool}"
     provenance = {
         "command": f"covermove train {config.scenario} --policy shared --algo {config.algo} --robots {sizes} "
         f"--teacher {config.teacher} --seed {config.seed} --threads 1 --minutes {config.minutes:g}{extra}",

@@ -3,6 +3,7 @@ zero-shot use on routes never trained on (docs/learning.md, "One policy for any 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -103,7 +104,8 @@ def shifted(text: str, by: int) -> str:
     return shifted_route.with_overrides(adversary_positions=data["adversary_positions"])
 
 
-def test_the_route_observation_reads_the_route_not_its_coordinates():
+@pytest.mark.parametrize("zone_ends", [False, True])
+def test_the_route_observation_reads_the_route_not_its_coordinates(zone_ends):
     """A policy that reads the route acts the same at the same distances on a route moved along by 9 (a longer
     route, its adversary and robots 9 farther on): nothing it sees fixes L or an absolute position."""
     from covermove.learning.distributions import speed_head
@@ -112,7 +114,7 @@ def test_the_route_observation_reads_the_route_not_its_coordinates():
     torch.manual_seed(0)
     base = loads(small_route(1)).with_overrides(adversary_positions=[7.0])
     moved = shifted(small_route(1), 9)
-    agent = SharedAgent(base, speed_head("dppo", 2.0, 0.3, True), 32, observation="route")
+    agent = SharedAgent(base, speed_head("dppo", 2.0, 0.3, True), 32, observation="route", zone_ends=zone_ends)
     with torch.no_grad():  # a policy with all its weights random but far from uniform, so that ties are rare
         for p in agent.parameters():
             p.normal_(0, 0.5)
@@ -126,6 +128,77 @@ def test_the_route_observation_reads_the_route_not_its_coordinates():
     positions = SharedAgent(base, speed_head("dppo", 2.0, 0.3, True), 32)  # positions: the same seed, other acts
     assert positions.accepts(moved) is not None and agent.accepts(moved) is None
     assert "max_speed" in agent.accepts(base.with_overrides(max_speed=3.0))
+
+
+def test_the_zone_ends_are_read_as_each_robot_s_and_its_teammates_offsets_to_both_ends_of_every_zone():
+    """Robots at 3 and 9, the adversary at 7 with its zone [3, 11] (left 4, right 4): each pair's table holds, block
+    by block of 2·160 + 1 cells, the robot's own offset to the adversary, its teammate's, then both from the
+    zone's left end, then both from its right end (offset d in cell d + 160)."""
+    from covermove.learning.distributions import speed_head
+    from covermove.learning.shared import SharedAgent
+
+    route = loads(small_route(1)).with_overrides(adversary_positions=[7.0])
+    lo, hi = route.adversaries[0].profile.zone_offsets
+    assert (lo, hi) == (-4.0, 4.0)
+    agent = SharedAgent(route, speed_head("dppo", 2.0, 0.3, True), 16, observation="route", zone_ends=True)
+    obs = agent.views(torch.tensor([[3.0, 9.0]]), torch.tensor([[7.0]]))
+    block = 2 * 160 + 1
+    expected = {  # robot: {cell: weight}, the offsets hand-computed
+        0: {-4 + 160: 1.0, 2 + 160 + block: 1.0, 0 + 160 + 2 * block: 1.0, 6 + 160 + 3 * block: 1.0,
+            -8 + 160 + 4 * block: 1.0, -2 + 160 + 5 * block: 1.0},
+        1: {2 + 160: 1.0, -4 + 160 + block: 1.0, 6 + 160 + 2 * block: 1.0, 0 + 160 + 3 * block: 1.0,
+            -2 + 160 + 4 * block: 1.0, -8 + 160 + 5 * block: 1.0},
+    }  # fmt: skip
+    for robot, cells in expected.items():
+        index = obs.actor.pair_index[0, robot, 0].tolist()
+        weight = obs.actor.pair_weight[0, robot, 0].tolist()
+        seen = {}
+        for i, w in zip(index, weight, strict=True):
+            seen[i] = seen.get(i, 0.0) + w
+        assert {i: w for i, w in seen.items() if w > 0} == cells
+    plain = SharedAgent(route, speed_head("dppo", 2.0, 0.3, True), 16, observation="route")
+    first = plain.views(torch.tensor([[3.0, 9.0]]), torch.tensor([[7.0]])).actor
+    assert first.pair_index.shape[-1] * 3 == obs.actor.pair_index.shape[-1]  # without the ends: the first block
+    torch.testing.assert_close(first.pair_index, obs.actor.pair_index[..., : first.pair_index.shape[-1]])
+
+
+def test_a_run_from_before_the_zone_ends_loads_without_them(tmp_path):
+    from covermove.learning.config import TrainConfig
+
+    config = TrainConfig(scenario="generated:1:4", policy="shared", observation="route")
+    assert config.zone_ends
+    data = config.to_json()
+    del data["zone_ends"]
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    assert not TrainConfig.load(tmp_path / "config.json").zone_ends
+
+
+def test_the_adversaries_pooled_by_mean_and_maximum_are_a_set():
+    """Listing a route's adversaries in another order changes no speed, and each robot's guard names the same
+    adversary in the new order; a route observation pools them by mean and maximum unless told otherwise."""
+    from covermove.learning.config import TrainConfig
+    from covermove.learning.distributions import speed_head
+    from covermove.learning.shared import SharedAgent
+
+    assert TrainConfig(scenario="generated:1:4", policy="shared").adversary_pool == "mean+max"
+    assert TrainConfig(scenario="M1", policy="shared").adversary_pool == "mean"
+    route = next(r for r in generate_scenarios(20, seed=4, n_robots=3) if r.n_adversaries == 3)
+    order = [2, 0, 1]
+    reordered = dataclasses.replace(route, adversaries=tuple(route.adversaries[j] for j in order))
+    torch.manual_seed(1)
+    agent = SharedAgent(route, speed_head("dppo", 3.0, 0.3, True), 32, observation="route", zone_ends=True,
+                        adversary_pool="mean+max")  # fmt: skip
+    with torch.no_grad():
+        for p in agent.parameters():
+            p.normal_(0, 0.5)
+    rng = np.random.default_rng(2)
+    robots = rng.integers(0, int(route.route_length) + 1, (30, 3)).astype(float)
+    z = np.array([route.reference_positions] * 30)
+    speeds, guards = agent.decide(robots, z, route)
+    speeds2, guards2 = agent.decide(robots, z[:, order], reordered)
+    np.testing.assert_array_equal(speeds, speeds2)
+    mapped = np.where(guards2 >= 0, np.array(order)[np.maximum(guards2, 0)], -1)
+    np.testing.assert_array_equal(guards, mapped)
 
 
 def test_a_policy_that_reads_the_route_sees_every_adversary_of_any_route():

@@ -25,6 +25,7 @@ POLICIES = ("central", "shared")
 CRITICS = ("central", "robot")
 CRITIC_ENCODERS = ("actor", "own")
 TEAMMATE_POOLS = ("mean", "mean+sum")
+ADVERSARY_POOLS = ("mean", "mean+max")
 OBSERVATIONS = ("positions", "route")
 """What a shared policy observes: positions on the route it was trained on, or the route itself (any route,
 docs/model.md §6.10)."""
@@ -150,6 +151,16 @@ class TrainConfig:
         "route itself: zones, risks, distances; acts on any route; the default for a set of routes)",
         checks.optional(checks.choice(*OBSERVATIONS)), "--observation",
     )  # fmt: skip
+    zone_ends: bool = setting(
+        True, "observation route: each robot also reads its own and its teammates' offsets to each zone's two ends "
+        "(weighted-hot, as the offsets to the adversary; docs/model.md §6.10)", SWITCH, "--no-zone-ends",
+    )  # fmt: skip
+    adversary_pool: str | None = setting(
+        None, "shared policy: how a robot's views of the adversaries are pooled — mean+max (the default with "
+        "observation route): their mean and their maximum, which far adversaries do not dilute; mean (the default "
+        "with observation positions)",
+        checks.optional(checks.choice(*ADVERSARY_POOLS)), "--adversary-pool",
+    )  # fmt: skip
     route_batch: int = setting(4, "a set of routes: routes trained on at once (each with every team size)", SIZE,
                                "--route-batch")  # fmt: skip
     route_every: int = setting(4, "a set of routes: updates before the next routes of the set take their place", SIZE,
@@ -266,6 +277,8 @@ class TrainConfig:
             object.__setattr__(self, "critic_encoder", "actor")
         if self.observation is None and self.policy == "shared":
             object.__setattr__(self, "observation", "route" if self.route_set else "positions")
+        if self.adversary_pool is None and self.policy == "shared":
+            object.__setattr__(self, "adversary_pool", "mean+max" if self.observation == "route" else "mean")
         if self.teammates is None and self.policy == "shared":  # written down too
             several = len(self.team_sizes or ()) > 1
             object.__setattr__(self, "teammates", "mean+sum" if several else "mean")
@@ -340,6 +353,10 @@ class TrainConfig:
             data = {**data, "teammates": "mean+sum"}  # a run from before the setting: built with both
         if isinstance(data, dict) and "keep_moving" not in data:
             data = {**data, "keep_moving": False}  # a run from before the rule acts as it was measured
+        if isinstance(data, dict) and "zone_ends" not in data:
+            data = {**data, "zone_ends": False}  # a run from before the zone ends were observed reads without them
+        if isinstance(data, dict) and data.get("policy") == "shared" and "adversary_pool" not in data:
+            data = {**data, "adversary_pool": "mean"}  # a run from before the setting pooled by the mean
         return cls.from_json(data, str(path))
 
 
@@ -366,7 +383,7 @@ def _combination_problem(c: TrainConfig) -> str | None:
     if c.policy == "central":
         shared_only = [name for name, value in (("observe_radius", c.observe_radius), ("critic_encoder",
                        c.critic_encoder), ("teammates", c.teammates), ("teammates_cap", c.teammates_cap),
-                       ("observation", c.observation))
+                       ("observation", c.observation), ("adversary_pool", c.adversary_pool))
                        if value is not None]  # fmt: skip
         if c.critic != "central":
             shared_only.insert(0, "critic = robot")

@@ -129,6 +129,8 @@ def build(config: TrainConfig, scenario: Scenario) -> TeamAgent:
             config.teammates,
             config.observation or "positions",
             config.teammates_cap,
+            config.zone_ends,
+            config.adversary_pool or "mean",
         )
     agent.keep_moving = config.keep_moving
     return agent

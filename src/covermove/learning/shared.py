@@ -22,8 +22,9 @@ execution).
 
 With ``observation="route"`` (a policy for any route, docs/model.md §6.10) a position is coded as the distance left
 to ``L``, every code spans a fixed ``ROUTE_SPAN`` instead of ``L``, each robot–adversary pair carries the zone and the
-risk profile sampled around the robot (:func:`route_features`), and the route's guard strength is a dense input:
-nothing fixes one route, and the agent acts on any route with its speeds.
+risk profile sampled around the robot (:func:`route_features`) and, with ``zone_ends``, the robot's and its teammates'
+offsets to the zone's two ends (weighted-hot, as the offsets to the adversary), and the route's guard strength is a
+dense input: nothing fixes one route, and the agent acts on any route with its speeds.
 
 The critic is centralised by default (MAPPO-style): each robot's encoding without a radius, pooled over the team,
 gives the team's value. ``critic="robot"`` gives each robot a value from its own observation (IPPO-style). The team
@@ -45,7 +46,7 @@ from torch import nn
 
 from covermove.errors import CovermoveError
 from covermove.learning.agent import Context, TeamAgent
-from covermove.learning.config import CRITIC_ENCODERS, CRITICS, OBSERVATIONS, TEAMMATE_POOLS
+from covermove.learning.config import ADVERSARY_POOLS, CRITIC_ENCODERS, CRITICS, OBSERVATIONS, TEAMMATE_POOLS
 from covermove.learning.distributions import ActionDistribution, SpeedHead
 from covermove.learning.networks import Activation, SparseLinear, SparseObs, activate, linear, pool, weighted_hot_cells
 from covermove.route.scenario import Scenario
@@ -54,14 +55,16 @@ ACTING_MEMORY_LIMIT_BYTES = 4 * 2**30
 """A shared policy refuses at once to act for teams whose encoder would need more memory than this."""
 
 
-def acting_bytes(batch: int, n_robots: int, n_adversaries: int, views: int = 1) -> int:
+def acting_bytes(batch: int, n_robots: int, n_adversaries: int, views: int = 1, anchors: int = 1) -> int:
     """The estimated peak memory of one act of the shared policy on ``batch`` states of ``n_robots`` robots.
 
     Its encoder builds ``(B, n, n)`` teammate tensors (offsets, weights, their cells) and ``(B, n, m, 2n)`` pair
     entries: about ``140 + 60·m`` bytes per state, robot and teammate for each view it builds (the actor's, and the
     critic's where a central critic sees more). Measured peaks (``ru_maxrss``, B = 1–64, n = 200–2,000): one view
-    195–203 bytes at m = 1 (estimate 200) and 307–319 at m = 3 (320); two views 292–323 (400) and 476–499 (640)."""
-    return views * batch * n_robots * n_robots * (140 + 60 * n_adversaries)
+    195–203 bytes at m = 1 (estimate 200) and 307–319 at m = 3 (320); two views 292–323 (400) and 476–499 (640).
+    ``anchors``: the pair entries are built from this many points of each adversary (3 with the zone ends), the
+    pair part of the estimate scaled by it (not measured)."""
+    return views * batch * n_robots * n_robots * (140 + 60 * n_adversaries * anchors)
 
 
 ROUTE_SPAN = 160
@@ -128,9 +131,12 @@ class RobotEncoder(nn.Module):
         summed: bool = True,
         route: bool = False,
         cap: int | None = None,
+        zone_ends: bool = False,
+        adversary_pool: str = "mean",
     ) -> None:
         super().__init__()
-        self.summed, self.route, self.cap = summed, route, cap
+        self.summed, self.route, self.cap, self.zone_ends = summed, route, cap, zone_ends
+        self.pool_max = adversary_pool == "mean+max"
         self.route_length = float(route_length)
         # Positions live in [0, span] (a route observation: the distance left to L, clipped); offsets in [−span, span].
         self.span = ROUTE_SPAN if route else math.ceil(route_length)
@@ -143,10 +149,12 @@ class RobotEncoder(nn.Module):
         self.sum_start = self.position_start + self.cells  # the teammates' offsets again, summed (co-located cell too)
         self.robot_in = SparseLinear(self.sum_start + (self.offsets + 1 if summed else 0), hidden)
         self.robot_dense = linear(3 if route else 2, hidden)  # finished, log(1 + visible teammates)[, guard strength]
-        # A robot–adversary pair's table: the robot's own offset s_i − z_j, then its visible teammates' s_k − z_j.
-        self.pair_in = SparseLinear(2 * self.offsets, hidden)
+        # A robot–adversary pair's table: the robot's own offset s_i − z_j, then its visible teammates' s_k − z_j;
+        # with zone_ends, the same two again from each end of the zone (its left end, then its right end).
+        self.pair_in = SparseLinear((6 if zone_ends else 2) * self.offsets, hidden)
         self.adversary_kind = linear(descriptor_size, hidden, bias=False)
-        self.body = nn.Sequential(linear(2 * hidden, hidden), Activation(), linear(hidden, hidden), Activation())
+        pooled = (2 if self.pool_max else 1) * hidden  # the adversaries' mean (and maximum)
+        self.body = nn.Sequential(linear(hidden + pooled, hidden), Activation(), linear(hidden, hidden), Activation())
 
     def view(
         self,
@@ -154,10 +162,12 @@ class RobotEncoder(nn.Module):
         adversaries: torch.Tensor,
         radius: float | torch.Tensor | None,
         route_length: float | None = None,
+        zones: torch.Tensor | None = None,
     ) -> RobotView:
         """What each robot sees, from the positions alone (no parameters): computed once per batch, read by every
         pass of the network. ``radius``: one for every state, or each state's own ``(B,)`` (``inf``: all).
-        ``route_length``: a route observation's ``L`` (default the encoder's)."""
+        ``route_length``: a route observation's ``L`` (default the encoder's). ``zones``: each adversary's zone ends
+        relative to it, ``(m, 2)`` (an encoder with ``zone_ends`` needs them)."""
         length = self.route_length if route_length is None else float(route_length)
         s = robots.float()
         finished = (robots >= length).float()
@@ -195,17 +205,25 @@ class RobotEncoder(nn.Module):
             weights.append((off_weight * seen.unsqueeze(-1)).flatten(-2))
         row_index, row_weight = torch.cat(indices, dim=-1), torch.cat(weights, dim=-1)
         dense = torch.stack([finished, torch.log1p(count.squeeze(-1))], dim=-1)
-        relative = s.unsqueeze(-1) - adversaries.float().unsqueeze(-2) + self.span  # s_i − z_j, the relative code
-        own_pair_index, own_pair_weight = _cells(relative, self.offsets, 0)  # (B, n, m, 2)
-        # Where the robot's visible teammates stand relative to each adversary: teammate k's s_k − z_j in row i.
-        mate_index, mate_weight = _cells(relative, self.offsets, self.offsets)  # (B, k, m, 2)
-        mate_index = mate_index.transpose(-2, -3).unsqueeze(-4)  # (B, 1, m, k, 2)
-        mate_weight = mate_weight.transpose(-2, -3).unsqueeze(-4) * share.unsqueeze(-3)  # (B, i, m, k, 2)
-        mate_index = mate_index.expand(mate_weight.shape).flatten(-2)  # (B, i, m, 2k)
-        mate_weight = mate_weight.flatten(-2)
-        pair_index = torch.cat([own_pair_index, mate_index], dim=-1)
-        pair_weight = torch.cat([own_pair_weight, mate_weight], dim=-1)
-        return RobotView(row_index, row_weight, dense, pair_index, pair_weight)
+        centre = adversaries.float()  # (B, m)
+        anchors = [centre]  # what the pair's blocks measure from: the adversary, and with zone_ends its zone's ends
+        if self.zone_ends:
+            if zones is None:
+                raise ValueError("an encoder with zone_ends needs the zones")
+            ends = centre.unsqueeze(-1) + zones.to(centre)  # (B, m, 2)
+            anchors += [ends[..., 0], ends[..., 1]]
+        pair_index, pair_weight = [], []
+        for block, anchor in enumerate(anchors):
+            relative = s.unsqueeze(-1) - anchor.unsqueeze(-2) + self.span  # s_i − anchor_j, the relative code
+            own_index, own_weight = _cells(relative, self.offsets, 2 * block * self.offsets)  # (B, n, m, 2)
+            # Where the robot's visible teammates stand relative to it: teammate k's s_k − anchor_j in row i.
+            mate_index, mate_weight = _cells(relative, self.offsets, (2 * block + 1) * self.offsets)  # (B, k, m, 2)
+            mate_index = mate_index.transpose(-2, -3).unsqueeze(-4)  # (B, 1, m, k, 2)
+            mate_weight = mate_weight.transpose(-2, -3).unsqueeze(-4) * share.unsqueeze(-3)  # (B, i, m, k, 2)
+            mate_index = mate_index.expand(mate_weight.shape).flatten(-2)  # (B, i, m, 2k)
+            pair_index += [own_index, mate_index]
+            pair_weight += [own_weight, mate_weight.flatten(-2)]
+        return RobotView(row_index, row_weight, dense, torch.cat(pair_index, dim=-1), torch.cat(pair_weight, dim=-1))
 
     def forward(self, view: RobotView, descriptors: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
         """Each robot's state ``(B, n, H)`` and its view of each adversary ``(B, n, m, H)``; ``descriptors``: the
@@ -219,7 +237,8 @@ class RobotEncoder(nn.Module):
         pairs = self.pair_in(SparseObs(view.pair_index.reshape(-1, entries), view.pair_weight.reshape(-1, entries)))
         kind = view.pair_dense if descriptors is None else descriptors
         pair = activate(pairs.reshape(batch, n, m, -1) + self.adversary_kind(kind))
-        state = self.body(torch.cat([own, pair.mean(dim=-2)], dim=-1))  # the adversaries pooled by their mean
+        adversaries = pool(pair, None, dim=-2) if self.pool_max else pair.mean(dim=-2)  # the adversaries pooled
+        state = self.body(torch.cat([own, adversaries], dim=-1))
         return state, pair
 
 
@@ -283,13 +302,16 @@ class SharedAgent(TeamAgent):
         teammates: str = "mean+sum",
         observation: str = "positions",
         teammates_cap: int | None = None,
+        zone_ends: bool = False,
+        adversary_pool: str = "mean",
     ) -> None:
         super().__init__(scenario, head)
         if critic not in CRITICS or critic_encoder not in CRITIC_ENCODERS or teammates not in TEAMMATE_POOLS:
             raise ValueError(f"critic must be one of {', '.join(CRITICS)}; critic_encoder "
                              f"{', '.join(CRITIC_ENCODERS)}; teammates {', '.join(TEAMMATE_POOLS)}")  # fmt: skip
-        if observation not in OBSERVATIONS:
-            raise ValueError(f"observation must be one of {', '.join(OBSERVATIONS)}")
+        if observation not in OBSERVATIONS or adversary_pool not in ADVERSARY_POOLS:
+            raise ValueError(f"observation must be one of {', '.join(OBSERVATIONS)}; adversary_pool "
+                             f"{', '.join(ADVERSARY_POOLS)}")  # fmt: skip
         self.critic_kind, self.observe_radius = critic, observe_radius
         self.value_per_robot = critic == "robot"
         self.reads_route = observation == "route"
@@ -297,7 +319,10 @@ class SharedAgent(TeamAgent):
         length = scenario.route_length
         summed = teammates == "mean+sum"
         kinds = ROUTE_FEATURES if self.reads_route else 3
-        encoder = lambda: RobotEncoder(length, hidden, kinds, summed, self.reads_route, teammates_cap)  # noqa: E731
+        self.zone_ends = zone_ends and self.reads_route
+        encoder = lambda: RobotEncoder(  # noqa: E731
+            length, hidden, kinds, summed, self.reads_route, teammates_cap, self.zone_ends, adversary_pool
+        )
         self.actor_encoder = encoder()
         self.speed_out = linear(hidden, head.params, 0.01)
         with torch.no_grad():
@@ -312,7 +337,7 @@ class SharedAgent(TeamAgent):
         """Refuse, with the estimate, to act for ``batch`` states of ``n_robots`` robots where the encoder's
         teammate tensors would exceed :data:`ACTING_MEMORY_LIMIT_BYTES` (``radius``: each state has its own)."""
         views = 2 if self.critic_kind == "central" and (radius or self.observe_radius is not None) else 1
-        need = acting_bytes(batch, n_robots, self.scenario.n_adversaries, views)
+        need = acting_bytes(batch, n_robots, self.scenario.n_adversaries, views, 3 if self.zone_ends else 1)
         if need > ACTING_MEMORY_LIMIT_BYTES:
             states = f"{batch:,} states of " if batch > 1 else ""
             raise CovermoveError(
@@ -356,9 +381,13 @@ class SharedAgent(TeamAgent):
         seen = self.observe_radius if radius is None else radius
         scenario = self.scenario if route is None else route[0]
         length = scenario.route_length if self.reads_route else None
-        actor = self.actor_encoder.view(robots, adversaries, seen, length)
+        zones = None
+        if self.zone_ends:
+            ends = [a.profile.zone_offsets for a in scenario.adversaries]
+            zones = torch.tensor(ends, dtype=torch.float32, device=robots.device)
+        actor = self.actor_encoder.view(robots, adversaries, seen, length, zones)
         central = critic and self.critic_kind == "central" and seen is not None
-        critic = self.actor_encoder.view(robots, adversaries, None, length) if central else actor
+        critic = self.actor_encoder.view(robots, adversaries, None, length, zones) if central else actor
         if self.reads_route:
             if route is None:
                 route = (scenario, route_features(scenario, robots.cpu().numpy(), adversaries.cpu().numpy()))
