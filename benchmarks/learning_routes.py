@@ -5,12 +5,16 @@ First builds the teachers of every training route and team size once (two worker
 their time is reported and counted in each any-route run's total — then trains (each a ``covermove train`` run for
 a wall-clock budget, one torch thread, in its own worker process, two at a time):
 
-* the any-route policy: the shared D-PPO that reads the route, taught (``--teacher auto``), on the training routes
-  of ``generated:1:72`` (64 routes; its last 8 held out for the run's own evaluation), team sizes 2, 3, 4 and 8,
-  one run per seed, reading the teachers built beforehand;
-* the variants of ``VARIANTS`` (seed 0 each): 256 wide with imitation alone for the whole budget; every route's
-  labels replayed (``--imitation-replay 16``), also 128 wide imitating for half the budget; 4× the imitation epochs
-  imitating for half the budget, also 128 wide for 40 minutes, and also with ``--lr 1e-3``;
+* the any-route policy as it was first measured (``any-route-seed0``, ``-seed1``): the shared D-PPO that reads the
+  route without the zone ends and with the adversaries averaged (``BEFORE_ENDS``), taught (``--teacher auto``), on
+  the training routes of ``generated:1:72`` (64 routes; its last 8 held out for the run's own evaluation), team
+  sizes 2, 3, 4 and 8, reading the teachers built beforehand;
+* the variants of ``VARIANTS`` (seed 0 each, more where ``VARIANT_SEEDS`` says): before the zone ends, 256 wide
+  with imitation alone; every route's labels replayed (``--imitation-replay 16``), also 128 wide imitating for half
+  the budget; 4x the imitation epochs imitating for half the budget, also 128 wide for 40 minutes, and also with
+  ``--lr 1e-3`` (``TAUGHT``); with the zone ends, ``TAUGHT`` with the adversaries averaged, imitating alone, 128
+  wide, 16 routes a batch, and ``FINAL`` (``TAUGHT`` with today's defaults: the zone ends, the adversaries' mean
+  and maximum), three seeds, on which the targets are measured;
 * the fine-tuned ceiling: the same learner with the positions observation, trained on one preset alone (M1, M2,
   M3) for the same time, its teacher (every placement of D) computed inside its budget.
 
@@ -19,12 +23,14 @@ Then evaluates every final deterministic policy:
 * zero-shot on the presets, M1, M2 and M3 at n = 2, 3, 4, every placement of D (the certified optimum);
 * on 100 held-out generated routes (``generated:2:100``, a seed never trained on) at their reference placement,
   n = 3 (the optimum) and n = 8 (the group planner, and the baseline), with each plan's time;
+* on the 64 routes it trained on, n = 3, against the optimum (how well it fits them, beside the held-out ones);
 * out of the family: 10 routes of length 150 with 4 adversaries and guard strength 0.9 (``generated`` with those
   bounds, seed 3), n = 3, against the group planner — reported, not targeted.
 
 Writes ``benchmarks/results/learning_routes.md``.
 
-    python benchmarks/learning_routes.py                    # train (about 80 minutes on 2 cores) and report
+    python benchmarks/learning_routes.py                    # train every run (hours on 2 cores) and report
+    python benchmarks/learning_routes.py --only any-route-ends-max-seed0,M1-ceiling-seed0   # some of them
     python benchmarks/learning_routes.py --report-only      # evaluate the runs that exist and write the report
     python benchmarks/learning_routes.py --minutes 5 --seeds 1 --out /tmp/routes   # a short look
 """
@@ -54,12 +60,25 @@ OUT_OF_FAMILY = {"route_length": (150, 150), "adversaries": (4, 4), "guard_stren
 OUT_OF_FAMILY_COUNT = 10
 
 
+BEFORE_ENDS = ["--no-zone-ends", "--adversary-pool", "mean"]
+"""The runs from before the zone ends and the adversaries' maximum were observed (the defaults since)."""
+TAUGHT = ["--lr", "1e-3", "--imitation-epochs", "4", "--imitation-phase", "0.5"]
+"""The taught recipe of the zone-ends runs: a larger step, 4x the imitation epochs, imitating for half the budget."""
+
 VARIANTS = {
-    "any-route-wide-imitation": ["--hidden", "256", "--imitation-phase", "1"],  # imitation alone, 256 wide
-    "any-route-replay": ["--imitation-replay", "16"],  # 16 earlier (route, size) pairs' labels in each update
-    "any-route-replay-w128-half": ["--imitation-replay", "16", "--hidden", "128", "--imitation-phase", "0.5"],
-    "any-route-ie4-half": ["--imitation-epochs", "4", "--imitation-phase", "0.5"],
-    "any-route-lr1e-3-ie4-half": ["--lr", "1e-3", "--imitation-epochs", "4", "--imitation-phase", "0.5"],
+    "any-route-wide-imitation": ["--hidden", "256", "--imitation-phase", "1", *BEFORE_ENDS],  # imitation, 256 wide
+    "any-route-replay": ["--imitation-replay", "16", *BEFORE_ENDS],  # 16 earlier (route, size) pairs' labels
+    "any-route-replay-w128-half": [
+        "--imitation-replay",
+        "16",
+        "--hidden",
+        "128",
+        "--imitation-phase",
+        "0.5",
+        *BEFORE_ENDS,
+    ],
+    "any-route-ie4-half": ["--imitation-epochs", "4", "--imitation-phase", "0.5", *BEFORE_ENDS],
+    "any-route-lr1e-3-ie4-half": [*TAUGHT, *BEFORE_ENDS],
     "any-route-ie4-half-w128-40min": [
         "--imitation-epochs",
         "4",
@@ -69,20 +88,44 @@ VARIANTS = {
         "128",
         "--minutes",
         "40",
+        *BEFORE_ENDS,
     ],
+    "any-route-ends": [*TAUGHT, "--adversary-pool", "mean"],  # the zone ends, the adversaries averaged
+    "any-route-ends-imitation": [
+        "--lr",
+        "1e-3",
+        "--imitation-epochs",
+        "4",
+        "--imitation-phase",
+        "1",
+        "--adversary-pool",
+        "mean",
+    ],
+    "any-route-ends-w128": [*TAUGHT, "--hidden", "128", "--adversary-pool", "mean"],
+    "any-route-ends-rb16": [*TAUGHT, "--route-batch", "16", "--adversary-pool", "mean"],
+    "any-route-ends-max": TAUGHT,  # the zone ends, the adversaries' mean and maximum: today's defaults
 }
-"""The variants measured beside the any-route runs (seed 0 each): their settings beyond the defaults (one that gives
+"""The variants measured beside the any-route runs: their settings beyond the benchmark's common ones (one that gives
 ``--minutes`` trains for that instead of the benchmark's ``--minutes``)."""
+
+
+VARIANT_SEEDS = {"any-route-ends": 2, "any-route-ends-max": 3}
+"""The variants run with more seeds than seed 0."""
+FINAL = "any-route-ends-max"
+"""The variant whose seeds the targets are measured on (the defaults of ``covermove train`` on a set of routes, with
+the taught recipe)."""
 
 
 def jobs(minutes: float, seeds: int, out: Path) -> list[dict]:
     """The runs: the any-route policy per seed, then the fine-tuned ceiling per preset (seed 0)."""
     runs = [
-        {"name": f"any-route-seed{s}", "args": [TRAIN_SET, "--robots", SIZES, "--seed", str(s), *COMMON]}
+        {"name": f"any-route-seed{s}", "args": [TRAIN_SET, "--robots", SIZES, "--seed", str(s), *COMMON, *BEFORE_ENDS]}
         for s in range(seeds)
     ]
-    for name, extra in VARIANTS.items():  # seed 0 of each variant
-        runs.append({"name": f"{name}-seed0", "args": [TRAIN_SET, "--robots", SIZES, "--seed", "0", *COMMON, *extra]})
+    for name, extra in VARIANTS.items():  # seed 0 of each variant, and more of some
+        for s in range(VARIANT_SEEDS.get(name, 1)):
+            args = [TRAIN_SET, "--robots", SIZES, "--seed", str(s), *COMMON, *extra]
+            runs.append({"name": f"{name}-seed{s}", "args": args})
     presets = ("M1", "M2", "M3")
     runs += [{"name": f"{p}-ceiling-seed0", "args": [p, "--robots", SIZES, "--seed", "0", *COMMON]} for p in presets]
     for job in runs:
@@ -204,20 +247,29 @@ def evaluate_run(run: Path, cache: Path) -> dict:
     from covermove.route.generate import route_set
 
     saved = run / "evaluation-benchmark.json"
-    if saved.is_file() and saved.stat().st_mtime >= (run / "model.pt").stat().st_mtime:
-        return json.loads(saved.read_text())
-    result = {"presets": evaluate_presets(run)}
+    fresh = saved.is_file() and saved.stat().st_mtime >= (run / "model.pt").stat().st_mtime
+    result = json.loads(saved.read_text()) if fresh else {}
+    before = set(result)
+    if "presets" not in result:
+        result["presets"] = evaluate_presets(run)
     if "any-route" in run.name:
-        result["held_out:3"] = evaluate_routes(run, route_set(HELD_OUT, n_robots=3))
-        result["held_out:8"] = evaluate_routes(run, route_set(HELD_OUT, n_robots=8), timed=False)
-        result["out_of_family:3"] = evaluate_routes(
-            run, out_of_family_routes(OUT_OF_FAMILY_COUNT), "groups", timed=False
-        )
+        if "held_out:3" not in result:
+            result["held_out:3"] = evaluate_routes(run, route_set(HELD_OUT, n_robots=3))
+        if "held_out:8" not in result:
+            result["held_out:8"] = evaluate_routes(run, route_set(HELD_OUT, n_robots=8), timed=False)
+        if "out_of_family:3" not in result:
+            result["out_of_family:3"] = evaluate_routes(
+                run, out_of_family_routes(OUT_OF_FAMILY_COUNT), "groups", timed=False
+            )
+        if "trained_on:3" not in result:  # the routes it trained on: how well it fits them, beside the held-out
+            trained = route_set(TRAIN_SET, n_robots=3)[:-8]
+            result["trained_on:3"] = evaluate_routes(run, trained, "exact", timed=False)
     result["metrics"] = _last_metrics(run)
     result["keep_moving"] = _keeps_moving(run)
-    from covermove.files import write_json
+    if set(result) != before or not fresh:
+        from covermove.files import write_json
 
-    write_json(saved, result)
+        write_json(saved, result)
     return result
 
 
@@ -253,8 +305,59 @@ def _seconds(x: float | None) -> str:
     return "(not timed)" if x is None else f"{x:.3f} s"
 
 
+def _mean(summary: dict) -> float | None:
+    """A route set's mean gap: over every route, or over the finished ones where some did not finish."""
+    return summary["mean_gap"] if summary["mean_gap"] is not None else summary["mean_gap_finished"]
+
+
 def pct(x: float | None) -> str:
     return "—" if x is None else f"{100 * x:+.2f} %"
+
+
+def targets(results: dict[str, dict], runs: list[str]) -> list[str]:
+    """The issue's targets against what the seeds of the final variant reached (each seed, then their mean)."""
+
+    def each(get) -> str:
+        values = [get(results[r]) for r in runs]
+        known = [v for v in values if v is not None]
+        mean = pct(sum(known) / len(known)) if len(known) == len(values) else "—"
+        return " / ".join(pct(v) for v in values) + f" (mean {mean})"
+
+    held3 = [results[r]["held_out:3"]["summary"] for r in runs]
+    held8 = [results[r]["held_out:8"]["rows"] for r in runs]
+    lines = [f"## Targets: `{FINAL}`, seeds {', '.join(r.rsplit('-seed', 1)[1] for r in runs)}", "",
+             "Each seed's value, then their mean; the target, and whether every seed reaches it.", "",
+             "| target | reached | met |", "|---|---|---|"]  # fmt: skip
+    for p in ("M1", "M2", "M3"):
+        for n, bound in ((3, 0.03), (2, 0.05), (4, 0.05)):
+            got = [results[r]["presets"][f"{p}:{n}"]["mean_gap"] for r in runs]
+            met = all(g is not None and g <= bound for g in got)
+            gap = each(lambda r, key=f"{p}:{n}": r["presets"][key]["mean_gap"])
+            lines.append(f"| {p}, n = {n}: mean gap over D ≤ {100 * bound:g} % | {gap} | "
+                         f"{'yes' if met else 'no'} |")  # fmt: skip
+    mean3 = [s["mean_gap"] for s in held3]
+    gap = each(lambda r: r["held_out:3"]["summary"]["mean_gap"])
+    lines.append(f"| 100 held-out routes, n = 3: mean gap ≤ 3 % | {gap} | "
+                 f"{'yes' if all(g is not None and g <= 0.03 for g in mean3) else 'no'} |")  # fmt: skip
+    fin = [f"{s['finished']}/{s['routes']}" for s in held3]
+    lines.append(f"| the same: every crossing finishes | {' / '.join(fin)} | "
+                 f"{'yes' if all(s['finished'] == s['routes'] for s in held3) else 'no'} |")  # fmt: skip
+    worst = [s["worst_gap"] for s in held3]
+    lines.append(f"| the same: the worst route ≤ 15 % | {' / '.join(pct(w) for w in worst)} | "
+                 f"{'yes' if all(w is not None and w <= 0.15 for w in worst) else 'no'} |")  # fmt: skip
+    within = [sum(1 for row in rows if row["gap"] is not None and row["gap"] <= 0.05) for rows in held8]
+    mean8 = [results[r]["held_out:8"]["summary"]["mean_gap"] for r in runs]
+    lines.append(f"| the same, n = 8: within 5 % of the group planner (mean gap) | "
+                 f"{each(lambda r: r['held_out:8']['summary']['mean_gap'])}; routes within 5 %: "
+                 f"{' / '.join(f'{w}/100' for w in within)} | "
+                 f"{'yes' if all(g is not None and g <= 0.05 for g in mean8) else 'no'} |")  # fmt: skip
+    below = [results[r]["held_out:8"]["summary"]["below_baseline"] for r in runs]
+    lines.append(f"| the same, n = 8: below the baseline on every route | {' / '.join(f'{b}/100' for b in below)} | "
+                 f"{'yes' if all(b == 100 for b in below) else 'no'} |")  # fmt: skip
+    times = [f"{s['median_policy_seconds']:.3f} s / {_seconds(s['median_reference_seconds'])}" for s in held3]
+    lines += [f"| time to a plan, n = 3, median over the 100 routes: policy / exact solve | {' / '.join(times)} | "
+              "(reported) |", ""]  # fmt: skip
+    return lines
 
 
 def report(results: dict[str, dict], minutes: float, teachers: dict | None) -> str:
@@ -270,7 +373,10 @@ def report(results: dict[str, dict], minutes: float, teachers: dict | None) -> s
         "says otherwise), "
         "a ceiling run on its preset alone, with its teacher computed inside its budget. Every number is the final "
         "deterministic policy's crossing, replayed through the cost model; the runs trained with the moving rule "
-        "(`keep_moving`, docs/model.md §6.3) act with it, the earlier ones without it.",
+        "(`keep_moving`, docs/model.md §6.3) act with it, the earlier ones without it. The runs given "
+        "`--no-zone-ends --adversary-pool mean` read the route as it was first observed; the others also read each "
+        "zone's ends, and those not given `--adversary-pool mean` pool the adversaries by their mean and maximum "
+        "(today's defaults, docs/model.md §6.10).",
         "",
     ]
     if teachers:
@@ -281,6 +387,9 @@ def report(results: dict[str, dict], minutes: float, teachers: dict | None) -> s
         if teachers.get("note"):
             lines += [teachers["note"], ""]
     seeds = sorted(k for k in results if k.startswith("any-route"))
+    final = sorted(k for k in seeds if k.rsplit("-seed", 1)[0] == FINAL)
+    if final:
+        lines += targets(results, final)
     lines += ["## Zero-shot on the presets", "",
               "Mean gap to the certified optimum over every placement of D (finished placements of all, where "
               "some did not finish).", ""]  # fmt: skip
@@ -320,6 +429,16 @@ def report(results: dict[str, dict], minutes: float, teachers: dict | None) -> s
                     f"{pct(s['worst_gap'])} | {', '.join(methods)} | {s['median_policy_seconds']:.3f} s / "
                     f"{_seconds(s['median_reference_seconds'])} |"
                 )
+        lines += ["", "## The training routes beside the held-out ones", "",
+                  "n = 3, the certified optimum, each route at its reference placement: the 64 routes a run trained "
+                  "on against the 100 held-out ones. A gap on the training routes is a fit the learner did not "
+                  "reach; the difference is what did not carry over to routes never seen.", "",
+                  "| policy | training routes: mean gap | worst | held-out: mean gap | worst |",
+                  "|---|---|---|---|---|"]  # fmt: skip
+        for name in seeds:
+            fit, held = results[name]["trained_on:3"]["summary"], results[name]["held_out:3"]["summary"]
+            lines.append(f"| {name} | {pct(_mean(fit))} | {pct(fit['worst_gap'])} | {pct(_mean(held))} | "
+                         f"{pct(held['worst_gap'])} |")  # fmt: skip
         lines += ["", "## Out of the family", "",
                   f"{OUT_OF_FAMILY_COUNT} routes of length 150, 4 adversaries, guard strength 0.9 (seed 3), n = 3, "
                   "at the reference placement, against the group planner (reported, not targeted).", "",
@@ -330,11 +449,13 @@ def report(results: dict[str, dict], minutes: float, teachers: dict | None) -> s
             mean = s["mean_gap"] if s["mean_gap"] is not None else s["mean_gap_finished"]
             lines.append(f"| {name} | {s['finished']}/{s['routes']} | {s['below_baseline']}/{s['routes']} | "
                          f"{pct(mean)} | {pct(s['worst_gap'])} |")  # fmt: skip
-    lines += ["", "## Training", "", "| run | settings beyond the defaults | moving rule | env-steps | wall-clock s |",
+    lines += ["", "## Training", "",
+              "| run | settings beyond the benchmark's common ones | moving rule | env-steps | wall-clock s |",
               "|---|---|---|---|---|"]  # fmt: skip
     for name, r in results.items():
         m = r["metrics"]
-        extra = " ".join(VARIANTS.get(name.removesuffix("-seed0"), [])) or "–"
+        base = name.rsplit("-seed", 1)[0]
+        extra = " ".join(VARIANTS.get(base, BEFORE_ENDS if base == "any-route" else [])) or "–"
         rule = "yes" if r.get("keep_moving") else "no"
         lines.append(f"| {name} | `{extra}` | {rule} | {m['env_steps']:,} | {m['wall_seconds']:.0f} |")
     return "\n".join(lines) + "\n"
