@@ -341,7 +341,7 @@ def test_the_shipped_any_route_policy_plans_an_unseen_route_from_the_command_lin
 
 
 def test_unstick_finishes_a_crossing_the_deterministic_policy_waits_out():
-    """Without the moving rule the shipped any-route policy deadlocks on two of these routes (every robot waits at
+    """Without the moving rule the shipped any-route policy deadlocks on three of these routes (every robot waits at
     one state to max_steps); unstuck, it finishes them, the same way each time, and where it already finished
     nothing changes."""
     from covermove.learning.evaluation import roll_out
@@ -350,7 +350,7 @@ def test_unstick_finishes_a_crossing_the_deterministic_policy_waits_out():
     agent, _ = load_agent("any-route")
     agent.keep_moving = False  # the policy as it acts without the moving rule
     stuck = 0
-    for route in route_set("generated:2:24", n_robots=3)[16:24]:
+    for route in route_set("generated:2:24", n_robots=3)[:10]:
         rows = np.array([route.reference_positions])
         plain, unstuck = roll_out(agent, route, rows), roll_out(agent, route, rows, unstick=True)
         assert unstuck.finished[0]
@@ -360,11 +360,11 @@ def test_unstick_finishes_a_crossing_the_deterministic_policy_waits_out():
             stuck += 1
             assert plain.steps[0] == route.max_steps and unstuck.steps[0] < route.max_steps
             assert roll_out(agent, route, rows, unstick=True).cost[0] == unstuck.cost[0]
-    assert stuck == 2
+    assert stuck == 3
 
 
 def test_the_moving_rule_finishes_those_crossings_and_leaves_the_others_alone():
-    """The same routes with ``keep_moving`` (docs/model.md §6.3): the two deadlocked crossings finish, with no step
+    """The same routes with ``keep_moving`` (docs/model.md §6.3): the three deadlocked crossings finish, with no step
     at which the whole team stands still, and the finished ones are unchanged, cost and steps."""
     from covermove.learning.evaluation import roll_out
     from covermove.learning.policy import LearnedPolicy
@@ -373,7 +373,7 @@ def test_the_moving_rule_finishes_those_crossings_and_leaves_the_others_alone():
 
     agent, _ = load_agent("any-route")
     rescued = 0
-    for route in route_set("generated:2:24", n_robots=3)[16:24]:
+    for route in route_set("generated:2:24", n_robots=3)[:10]:
         rows = np.array([route.reference_positions])
         agent.keep_moving = False
         plain = roll_out(agent, route, rows)
@@ -389,4 +389,4 @@ def test_the_moving_rule_finishes_those_crossings_and_leaves_the_others_alone():
         crossing = simulate(route, policy)
         assert crossing.finished and crossing.cost == pytest.approx(moving.cost[0])
         assert (np.diff(crossing.robot_positions, axis=0) > 0).any(axis=1).all()  # someone moves at every step
-    assert rescued == 2
+    assert rescued == 3
