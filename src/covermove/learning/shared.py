@@ -136,6 +136,7 @@ class RobotEncoder(nn.Module):
     ) -> None:
         super().__init__()
         self.summed, self.route, self.cap, self.zone_ends = summed, route, cap, zone_ends
+        self.anchors = 3 if zone_ends else 1  # the points of each adversary a pair is measured from
         self.pool_max = adversary_pool == "mean+max"
         self.route_length = float(route_length)
         # Positions live in [0, span] (a route observation: the distance left to L, clipped); offsets in [−span, span].
@@ -151,7 +152,7 @@ class RobotEncoder(nn.Module):
         self.robot_dense = linear(3 if route else 2, hidden)  # finished, log(1 + visible teammates)[, guard strength]
         # A robot–adversary pair's table: the robot's own offset s_i − z_j, then its visible teammates' s_k − z_j;
         # with zone_ends, the same two again from each end of the zone (its left end, then its right end).
-        self.pair_in = SparseLinear((6 if zone_ends else 2) * self.offsets, hidden)
+        self.pair_in = SparseLinear(2 * self.anchors * self.offsets, hidden)
         self.adversary_kind = linear(descriptor_size, hidden, bias=False)
         pooled = (2 if self.pool_max else 1) * hidden  # the adversaries' mean (and maximum)
         self.body = nn.Sequential(linear(hidden + pooled, hidden), Activation(), linear(hidden, hidden), Activation())
@@ -337,7 +338,7 @@ class SharedAgent(TeamAgent):
         """Refuse, with the estimate, to act for ``batch`` states of ``n_robots`` robots where the encoder's
         teammate tensors would exceed :data:`ACTING_MEMORY_LIMIT_BYTES` (``radius``: each state has its own)."""
         views = 2 if self.critic_kind == "central" and (radius or self.observe_radius is not None) else 1
-        need = acting_bytes(batch, n_robots, self.scenario.n_adversaries, views, 3 if self.zone_ends else 1)
+        need = acting_bytes(batch, n_robots, self.scenario.n_adversaries, views, self.actor_encoder.anchors)
         if need > ACTING_MEMORY_LIMIT_BYTES:
             states = f"{batch:,} states of " if batch > 1 else ""
             raise CovermoveError(
