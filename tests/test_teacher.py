@@ -184,6 +184,45 @@ def test_more_imitation_epochs_fit_the_teacher_in_fewer_roll_outs(cache, tiny, t
     assert seen[4][0] < 0.01 < 0.1 < seen[1][0]  # the mean gap over D (measured +0.8 % against +30 %)
 
 
+def test_lean_imitation_fits_the_labels_without_the_roll_outs_extra_passes(cache, tiny, tmp_path, monkeypatch):
+    """``imitation_lean``: while imitating alone with ``imitation_epochs`` 4, the roll-out's terms are computed in the
+    first ``epochs`` passes only (counted), every pass still takes its gradient steps on the labels, and the policy
+    fits the teacher as the full passes do."""
+    pytest.importorskip("torch")
+    from covermove.learning import ppo
+    from covermove.learning.config import TrainConfig
+    from covermove.learning.runs import read_metrics
+    from covermove.learning.trainer import Trainer
+
+    seen = {}
+    for lean in (False, True):
+        calls = {"terms": 0, "imitation": 0}
+
+        def counted(name, real, calls=calls):
+            def call(*args, **kwargs):
+                calls[name] += 1
+                return real(*args, **kwargs)
+
+            return call
+
+        monkeypatch.setattr(ppo, "_terms", counted("terms", ppo._terms))
+        monkeypatch.setattr(ppo, "_imitation_terms", counted("imitation", ppo._imitation_terms))
+        config = TrainConfig(scenario=str(tiny), n_robots=2, algo="dppo", teacher="exact", imitation_phase=1.0,
+                             total_steps=32 * 16 * 6, num_envs=32, rollout_steps=16, eval_every=6, torch_threads=1,
+                             imitation_samples=512, imitation_batch=1024, imitation_epochs=4, imitation_lean=lean,
+                             seed=0)  # fmt: skip
+        summary = Trainer(config, tmp_path / f"lean{lean}", log=lambda line: None).train(progress_bar=False)
+        monkeypatch.undo()
+        metrics = read_metrics(tmp_path / f"lean{lean}")
+        seen[lean] = (dict(calls), summary["mean_gap"], metrics["imitation_loss"][-1], metrics["env_steps"][-1])
+    updates, passes, minibatches = 6, 4 * 4, 4  # 6 roll-outs; epochs 4 x imitation_epochs 4; 4 minibatches
+    assert seen[False][0] == {"terms": updates * passes * minibatches, "imitation": updates * passes * minibatches}
+    assert seen[True][0] == {"terms": updates * 4 * minibatches, "imitation": updates * passes * minibatches}
+    assert seen[True][3] == seen[False][3]  # the same env-steps
+    assert seen[True][2] < 1.1 * seen[False][2] < 0.3  # the imitation loss (measured 0.132 against 0.134)
+    assert seen[True][1] < 0.03  # the mean gap over D (measured +1.6 % against +0.8 %)
+
+
 def test_a_taught_run_resumes_exactly_with_its_labelled_states(cache, tiny, tmp_path):
     """A taught run stopped after two of its four updates (imitation alone) and resumed (PPO with the imitation
     term) ends with the weights of four updates straight: the buffers and the teacher's random stream are

@@ -244,8 +244,9 @@ class TrainConfig:
     )  # fmt: skip
     imitation_coef_final: float = setting(0.0, "with a teacher: the imitation term's weight at the end", NON_NEGATIVE)
     imitation_samples: int = setting(
-        4096, "with a teacher: states of each roll-out labelled (shared evenly among the team sizes)", SIZE
-    )
+        4096, "with a teacher: states of each roll-out labelled (shared evenly among the team sizes, or among the "
+        "active routes and sizes of a set of routes)", SIZE, "--imitation-samples",
+    )  # fmt: skip
     imitation_batch: int = setting(
         8192, "with a teacher: labelled states in each update's imitation loss (shared evenly among the team sizes)",
         SIZE,
@@ -255,6 +256,12 @@ class TrainConfig:
         1, "with a teacher: while imitating alone, each update makes this many times the gradient steps (epochs) "
         "over this many times the labelled states (more supervised fitting per roll-out, no more env-steps)", SIZE,
         "--imitation-epochs",
+    )  # fmt: skip
+    imitation_lean: bool = setting(
+        False, "with a teacher, while imitating alone: the roll-out's value loss joins only the first `epochs` of the "
+        "imitation_epochs × epochs passes, the others fit the labelled states alone (fewer gradient computations per "
+        "roll-out: more roll-outs, hence more states and routes, in the same time)", SWITCH, "--imitation-lean",
+        "on|off",
     )  # fmt: skip
     imitation_replay: int = setting(
         0, "with a teacher, a set of routes: earlier (route, team size) pairs whose labelled states join each "

@@ -61,31 +61,42 @@ def update(
     ppo_coef: float = 1.0,
     normalize: Any = None,
     epochs: int | None = None,
+    rollout_epochs: int | None = None,
 ) -> dict[str, float]:
     """PPO's clipped surrogate, clipped value loss and entropy bonus over ``config.epochs`` passes; with a teacher
     (``imitation``: one labelled batch per team size, :mod:`covermove.learning.imitation`), each minibatch adds
     ``imitation_coef`` times the imitation loss of its share of them and the critic's error to the teacher's
     returns, and the surrogate and the entropy bonus are weighed by ``ppo_coef`` (0: imitation alone). ``epochs``:
-    the passes, if not ``config.epochs``.
+    the passes, if not ``config.epochs``; ``rollout_epochs``: the roll-out's terms join only the first this many of
+    them, the others fit the labelled batches alone (``None``: every pass).
 
     Returns the mean losses, the approximate KL and clip fraction, and the KL of each head (speed, guard) between
     the policy before and after the update, so that a head that misbehaves shows.
     """
-    from covermove.learning.imitation import loss as imitation_loss
-
     stats: dict[str, list[float]] = {k: [] for k in ("policy", "value", "entropy", "kl", "clip")}
     taught: dict[str, list[float]] = {"imitation_loss": [], "teacher_agreement": []}
     imitation = [b for b in imitation or () if len(b)]
-    for _ in range(config.epochs if epochs is None else epochs):
-        orders = [torch.randperm(len(g), generator=generator) for g in groups]
+    for epoch in range(config.epochs if epochs is None else epochs):
+        rollout = rollout_epochs is None or epoch < rollout_epochs
+        if not rollout and not imitation:
+            break
+        orders = [torch.randperm(len(g), generator=generator) for g in groups] if rollout else []
         lessons = [torch.randperm(len(b), generator=generator) for b in imitation]
         for k in range(config.minibatches):
             parts = []
-            for group, order in zip(groups, orders, strict=True):
+            for group, order in zip(groups if rollout else (), orders, strict=True):
                 size = len(group)
                 index = order[k * size // config.minibatches : (k + 1) * size // config.minibatches]
                 if index.numel():
                     parts.append(_terms(agent, group.rows(index), config.clip_coef if config.clip_value else None))
+            if not rollout:  # the labelled batches alone
+                loss = _imitation_terms(agent, imitation, lessons, k, config, imitation_coef, normalize, taught)
+                if loss is not None:
+                    optimizer.zero_grad()
+                    loss.backward()
+                    nn.utils.clip_grad_norm_(agent.parameters(), config.max_grad_norm)
+                    optimizer.step()
+                continue
             if not parts:
                 continue
             ratio, log_ratio, advantage, weight, entropy, value_loss = (torch.cat(x) for x in zip(*parts, strict=True))
@@ -104,17 +115,7 @@ def update(
                 loss = policy_loss + config.value_coef * value_mean - entropy_coef * entropy_mean
             else:
                 loss = ppo_coef * (policy_loss - entropy_coef * entropy_mean) + config.value_coef * value_mean
-            for data, order in zip(imitation, lessons, strict=True):
-                size = len(data)
-                index = order[k * size // config.minibatches : (k + 1) * size // config.minibatches]
-                if not index.numel():
-                    continue
-                copied, critic, facts = imitation_loss(agent, data.rows(index), normalize)
-                loss = loss + imitation_coef * copied
-                if critic is not None:
-                    loss = loss + config.value_coef * critic
-                for key, value in facts.items():
-                    taught[key].append(value)
+            loss = _imitation_terms(agent, imitation, lessons, k, config, imitation_coef, normalize, taught, loss)
 
             optimizer.zero_grad()
             loss.backward()
@@ -133,6 +134,36 @@ def update(
     result["kl_speed"], result["kl_guard"] = _head_kl(agent, groups)
     result.update({k: float(np.mean(v)) for k, v in taught.items() if v})
     return result
+
+
+def _imitation_terms(
+    agent: TeamAgent,
+    imitation: list[ImitationBatch],
+    lessons: list[torch.Tensor],
+    k: int,
+    config: TrainConfig,
+    imitation_coef: float,
+    normalize: Any,
+    taught: dict[str, list[float]],
+    loss: torch.Tensor | None = None,
+) -> torch.Tensor | None:
+    """``loss`` plus minibatch ``k``'s share of every labelled batch: ``imitation_coef`` times its imitation loss and
+    the critic's error to the teacher's returns (``None`` if ``loss`` is and no batch has rows in it); the batches'
+    facts are appended to ``taught``."""
+    from covermove.learning.imitation import loss as imitation_loss
+
+    for data, order in zip(imitation, lessons, strict=True):
+        size = len(data)
+        index = order[k * size // config.minibatches : (k + 1) * size // config.minibatches]
+        if not index.numel():
+            continue
+        copied, critic, facts = imitation_loss(agent, data.rows(index), normalize)
+        loss = imitation_coef * copied if loss is None else loss + imitation_coef * copied
+        if critic is not None:
+            loss = loss + config.value_coef * critic
+        for key, value in facts.items():
+            taught[key].append(value)
+    return loss
 
 
 def _terms(agent: TeamAgent, batch: GroupBatch, value_clip: float | None) -> tuple[torch.Tensor, ...]:

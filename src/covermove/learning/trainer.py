@@ -397,6 +397,7 @@ class Trainer:
             "ppo_coef": 0.0 if alone else 1.0,
             "normalize": normalize,
             "epochs": config.epochs * rounds,
+            "rollout_epochs": config.epochs if alone and config.imitation_lean else None,
         }
 
     def _replayed(self) -> list[str]:
