@@ -104,6 +104,17 @@ VARIANTS = {
     "any-route-ends-w128": [*TAUGHT, "--hidden", "128", "--adversary-pool", "mean"],
     "any-route-ends-rb16": [*TAUGHT, "--route-batch", "16", "--adversary-pool", "mean"],
     "any-route-ends-max": TAUGHT,  # the zone ends, the adversaries' mean and maximum: today's defaults
+    "any-route-ends-max-re1": [*TAUGHT, "--route-every", "1"],  # the next routes at every update: 4x the routes
+    "any-route-ends-max-re1-lean": [*TAUGHT, "--route-every", "1", "--imitation-lean", "on"],  # and lean imitation
+    "any-route-ends-max-re1-lean-is16k": [  # and 4x the states labelled per roll-out
+        *TAUGHT,
+        "--route-every",
+        "1",
+        "--imitation-lean",
+        "on",
+        "--imitation-samples",
+        "16384",
+    ],
 }
 """The variants measured beside the any-route runs: their settings beyond the benchmark's common ones (one that gives
 ``--minutes`` trains for that instead of the benchmark's ``--minutes``)."""
@@ -266,6 +277,8 @@ def evaluate_run(run: Path, cache: Path) -> dict:
             result["trained_on:3"] = evaluate_routes(run, trained, "exact", timed=False)
     result["metrics"] = _last_metrics(run)
     result["keep_moving"] = _keeps_moving(run)
+    if "any-route" in run.name:
+        result["visited"] = _visited(run, result["metrics"]["updates"])
     if set(result) != before or not fresh:
         from covermove.files import write_json
 
@@ -295,7 +308,20 @@ def _last_metrics(run: Path) -> dict:
 
     rows = list(csv.DictReader((run / "metrics.csv").open()))
     last = rows[-1] if rows else {}
-    return {"env_steps": int(last.get("env_steps") or 0), "wall_seconds": float(last.get("wall_seconds") or 0)}
+    return {"env_steps": int(last.get("env_steps") or 0), "wall_seconds": float(last.get("wall_seconds") or 0),
+            "updates": int(last.get("update") or 0)}  # fmt: skip
+
+
+def _visited(run: Path, updates: int) -> list[int]:
+    """The training routes (indices) that the run's updates trained on: its budget may end before every route of
+    the set had its turn."""
+    from covermove.learning.route_set import RouteSet
+    from covermove.learning.runs import read_config
+    from covermove.route.generate import route_set
+
+    config = read_config(run)
+    routes = RouteSet(route_set(config.scenario), config, config.team_sizes or ())
+    return sorted({k for u in range(updates) for k in routes.active(u)})
 
 
 # --------------------------------------------------------------------------- the report
@@ -433,12 +459,19 @@ def report(results: dict[str, dict], minutes: float, teachers: dict | None) -> s
                   "n = 3, the certified optimum, each route at its reference placement: the 64 routes a run trained "
                   "on against the 100 held-out ones. A gap on the training routes is a fit the learner did not "
                   "reach; the difference is what did not carry over to routes never seen.", "",
-                  "| policy | training routes: mean gap | worst | held-out: mean gap | worst |",
-                  "|---|---|---|---|---|"]  # fmt: skip
+                  "A run whose budget ends before every training route had its turn (`--route-every` updates "
+                  "for each `--route-batch` routes) trained on some of them only: the last two columns split the "
+                  "training routes' gap into those it trained on and those it never did.", "",
+                  "| policy | training routes: mean gap | worst | held-out: mean gap | worst | routes trained on | "
+                  "their mean gap | the others' |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
         for name in seeds:
             fit, held = results[name]["trained_on:3"]["summary"], results[name]["held_out:3"]["summary"]
+            visited = set(results[name].get("visited") or ())
+            split = [[row["gap"] for k, row in enumerate(results[name]["trained_on:3"]["rows"])
+                      if (k in visited) == inside and row["gap"] is not None] for inside in (True, False)]  # fmt: skip
+            on, off = (pct(sum(g) / len(g)) if g else "—" for g in split)
             lines.append(f"| {name} | {pct(_mean(fit))} | {pct(fit['worst_gap'])} | {pct(_mean(held))} | "
-                         f"{pct(held['worst_gap'])} |")  # fmt: skip
+                         f"{pct(held['worst_gap'])} | {len(visited)}/{fit['routes']} | {on} | {off} |")  # fmt: skip
         lines += ["", "## Out of the family", "",
                   f"{OUT_OF_FAMILY_COUNT} routes of length 150, 4 adversaries, guard strength 0.9 (seed 3), n = 3, "
                   "at the reference placement, against the group planner (reported, not targeted).", "",
