@@ -13,8 +13,10 @@ a wall-clock budget, one torch thread, in its own worker process, two at a time)
   with imitation alone; every route's labels replayed (``--imitation-replay 16``), also 128 wide imitating for half
   the budget; 4x the imitation epochs imitating for half the budget, also 128 wide for 40 minutes, and also with
   ``--lr 1e-3`` (``TAUGHT``); with the zone ends, ``TAUGHT`` with the adversaries averaged, imitating alone, 128
-  wide, 16 routes a batch, and ``FINAL`` (``TAUGHT`` with today's defaults: the zone ends, the adversaries' mean
-  and maximum), three seeds, on which the targets are measured;
+  wide, 16 routes a batch, and ``TAUGHT`` with today's defaults (the zone ends, the adversaries' mean and maximum),
+  three seeds; then the next routes at every update (``--route-every 1``: a run of 25 minutes on a slow machine had
+  trained on 40 of its 64 routes) with lean imitation (``--imitation-lean on``), also with 4x the states labelled
+  per roll-out, and ``FINAL`` (the first of those two), three seeds, on which the targets are measured;
 * the fine-tuned ceiling: the same learner with the positions observation, trained on one preset alone (M1, M2,
   M3) for the same time, its teacher (every placement of D) computed inside its budget.
 
@@ -120,11 +122,11 @@ VARIANTS = {
 ``--minutes`` trains for that instead of the benchmark's ``--minutes``)."""
 
 
-VARIANT_SEEDS = {"any-route-ends": 2, "any-route-ends-max": 3}
+VARIANT_SEEDS = {"any-route-ends": 2, "any-route-ends-max": 3, "any-route-ends-max-re1-lean": 3}
 """The variants run with more seeds than seed 0."""
-FINAL = "any-route-ends-max"
-"""The variant whose seeds the targets are measured on (the defaults of ``covermove train`` on a set of routes, with
-the taught recipe)."""
+FINAL = "any-route-ends-max-re1-lean"
+"""The variant whose seeds the targets are measured on: the defaults of ``covermove train`` on a set of routes, with
+the taught recipe, the next routes at every update and lean imitation."""
 
 
 def jobs(minutes: float, seeds: int, out: Path) -> list[dict]:

@@ -49,12 +49,15 @@ def main() -> None:
     sizes = ",".join(map(str, config.team_sizes or ()))
     flags = {"learning_rate": "--lr", "hidden": "--hidden", "imitation_epochs": "--imitation-epochs",
              "imitation_phase": "--imitation-phase", "imitation_replay": "--imitation-replay",
-             "route_batch": "--route-batch", "route_every": "--route-every"}  # fmt: skip
+             "route_batch": "--route-batch", "route_every": "--route-every",
+             "imitation_samples": "--imitation-samples"}  # fmt: skip
     extra = "".join(
         f" {flag} {getattr(config, name):g}"
         for name, flag in flags.items()
         if getattr(config, name) != getattr(TrainConfig, name)
     )
+    if config.imitation_lean:
+        extra += " --imitation-lean on"
     if not config.zone_ends:
         extra += " --no-zone-ends"
     if config.adversary_pool != "mean+max":

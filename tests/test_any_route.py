@@ -341,9 +341,9 @@ def test_the_shipped_any_route_policy_plans_an_unseen_route_from_the_command_lin
 
 
 def test_unstick_finishes_a_crossing_the_deterministic_policy_waits_out():
-    """Without the moving rule the shipped any-route policy deadlocks on three of these routes (every robot waits at
-    one state to max_steps); unstuck, it finishes them, the same way each time, and where it already finished
-    nothing changes."""
+    """Without the moving rule the shipped any-route policy deadlocks on one of these routes (every robot waits at
+    one state to max_steps); unstuck, it finishes it, the same way each time, and where it already finished nothing
+    changes."""
     from covermove.learning.evaluation import roll_out
     from covermove.learning.runs import load_agent
 
@@ -360,11 +360,11 @@ def test_unstick_finishes_a_crossing_the_deterministic_policy_waits_out():
             stuck += 1
             assert plain.steps[0] == route.max_steps and unstuck.steps[0] < route.max_steps
             assert roll_out(agent, route, rows, unstick=True).cost[0] == unstuck.cost[0]
-    assert stuck == 3
+    assert stuck == 1
 
 
 def test_the_moving_rule_finishes_those_crossings_and_leaves_the_others_alone():
-    """The same routes with ``keep_moving`` (docs/model.md §6.3): the three deadlocked crossings finish, with no step
+    """The same routes with ``keep_moving`` (docs/model.md §6.3): the deadlocked crossing finishes, with no step
     at which the whole team stands still, and the finished ones are unchanged, cost and steps."""
     from covermove.learning.evaluation import roll_out
     from covermove.learning.policy import LearnedPolicy
@@ -389,4 +389,4 @@ def test_the_moving_rule_finishes_those_crossings_and_leaves_the_others_alone():
         crossing = simulate(route, policy)
         assert crossing.finished and crossing.cost == pytest.approx(moving.cost[0])
         assert (np.diff(crossing.robot_positions, axis=0) > 0).any(axis=1).all()  # someone moves at every step
-    assert rescued == 3
+    assert rescued == 1
