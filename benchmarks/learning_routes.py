@@ -319,10 +319,9 @@ def _visited(run: Path, updates: int) -> list[int]:
     the set had its turn."""
     from covermove.learning.route_set import RouteSet
     from covermove.learning.runs import read_config
-    from covermove.route.generate import route_set
 
     config = read_config(run)
-    routes = RouteSet(route_set(config.scenario), config, config.team_sizes or ())
+    routes = RouteSet.load(config, config.team_sizes or (), run)  # the run folder's copy of its set
     return sorted({k for u in range(updates) for k in routes.active(u)})
 
 
@@ -453,7 +452,7 @@ def report(results: dict[str, dict], minutes: float, teachers: dict | None) -> s
                 methods = sorted({row["reference"] for row in r["rows"]})
                 lines.append(
                     f"| {name} | {n} | {s['finished']}/{s['routes']} | {s['below_baseline']}/{s['routes']} | "
-                    f"{pct(s['mean_gap'] if s['mean_gap'] is not None else s['mean_gap_finished'])} | "
+                    f"{pct(_mean(s))} | "
                     f"{pct(s['worst_gap'])} | {', '.join(methods)} | {s['median_policy_seconds']:.3f} s / "
                     f"{_seconds(s['median_reference_seconds'])} |"
                 )
@@ -481,9 +480,8 @@ def report(results: dict[str, dict], minutes: float, teachers: dict | None) -> s
                   "|---|---|---|---|---|"]  # fmt: skip
         for name in seeds:
             s = results[name]["out_of_family:3"]["summary"]
-            mean = s["mean_gap"] if s["mean_gap"] is not None else s["mean_gap_finished"]
             lines.append(f"| {name} | {s['finished']}/{s['routes']} | {s['below_baseline']}/{s['routes']} | "
-                         f"{pct(mean)} | {pct(s['worst_gap'])} |")  # fmt: skip
+                         f"{pct(_mean(s))} | {pct(s['worst_gap'])} |")  # fmt: skip
     lines += ["", "## Training", "",
               "| run | settings beyond the benchmark's common ones | moving rule | env-steps | wall-clock s |",
               "|---|---|---|---|---|"]  # fmt: skip

@@ -83,20 +83,17 @@ def update(
         orders = [torch.randperm(len(g), generator=generator) for g in groups] if rollout else []
         lessons = [torch.randperm(len(b), generator=generator) for b in imitation]
         for k in range(config.minibatches):
+            if not rollout:  # the labelled batches alone
+                loss = _imitation_terms(agent, imitation, lessons, k, config, imitation_coef, normalize, taught)
+                if loss is not None:
+                    _descend(agent, optimizer, loss, config.max_grad_norm)
+                continue
             parts = []
-            for group, order in zip(groups if rollout else (), orders, strict=True):
+            for group, order in zip(groups, orders, strict=True):
                 size = len(group)
                 index = order[k * size // config.minibatches : (k + 1) * size // config.minibatches]
                 if index.numel():
                     parts.append(_terms(agent, group.rows(index), config.clip_coef if config.clip_value else None))
-            if not rollout:  # the labelled batches alone
-                loss = _imitation_terms(agent, imitation, lessons, k, config, imitation_coef, normalize, taught)
-                if loss is not None:
-                    optimizer.zero_grad()
-                    loss.backward()
-                    nn.utils.clip_grad_norm_(agent.parameters(), config.max_grad_norm)
-                    optimizer.step()
-                continue
             if not parts:
                 continue
             ratio, log_ratio, advantage, weight, entropy, value_loss = (torch.cat(x) for x in zip(*parts, strict=True))
@@ -116,11 +113,7 @@ def update(
             else:
                 loss = ppo_coef * (policy_loss - entropy_coef * entropy_mean) + config.value_coef * value_mean
             loss = _imitation_terms(agent, imitation, lessons, k, config, imitation_coef, normalize, taught, loss)
-
-            optimizer.zero_grad()
-            loss.backward()
-            nn.utils.clip_grad_norm_(agent.parameters(), config.max_grad_norm)
-            optimizer.step()
+            _descend(agent, optimizer, loss, config.max_grad_norm)
 
             with torch.no_grad():
                 stats["policy"].append(policy_loss.item())
@@ -134,6 +127,14 @@ def update(
     result["kl_speed"], result["kl_guard"] = _head_kl(agent, groups)
     result.update({k: float(np.mean(v)) for k, v in taught.items() if v})
     return result
+
+
+def _descend(agent: TeamAgent, optimizer: torch.optim.Optimizer, loss: torch.Tensor, max_grad_norm: float) -> None:
+    """One gradient step on ``loss``, the gradient's norm clipped to ``max_grad_norm``."""
+    optimizer.zero_grad()
+    loss.backward()
+    nn.utils.clip_grad_norm_(agent.parameters(), max_grad_norm)
+    optimizer.step()
 
 
 def _imitation_terms(
